@@ -1,0 +1,1 @@
+"""Course build, release and grading (instructor side); never released to students."""

@@ -1,0 +1,1 @@
+"""Reference implementation of everything students write in the lessons (instructor side)."""
