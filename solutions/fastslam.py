@@ -1,0 +1,429 @@
+"""Reference FastSLAM 1.0 and 2.0 with known data association.
+
+One core serves both variants; only the proposal differs:
+
+- FastSLAM 1.0 samples each particle's pose from the motion model and weights
+  it by the measurement likelihood of its landmark EKFs.
+- FastSLAM 2.0 (Montemerlo et al. 2003) samples from the proposal that also
+  includes the current measurements: starting from the motion model's
+  Gaussian ``N(g(x, u), R)``, each observed, already-mapped landmark refines
+  the proposal like an EKF update of the pose with the innovation covariance
+  ``Z = H_m Sigma H_m^T + Q``; the pose is then drawn from the final Gaussian.
+  The weight is the product of the measurement predictive likelihoods
+  ``N(z_j; z_hat_j, H_x P_{j-1} H_x^T + Z_j)``, which do not depend on the drawn
+  pose.
+
+Then both update the landmark EKFs from the drawn pose, add the log-weights,
+and resample (low variance) when the effective sample size falls below a
+threshold. Particles are arrays, vectorised across particles and observations.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.geometry import apply_motion, wrap_angle
+from sim.log import Log
+from sim.metrics import particle_mean_cov
+from solutions.maps import DenseMap
+from solutions.models import (
+    LOG_2PI,
+    ekf_update,
+    ekf_update_gated,
+    effective_sample_size,
+    innovation,
+    inv2,
+    landmark_init,
+    low_variance_resample,
+    measurement_jacobians,
+    measurement_model,
+    motion_covariance,
+    normalize_log_weights,
+    sample_motion,
+)
+
+__all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam", "chi2_gate"]
+
+
+def chi2_gate(probability: float) -> float:
+    """Squared Mahalanobis distance below which a 2D innovation falls with ``probability``."""
+    return float(-2.0 * np.log1p(-probability))
+
+
+@dataclass(frozen=True)
+class FastSLAMConfig:
+    """Settings of a FastSLAM run.
+
+    Attributes
+    ----------
+    n_particles : int
+        ``M``.
+    variant : "1.0" or "2.0"
+        The proposal: motion model only (1.0) or including the measurements (2.0).
+    resample_threshold : float
+        Resample when ``N_eff < resample_threshold * M`` (1.0 resamples every step).
+    alpha : tuple of 4 floats or None
+        Odometry noise; ``None`` takes the log's.
+    Q : 2x2 nested tuple or None
+        Measurement noise; ``None`` takes the log's.
+    gate : float or None
+        Squared Mahalanobis distance beyond which a particle treats an
+        observation as an outlier (see :func:`solutions.models.ekf_update_gated`);
+        ``None`` accepts everything. ``chi2_gate(0.999)`` suits real data.
+    keep_history : bool
+        Keep every step's particle poses and resampling ancestry, needed for
+        the best particle's path and animations (``T M`` poses of memory).
+    """
+
+    n_particles: int = 100
+    variant: Literal["1.0", "2.0"] = "1.0"
+    resample_threshold: float = 0.5
+    alpha: tuple[float, float, float, float] | None = None
+    Q: tuple[tuple[float, float], tuple[float, float]] | None = None
+    gate: float | None = None
+    keep_history: bool = True
+
+    def __post_init__(self) -> None:
+        if int(self.n_particles) < 1:
+            raise ValueError(f"n_particles must be at least 1, got {self.n_particles}")
+        if self.variant not in ("1.0", "2.0"):
+            raise ValueError(f"variant must be '1.0' or '2.0', got {self.variant!r}")
+        if not 0.0 <= self.resample_threshold <= 1.0:
+            raise ValueError(f"resample_threshold must be in [0, 1], got {self.resample_threshold}")
+        if self.gate is not None and not self.gate > 0:
+            raise ValueError(f"gate must be positive, got {self.gate}")
+
+
+@dataclass(frozen=True, eq=False)
+class StepInfo:
+    """What one filter step did."""
+
+    n_eff: float
+    resampled: bool
+    n_updates: int  # particle-observation updates
+
+
+class FastSLAM:
+    """A FastSLAM filter with known data association (landmark ids given).
+
+    Parameters
+    ----------
+    config : FastSLAMConfig
+    initial_pose : (3,) array_like
+        Every particle starts here (this fixes the map frame).
+    alpha : (4,) array_like
+    Q : (2, 2) array_like
+    rng : numpy.random.Generator
+
+    Attributes
+    ----------
+    pose : (M, 3) ndarray
+    log_w : (M,) ndarray, normalised log-weights
+    map : DenseMap
+    landmark_ids : list of int
+        The landmark id held in each map slot (slots are shared by all
+        particles because the association is known).
+    """
+
+    def __init__(self, config: FastSLAMConfig, initial_pose: ArrayLike, alpha: ArrayLike, Q: ArrayLike, rng: np.random.Generator):
+        M = int(config.n_particles)
+        self.config = config
+        self.alpha = np.asarray(config.alpha if config.alpha is not None else alpha, dtype=float)
+        self.Q = np.asarray(config.Q if config.Q is not None else Q, dtype=float)
+        self.rng = rng
+        self.pose = np.tile(np.asarray(initial_pose, dtype=float), (M, 1))
+        self.log_w = np.full(M, -np.log(M))
+        self.map = DenseMap.empty(M)
+        self.landmark_ids: list[int] = []
+        self._slot_of_id: dict[int, int] = {}
+
+    # ----------------------------------------------------------- public API
+    def step(self, u: ArrayLike, z: ArrayLike, ids: ArrayLike) -> StepInfo:
+        """One filter step: :meth:`update`, then :meth:`resample_if_needed`.
+
+        Parameters
+        ----------
+        u : (3,) array_like, odometry increments since the last step
+        z : (K, 2) array_like, range-bearing observations
+        ids : (K,) array_like of int, their landmark ids; negative ids
+            (clutter, unknown) are ignored by this known-association filter.
+        """
+        n_updates = self.update(u, z, ids)
+        n_eff = effective_sample_size(self.log_w)
+        idx = self.resample_if_needed()
+        return StepInfo(n_eff=n_eff, resampled=idx is not None, n_updates=n_updates)
+
+    def update(self, u: ArrayLike, z: ArrayLike, ids: ArrayLike) -> int:
+        """Propose new poses, update the observed landmarks and the weights.
+
+        Returns the number of particle-observation updates done.
+        """
+        u = np.asarray(u, dtype=float)
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        ids = np.asarray(ids).reshape(-1)
+        keep = ids >= 0
+        z, ids = z[keep], ids[keep]
+        slots = self._slots(ids)
+        if self.config.variant == "2.0" and len(slots):
+            self.pose, log_lik = self._propose_fastslam2(u, z, slots)
+            self._update_landmarks(z, slots)
+        else:
+            self.pose = sample_motion(self.pose, u, self.alpha, self.rng)
+            log_lik = self._update_landmarks(z, slots)
+        self.log_w = normalize_log_weights(self.log_w + log_lik)
+        return len(slots) * self.n_particles
+
+    def resample_if_needed(self) -> NDArray[np.intp] | None:
+        """Low-variance resampling when ``N_eff < threshold * M``; returns the indices or ``None``."""
+        if effective_sample_size(self.log_w) >= self.config.resample_threshold * self.n_particles:
+            return None
+        idx = low_variance_resample(self.log_w, self.rng)
+        self.resample(idx)
+        return idx
+
+    def resample(self, idx: NDArray[np.intp]) -> None:
+        """Replace the particles by copies of particles ``idx``, with uniform weights."""
+        self.pose = self.pose[idx]
+        self.map = self.map.take(idx)
+        self.log_w = np.full(len(idx), -np.log(len(idx)))
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.pose.shape[0])
+
+    def best(self) -> int:
+        """Index of the particle with the largest weight."""
+        return int(np.argmax(self.log_w))
+
+    def landmarks(self, i: int) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """Ids ``(N,)``, means ``(N, 2)`` and covariances ``(N, 2, 2)`` of particle ``i``'s map."""
+        slots, mu, Sigma = self.map.particle(i)
+        return np.asarray(self.landmark_ids, dtype=np.int64)[slots], mu, Sigma
+
+    def mean_and_cov(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Weighted mean pose (circular mean heading) and covariance of the particles."""
+        return particle_mean_cov(self.pose, self.log_w)
+
+    # ------------------------------------------------------------ internals
+    def _slots(self, ids: NDArray) -> NDArray[np.intp]:
+        slots = np.empty(len(ids), dtype=np.intp)
+        for j, i in enumerate(ids.tolist()):
+            s = self._slot_of_id.get(i)
+            if s is None:
+                s = self._slot_of_id[i] = len(self.landmark_ids)
+                self.landmark_ids.append(i)
+            slots[j] = s
+        self.map.reserve(len(self.landmark_ids))
+        return slots
+
+    def _update_landmarks(self, z: NDArray, slots: NDArray[np.intp]) -> NDArray[np.float64]:
+        """EKF-update (or initialise) the observed landmarks from the current poses.
+
+        Returns the log-likelihood of the observations per particle, ``(M,)``.
+        """
+        log_lik = np.zeros(self.n_particles)
+        for sel in _unique_passes(slots):
+            s, zs = slots[sel], z[sel][None]
+            mu, Sigma, exists = self.map.gather(s)
+            pose = self.pose[:, None, :]
+            mu_0, Sigma_0 = landmark_init(pose, zs, self.Q)
+            new = ~exists
+            # Unmapped slots hold no landmark: run the (discarded) update on the
+            # new landmark instead, so that no arithmetic sees an empty slot.
+            mu[new], Sigma[new] = mu_0[new], Sigma_0[new]
+            if self.config.gate is None:
+                mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose, zs, self.Q)
+            else:
+                mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose, zs, self.Q, self.config.gate)
+            mu_u[new], Sigma_u[new] = mu_0[new], Sigma_0[new]
+            # A first sighting carries no information about the pose: factor 1.
+            log_lik += np.where(exists, ll, 0.0).sum(axis=1)
+            self.map.scatter(s, mu_u, Sigma_u)
+        return log_lik
+
+    def _propose_fastslam2(self, u: NDArray, z: NDArray, slots: NDArray[np.intp]) -> tuple[NDArray, NDArray]:
+        """Draw poses from the FastSLAM 2.0 proposal; return them and the log-weights ``(M,)``."""
+        mean = apply_motion(self.pose, u)
+        P = motion_covariance(self.pose, u, self.alpha)
+        log_w = np.zeros(self.n_particles)
+        mu_all, Sigma_all, exists_all = self.map.gather(slots)
+        for j in range(len(slots)):
+            exists = exists_all[:, j]
+            if not exists.any():
+                continue
+            mu, Sigma = mu_all[:, j].copy(), Sigma_all[:, j].copy()
+            if not exists.all():
+                mu[~exists], Sigma[~exists] = landmark_init(mean[~exists], z[j], self.Q)
+            H_m, H_x = measurement_jacobians(mean, mu)
+            Z = H_m @ Sigma @ np.swapaxes(H_m, -1, -2) + self.Q
+            Hxt = np.swapaxes(H_x, -1, -2)
+            S = H_x @ P @ Hxt + Z
+            S_inv, det = inv2(S)
+            nu = innovation(z[j], measurement_model(mean, mu))
+            d2 = np.einsum("mi,mij,mj->m", nu, S_inv, nu)
+            ok = exists if self.config.gate is None else exists & (d2 <= self.config.gate)
+            K = P @ Hxt @ S_inv
+            new_mean = mean + np.einsum("mij,mj->mi", K, nu)
+            new_mean[:, 2] = wrap_angle(new_mean[:, 2])
+            I_KH = np.eye(3) - K @ H_x
+            new_P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ Z @ np.swapaxes(K, -1, -2)
+            mean = np.where(ok[:, None], new_mean, mean)
+            P = np.where(ok[:, None, None], 0.5 * (new_P + np.swapaxes(new_P, -1, -2)), P)
+            d2c = d2 if self.config.gate is None else np.minimum(d2, self.config.gate)
+            log_w += np.where(exists, -0.5 * d2c - 0.5 * np.log(det) - LOG_2PI, 0.0)
+        pose = mean + np.einsum("mij,mj->mi", _chol_psd(P), self.rng.standard_normal(mean.shape))
+        pose[:, 2] = wrap_angle(pose[:, 2])
+        return pose, log_w
+
+
+def _chol_psd(P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cholesky factors of positive semi-definite 3x3 covariances (tiny jitter for zero motion)."""
+    jitter = 1e-12 * np.eye(3)
+    return np.linalg.cholesky(P + jitter)
+
+
+def _unique_passes(slots: NDArray[np.intp]) -> list[NDArray[np.intp]]:
+    """Split observation indices into passes in which no slot repeats (usually one pass)."""
+    if len(np.unique(slots)) == len(slots):
+        return [np.arange(len(slots))]
+    rank = np.empty(len(slots), dtype=np.intp)
+    seen: dict[int, int] = {}
+    for j, s in enumerate(slots.tolist()):
+        rank[j] = seen.get(s, 0)
+        seen[s] = rank[j] + 1
+    return [np.flatnonzero(rank == r) for r in range(rank.max() + 1)]
+
+
+# ------------------------------------------------------------------ runs
+@dataclass(frozen=True, eq=False)
+class FastSLAMResult:
+    """The outcome of :func:`run_fastslam`.
+
+    Attributes
+    ----------
+    t : (T,) float, [s]
+    mean : (T, 3) float
+        Weighted mean pose after each step's update (circular mean heading).
+    cov : (T, 3, 3) float
+        Weighted covariance of the particle poses.
+    path : (T, 3) float
+        The path of the final best particle, traced back through resampling
+        (needs ``keep_history``; otherwise the best particle at each step).
+    n_eff : (T,) float
+        Effective sample size after each step's weight update.
+    resampled : (T,) bool
+    landmark_id : (N,) int, landmark_mu : (N, 2), landmark_Sigma : (N, 2, 2)
+        The final best particle's map.
+    particles : (T, M, 3) float32 or None
+        Each step's particle poses before resampling (``keep_history``).
+    log_w : (T, M) float32 or None
+        Their normalised log-weights.
+    parents : (T, M) int32 or None
+        ``parents[k][i]``: the step-``k`` particle that particle ``i`` of step ``k+1`` descends from.
+    elapsed : float, [s]
+        Wall time of the filter (excluding recording and plotting).
+    n_updates : int
+        Particle-observation updates done.
+    config : FastSLAMConfig
+    """
+
+    t: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    path: NDArray[np.float64]
+    n_eff: NDArray[np.float64]
+    resampled: NDArray[np.bool_]
+    landmark_id: NDArray[np.int64]
+    landmark_mu: NDArray[np.float64]
+    landmark_Sigma: NDArray[np.float64]
+    particles: NDArray[np.float32] | None
+    log_w: NDArray[np.float32] | None
+    parents: NDArray[np.int32] | None
+    elapsed: float
+    n_updates: int
+    config: FastSLAMConfig = field(repr=False)
+
+
+def run_fastslam(
+    log: Log,
+    config: FastSLAMConfig = FastSLAMConfig(),
+    rng: np.random.Generator | int | None = 0,
+    *,
+    progress: bool = False,
+    callback: Callable[[int, FastSLAM], None] | None = None,
+) -> FastSLAMResult:
+    """Run FastSLAM over a whole log.
+
+    Parameters
+    ----------
+    log : Log
+    config : FastSLAMConfig
+    rng : Generator or int seed
+    progress : bool
+        Show a tqdm progress bar.
+    callback : callable(step, filter) or None
+        Called after every step's update, before resampling decisions are
+        recorded; use it to take animation frames.
+    """
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    slam = FastSLAM(config, log.initial_pose, log.alpha, log.Q, rng)
+    T, M = log.n_steps, config.n_particles
+    mean = np.empty((T, 3))
+    cov = np.empty((T, 3, 3))
+    best_pose = np.empty((T, 3))
+    n_eff = np.empty(T)
+    resampled = np.zeros(T, dtype=bool)
+    hist = config.keep_history
+    particles = np.empty((T, M, 3), dtype=np.float32) if hist else None
+    log_w = np.empty((T, M), dtype=np.float32) if hist else None
+    parents = np.empty((T, M), dtype=np.int32) if hist else None
+    identity = np.arange(M, dtype=np.int32)
+    n_updates = 0
+    steps = range(T)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc=f"FastSLAM {config.variant} ({M} particles)", unit="step")
+    start = time.perf_counter()
+    for k in steps:
+        z, ids = log.observations(k)
+        n_updates += slam.update(log.u[k], z, ids)
+        n_eff[k] = effective_sample_size(slam.log_w)
+        mean[k], cov[k] = slam.mean_and_cov()
+        best_pose[k] = slam.pose[slam.best()]
+        if hist:
+            particles[k] = slam.pose
+            log_w[k] = slam.log_w
+        if callback is not None:
+            callback(k, slam)
+        # The last step keeps its weights, so that the best particle is known.
+        idx = slam.resample_if_needed() if k < T - 1 else None
+        resampled[k] = idx is not None
+        if hist:
+            parents[k] = identity if idx is None else idx
+    elapsed = time.perf_counter() - start
+    ids, mu, Sigma = slam.landmarks(slam.best())
+    path = _trace_back(particles, log_w, parents) if hist else best_pose
+    return FastSLAMResult(
+        t=log.t.copy(), mean=mean, cov=cov, path=path, n_eff=n_eff, resampled=resampled,
+        landmark_id=ids, landmark_mu=mu, landmark_Sigma=Sigma,
+        particles=particles, log_w=log_w, parents=parents,
+        elapsed=elapsed, n_updates=n_updates, config=config,
+    )
+
+
+def _trace_back(particles: NDArray, log_w: NDArray, parents: NDArray) -> NDArray[np.float64]:
+    """The path of the last step's best particle, following its ancestry back."""
+    T = particles.shape[0]
+    path = np.empty((T, 3))
+    i = int(np.argmax(log_w[-1]))
+    for k in range(T - 1, -1, -1):
+        path[k] = particles[k, i]
+        if k > 0:
+            i = int(parents[k - 1, i])
+    return path

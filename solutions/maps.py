@@ -1,0 +1,120 @@
+"""Per-particle landmark maps: the storage behind FastSLAM's Rao-Blackwellization.
+
+Every particle carries its own map of small landmark EKFs. A map backend
+stores all ``M`` maps at once and offers the few operations the filter needs:
+
+- ``gather(slots)``: the means, covariances and existence flags of some
+  landmark slots, per particle;
+- ``scatter(slots, mu, Sigma, mask)``: write updated landmarks back (in place:
+  the filter owns its map; nothing else refers to it);
+- ``take(idx)``: the maps of a resampled particle set, as a new, independent
+  backend (changing one copy never changes another).
+
+:class:`DenseMap` keeps arrays ``mu (M, N, 2)``, ``Sigma (M, N, 2, 2)`` and
+``exists (M, N)``: simple and fast for tens of landmarks, but resampling copies
+all ``M N`` landmarks. Lesson 2 replaces it with a shared tree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["DenseMap"]
+
+
+@dataclass(eq=False)
+class DenseMap:
+    """All particles' landmark maps as dense arrays with an explicit existence mask.
+
+    Attributes
+    ----------
+    mu : (M, N, 2) float, [m]
+    Sigma : (M, N, 2, 2) float, [m^2]
+    exists : (M, N) bool
+        Whether slot ``n`` holds a landmark in particle ``m``'s map.
+    """
+
+    mu: NDArray[np.float64]
+    Sigma: NDArray[np.float64]
+    exists: NDArray[np.bool_]
+
+    @classmethod
+    def empty(cls, n_particles: int, capacity: int = 16) -> "DenseMap":
+        """A map of ``n_particles`` empty maps with room for ``capacity`` landmarks."""
+        M, N = int(n_particles), int(capacity)
+        return cls(np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), dtype=bool))
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.mu.shape[0])
+
+    @property
+    def capacity(self) -> int:
+        return int(self.mu.shape[1])
+
+    def reserve(self, capacity: int) -> None:
+        """Make room for at least ``capacity`` slots (grows geometrically)."""
+        if capacity <= self.capacity:
+            return
+        N = max(int(capacity), 2 * self.capacity)
+        M, old = self.n_particles, self.capacity
+        mu, Sigma, exists = np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), dtype=bool)
+        mu[:, :old], Sigma[:, :old], exists[:, :old] = self.mu, self.Sigma, self.exists
+        self.mu, self.Sigma, self.exists = mu, Sigma, exists
+
+    def gather(self, slots: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Landmarks at ``slots`` of every particle.
+
+        Parameters
+        ----------
+        slots : (K,) int (the same slots in every particle) or (M, K) int
+
+        Returns
+        -------
+        mu (M, K, 2), Sigma (M, K, 2, 2), exists (M, K): copies.
+        """
+        rows = self._rows()
+        return self.mu[rows, slots], self.Sigma[rows, slots], self.exists[rows, slots]
+
+    def scatter(
+        self,
+        slots: NDArray[np.intp],
+        mu: NDArray[np.float64],
+        Sigma: NDArray[np.float64],
+        mask: NDArray[np.bool_] | None = None,
+    ) -> None:
+        """Write landmarks into ``slots`` in place, marking them as existing.
+
+        Parameters
+        ----------
+        slots : (K,) or (M, K) int; no slot may repeat within one particle.
+        mu : (M, K, 2), Sigma : (M, K, 2, 2)
+        mask : (M, K) bool or None
+            Only entries where ``mask`` is true are written.
+        """
+        rows = np.broadcast_to(self._rows(), mu.shape[:2])
+        cols = np.broadcast_to(slots, mu.shape[:2])
+        if mask is not None:
+            rows, cols, mu, Sigma = rows[mask], cols[mask], mu[mask], Sigma[mask]
+        self.mu[rows, cols] = mu
+        self.Sigma[rows, cols] = Sigma
+        self.exists[rows, cols] = True
+
+    def take(self, idx: NDArray[np.intp]) -> "DenseMap":
+        """The maps of particles ``idx``, copied (``M' = len(idx)``)."""
+        return DenseMap(self.mu[idx], self.Sigma[idx], self.exists[idx])
+
+    def particle(self, i: int) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+        """Slots, means and covariances of the landmarks in particle ``i``'s map."""
+        slots = np.flatnonzero(self.exists[i])
+        return slots, self.mu[i, slots].copy(), self.Sigma[i, slots].copy()
+
+    def nbytes(self) -> int:
+        """Memory held by the map arrays [bytes]."""
+        return self.mu.nbytes + self.Sigma.nbytes + self.exists.nbytes
+
+    def _rows(self) -> NDArray[np.intp]:
+        return np.arange(self.n_particles)[:, None]

@@ -1,0 +1,363 @@
+"""The pieces of FastSLAM that students write in lesson 1, as the reference.
+
+Every function is pure and vectorised: leading axes broadcast, so one call
+handles one particle or all ``M`` particles, one observation or ``K`` of
+them. Notation follows Probabilistic Robotics (see the kit's notation
+table): pose ``x = (x, y, theta)``, control ``u = (rot1, trans, rot2)``,
+measurement ``z = (range, bearing)``, motion noise ``alpha`` / ``R``,
+measurement noise ``Q``, landmark mean ``mu`` and covariance ``Sigma``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
+
+__all__ = [
+    "motion_std",
+    "sample_motion",
+    "motion_jacobian",
+    "motion_covariance",
+    "measurement_model",
+    "measurement_jacobians",
+    "landmark_init",
+    "innovation",
+    "ekf_update",
+    "ekf_update_gated",
+    "gaussian_log_likelihood",
+    "inv2",
+    "normalize_log_weights",
+    "effective_sample_size",
+    "low_variance_resample",
+]
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+# ------------------------------------------------------------------ motion
+def motion_std(u: ArrayLike, alpha: ArrayLike) -> NDArray[np.float64]:
+    """Standard deviations of the odometry increments (PR table 5.6).
+
+    Parameters
+    ----------
+    u : (..., 3) array_like, ``(rot1 [rad], trans [m], rot2 [rad])``
+    alpha : (4,) array_like, the odometry noise parameters ``a1..a4``
+
+    Returns
+    -------
+    (..., 3) ndarray, standard deviations of ``rot1, trans, rot2``.
+    """
+    u = np.asarray(u, dtype=float)
+    a1, a2, a3, a4 = np.asarray(alpha, dtype=float)
+    r1, t, r2 = u[..., 0], u[..., 1], u[..., 2]
+    return np.stack(
+        [
+            np.sqrt(a1 * r1**2 + a2 * t**2),
+            np.sqrt(a3 * t**2 + a4 * (r1**2 + r2**2)),
+            np.sqrt(a1 * r2**2 + a2 * t**2),
+        ],
+        axis=-1,
+    )
+
+
+def sample_motion(
+    pose: ArrayLike, u: ArrayLike, alpha: ArrayLike, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """Sample new poses from the odometry motion model, independently per particle.
+
+    Parameters
+    ----------
+    pose : (M, 3) array_like, [m, m, rad]
+    u : (3,) array_like, the measured increments ``(rot1, trans, rot2)``
+    alpha : (4,) array_like, odometry noise parameters
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (M, 3) ndarray, each row moved by its own noisy copy of ``u``.
+    """
+    pose = np.asarray(pose, dtype=float)
+    u = np.asarray(u, dtype=float)
+    noisy = u + motion_std(u, alpha) * rng.standard_normal(pose.shape)
+    return apply_motion(pose, noisy)
+
+
+def motion_jacobian(pose: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+    """Jacobian ``V`` of the new pose with respect to the increments ``(rot1, trans, rot2)``.
+
+    Parameters
+    ----------
+    pose : (..., 3) array_like, the pose before the motion
+    u : (..., 3) array_like
+
+    Returns
+    -------
+    (..., 3, 3) ndarray
+    """
+    pose = np.asarray(pose, dtype=float)
+    u = np.asarray(u, dtype=float)
+    heading = pose[..., 2] + u[..., 0]
+    c, s, t = np.cos(heading), np.sin(heading), u[..., 1]
+    shape = np.broadcast_shapes(pose.shape[:-1], u.shape[:-1])
+    V = np.zeros(shape + (3, 3))
+    V[..., 0, 0] = -t * s
+    V[..., 0, 1] = c
+    V[..., 1, 0] = t * c
+    V[..., 1, 1] = s
+    V[..., 2, 0] = 1.0
+    V[..., 2, 2] = 1.0
+    return V
+
+
+def motion_covariance(pose: ArrayLike, u: ArrayLike, alpha: ArrayLike) -> NDArray[np.float64]:
+    """Covariance ``R = V M V^T`` of the new pose under the odometry model (linearised).
+
+    Returns
+    -------
+    (..., 3, 3) ndarray, [m^2, m^2, rad^2] blocks.
+    """
+    V = motion_jacobian(pose, u)
+    var = motion_std(u, alpha) ** 2
+    return np.einsum("...ij,...j,...kj->...ik", V, np.broadcast_to(var, V.shape[:-1]), V)
+
+
+# ------------------------------------------------------------- measurement
+def measurement_model(pose: ArrayLike, mu: ArrayLike) -> NDArray[np.float64]:
+    """Predicted measurement ``h(x, mu)``: range and bearing of landmark ``mu`` from ``pose``.
+
+    Parameters
+    ----------
+    pose : (..., 3) array_like
+    mu : (..., 2) array_like, landmark position [m]
+
+    Returns
+    -------
+    (..., 2) ndarray, ``(range [m], bearing [rad])``
+    """
+    return range_bearing(pose, mu)
+
+
+def measurement_jacobians(pose: ArrayLike, mu: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Jacobians of ``h`` with respect to the landmark and to the pose.
+
+    Parameters
+    ----------
+    pose : (..., 3) array_like
+    mu : (..., 2) array_like
+
+    Returns
+    -------
+    H_m : (..., 2, 2) ndarray, ``dh/dmu``
+    H_x : (..., 2, 3) ndarray, ``dh/dx``
+    """
+    pose = np.asarray(pose, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    dx = mu[..., 0] - pose[..., 0]
+    dy = mu[..., 1] - pose[..., 1]
+    q = dx**2 + dy**2
+    r = np.sqrt(q)
+    shape = dx.shape
+    H_m = np.empty(shape + (2, 2))
+    H_m[..., 0, 0] = dx / r
+    H_m[..., 0, 1] = dy / r
+    H_m[..., 1, 0] = -dy / q
+    H_m[..., 1, 1] = dx / q
+    H_x = np.zeros(shape + (2, 3))
+    H_x[..., :, :2] = -H_m
+    H_x[..., 1, 2] = -1.0
+    return H_m, H_x
+
+
+def inv2(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Inverse and determinant of a stack of 2x2 matrices, in closed form.
+
+    Parameters
+    ----------
+    A : (..., 2, 2) ndarray
+
+    Returns
+    -------
+    A_inv : (..., 2, 2) ndarray
+    det : (...) ndarray
+    """
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    det = a * d - b * c
+    inv = np.empty_like(A)
+    inv[..., 0, 0] = d / det
+    inv[..., 0, 1] = -b / det
+    inv[..., 1, 0] = -c / det
+    inv[..., 1, 1] = a / det
+    return inv, det
+
+
+def landmark_init(pose: ArrayLike, z: ArrayLike, Q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Initialise a landmark EKF from its first measurement (inverse model ``g``).
+
+    ``mu = g(x, z)`` and ``Sigma = H_m^-1 Q H_m^-T`` with ``H_m`` evaluated at
+    the new mean.
+
+    Parameters
+    ----------
+    pose : (..., 3) array_like
+    z : (..., 2) array_like
+    Q : (2, 2) array_like
+
+    Returns
+    -------
+    mu : (..., 2) ndarray
+    Sigma : (..., 2, 2) ndarray, symmetric positive definite
+    """
+    mu = point_from_range_bearing(pose, z)
+    H_m, _ = measurement_jacobians(pose, mu)
+    H_inv, _ = inv2(H_m)
+    Sigma = H_inv @ np.asarray(Q, dtype=float) @ np.swapaxes(H_inv, -1, -2)
+    return mu, 0.5 * (Sigma + np.swapaxes(Sigma, -1, -2))
+
+
+def innovation(z: ArrayLike, z_hat: ArrayLike) -> NDArray[np.float64]:
+    """Measurement innovation ``z - z_hat`` with the bearing wrapped to ``[-pi, pi)``."""
+    nu = np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
+    nu[..., 1] = wrap_angle(nu[..., 1])
+    return nu
+
+
+def gaussian_log_likelihood(nu: NDArray[np.float64], S: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``log N(nu; 0, S)`` for 2D innovations.
+
+    Parameters
+    ----------
+    nu : (..., 2) ndarray
+    S : (..., 2, 2) ndarray, positive definite
+
+    Returns
+    -------
+    (...) ndarray
+    """
+    S_inv, det = inv2(S)
+    return _log_normal(nu, S_inv, det)
+
+
+def _ekf(mu, Sigma, pose, z, Q):
+    """Shared EKF algebra: updated mean and covariance, innovation, S^-1 and det S."""
+    z_hat = measurement_model(pose, mu)
+    H, _ = measurement_jacobians(pose, mu)
+    Ht = np.swapaxes(H, -1, -2)
+    S = H @ Sigma @ Ht + Q
+    S_inv, det = inv2(S)
+    K = Sigma @ Ht @ S_inv
+    nu = innovation(z, z_hat)
+    mu_new = mu + np.einsum("...ij,...j->...i", K, nu)
+    I_KH = np.eye(2) - K @ H
+    Sigma_new = I_KH @ Sigma @ np.swapaxes(I_KH, -1, -2) + K @ Q @ np.swapaxes(K, -1, -2)
+    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))
+    return mu_new, Sigma_new, nu, S_inv, det
+
+
+def ekf_update(
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    pose: NDArray[np.float64],
+    z: NDArray[np.float64],
+    Q: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """EKF update of landmarks observed from known poses.
+
+    Parameters
+    ----------
+    mu : (..., 2) ndarray
+    Sigma : (..., 2, 2) ndarray
+    pose : (..., 3) ndarray, broadcastable against ``mu``
+    z : (..., 2) ndarray, broadcastable against ``mu``
+    Q : (2, 2) array_like
+
+    Returns
+    -------
+    mu : (..., 2) ndarray, updated means
+    Sigma : (..., 2, 2) ndarray, updated covariances (Joseph form, symmetric)
+    log_lik : (...) ndarray, ``log N(z; h(x, mu), H Sigma H^T + Q)``, the
+        importance weight factor of this observation.
+    """
+    mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
+    return mu_new, Sigma_new, _log_normal(nu, S_inv, det)
+
+
+def ekf_update_gated(
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    pose: NDArray[np.float64],
+    z: NDArray[np.float64],
+    Q: ArrayLike,
+    gate: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`ekf_update` that rejects outliers by their Mahalanobis distance.
+
+    An observation whose squared Mahalanobis distance ``nu^T S^-1 nu``
+    exceeds ``gate`` leaves its landmark unchanged and contributes the
+    likelihood at the gate's boundary, so one outlier neither drags the
+    landmark away nor wipes out the particles.
+
+    Returns
+    -------
+    mu, Sigma, log_lik : as :func:`ekf_update`
+    accepted : (...) bool ndarray
+    """
+    mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
+    d2 = np.einsum("...i,...ij,...j->...", nu, S_inv, nu)
+    ok = d2 <= gate
+    log_lik = -0.5 * np.minimum(d2, gate) - 0.5 * np.log(det) - LOG_2PI
+    return (
+        np.where(ok[..., None], mu_new, mu),
+        np.where(ok[..., None, None], Sigma_new, Sigma),
+        log_lik,
+        ok,
+    )
+
+
+def _log_normal(nu, S_inv, det):
+    d2 = np.einsum("...i,...ij,...j->...", nu, S_inv, nu)
+    return -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
+
+
+# ---------------------------------------------------------------- weights
+def normalize_log_weights(log_w: ArrayLike) -> NDArray[np.float64]:
+    """Normalise log-weights with log-sum-exp so that ``sum(exp(log_w)) == 1``.
+
+    All ``-inf`` (every particle impossible) falls back to uniform weights
+    rather than NaN.
+    """
+    log_w = np.asarray(log_w, dtype=float)
+    top = np.max(log_w)
+    if not np.isfinite(top):
+        return np.full(log_w.shape, -np.log(log_w.size))
+    return log_w - (top + np.log(np.sum(np.exp(log_w - top))))
+
+
+def effective_sample_size(log_w: ArrayLike) -> float:
+    """``N_eff = 1 / sum(w^2)`` of the normalised weights."""
+    w = np.exp(normalize_log_weights(log_w))
+    return float(1.0 / np.sum(w**2))
+
+
+def low_variance_resample(log_w: ArrayLike, rng: np.random.Generator) -> NDArray[np.intp]:
+    """Low-variance (systematic) resampling: indices of the particles to keep.
+
+    One uniform draw ``r ~ U[0, 1/M)`` places ``M`` equally spaced pointers on
+    the cumulative weights; particle ``i`` is chosen about ``M w_i`` times.
+
+    Parameters
+    ----------
+    log_w : (M,) array_like, log-weights (need not be normalised)
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (M,) int ndarray, non-decreasing indices; gather with ``particles.take(idx)``.
+    """
+    w = np.exp(normalize_log_weights(log_w))
+    M = w.size
+    pointers = (rng.uniform(0.0, 1.0 / M) + np.arange(M) / M)
+    cumulative = np.cumsum(w)
+    cumulative[-1] = 1.0  # guard against round-off leaving the last pointer unmatched
+    return np.searchsorted(cumulative, pointers, side="right").astype(np.intp)
