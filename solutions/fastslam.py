@@ -33,8 +33,6 @@ from sim.metrics import particle_mean_cov
 from solutions.maps import DenseMap
 from solutions.models import (
     LOG_2PI,
-    ekf_update,
-    ekf_update_gated,
     effective_sample_size,
     innovation,
     inv2,
@@ -45,6 +43,7 @@ from solutions.models import (
     motion_covariance,
     normalize_log_weights,
     sample_motion,
+    update_landmarks,
 )
 
 __all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam", "chi2_gate"]
@@ -228,22 +227,11 @@ class FastSLAM:
         """
         log_lik = np.zeros(self.n_particles)
         for sel in _unique_passes(slots):
-            s, zs = slots[sel], z[sel][None]
+            s = slots[sel]
             mu, Sigma, exists = self.map.gather(s)
-            pose = self.pose[:, None, :]
-            mu_0, Sigma_0 = landmark_init(pose, zs, self.Q)
-            new = ~exists
-            # Unmapped slots hold no landmark: run the (discarded) update on the
-            # new landmark instead, so that no arithmetic sees an empty slot.
-            mu[new], Sigma[new] = mu_0[new], Sigma_0[new]
-            if self.config.gate is None:
-                mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose, zs, self.Q)
-            else:
-                mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose, zs, self.Q, self.config.gate)
-            mu_u[new], Sigma_u[new] = mu_0[new], Sigma_0[new]
-            # A first sighting carries no information about the pose: factor 1.
-            log_lik += np.where(exists, ll, 0.0).sum(axis=1)
-            self.map.scatter(s, mu_u, Sigma_u)
+            mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate)
+            log_lik += ll
+            self.map.scatter(s, mu, Sigma)
         return log_lik
 
     def _propose_fastslam2(self, u: NDArray, z: NDArray, slots: NDArray[np.intp]) -> tuple[NDArray, NDArray]:

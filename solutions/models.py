@@ -26,6 +26,7 @@ __all__ = [
     "innovation",
     "ekf_update",
     "ekf_update_gated",
+    "update_landmarks",
     "gaussian_log_likelihood",
     "inv2",
     "normalize_log_weights",
@@ -243,14 +244,15 @@ def _ekf(mu, Sigma, pose, z, Q):
     """Shared EKF algebra: updated mean and covariance, innovation, S^-1 and det S."""
     z_hat = measurement_model(pose, mu)
     H, _ = measurement_jacobians(pose, mu)
-    Ht = np.swapaxes(H, -1, -2)
-    S = H @ Sigma @ Ht + Q
+    Ht = np.swapaxes(H, -1, -2).copy()
+    Sigma_Ht = Sigma @ Ht
+    S = H @ Sigma_Ht + Q
     S_inv, det = inv2(S)
-    K = Sigma @ Ht @ S_inv
+    K = Sigma_Ht @ S_inv
     nu = innovation(z, z_hat)
-    mu_new = mu + np.einsum("...ij,...j->...i", K, nu)
-    I_KH = np.eye(2) - K @ H
-    Sigma_new = I_KH @ Sigma @ np.swapaxes(I_KH, -1, -2) + K @ Q @ np.swapaxes(K, -1, -2)
+    mu_new = mu + (K @ nu[..., None])[..., 0]
+    # Sigma - K S K^T = (I - K H) Sigma, written so that it is symmetric by construction.
+    Sigma_new = Sigma - K @ (S @ np.swapaxes(K, -1, -2))
     Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))
     return mu_new, Sigma_new, nu, S_inv, det
 
@@ -275,7 +277,7 @@ def ekf_update(
     Returns
     -------
     mu : (..., 2) ndarray, updated means
-    Sigma : (..., 2, 2) ndarray, updated covariances (Joseph form, symmetric)
+    Sigma : (..., 2, 2) ndarray, updated covariances ``(I - K H) Sigma``, symmetric
     log_lik : (...) ndarray, ``log N(z; h(x, mu), H Sigma H^T + Q)``, the
         importance weight factor of this observation.
     """
@@ -304,7 +306,7 @@ def ekf_update_gated(
     accepted : (...) bool ndarray
     """
     mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
-    d2 = np.einsum("...i,...ij,...j->...", nu, S_inv, nu)
+    d2 = _mahalanobis2(nu, S_inv)
     ok = d2 <= gate
     log_lik = -0.5 * np.minimum(d2, gate) - 0.5 * np.log(det) - LOG_2PI
     return (
@@ -315,9 +317,66 @@ def ekf_update_gated(
     )
 
 
+def _mahalanobis2(nu, S_inv):
+    """``nu^T S^-1 nu`` for stacks of 2-vectors."""
+    n0, n1 = nu[..., 0], nu[..., 1]
+    return n0 * (S_inv[..., 0, 0] * n0 + S_inv[..., 0, 1] * n1) + n1 * (S_inv[..., 1, 0] * n0 + S_inv[..., 1, 1] * n1)
+
+
 def _log_normal(nu, S_inv, det):
-    d2 = np.einsum("...i,...ij,...j->...", nu, S_inv, nu)
+    d2 = _mahalanobis2(nu, S_inv)
     return -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
+
+
+# ------------------------------------------------------- landmark updates
+def update_landmarks(
+    pose: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    exists: NDArray[np.bool_],
+    z: NDArray[np.float64],
+    Q: ArrayLike,
+    gate: float | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """FastSLAM's measurement step for the landmarks observed in one scan.
+
+    Each particle initialises the landmarks it has not mapped yet and
+    EKF-updates the others; the importance weight factor is the product of the
+    updated landmarks' measurement likelihoods (a sum of log-likelihoods).
+    A first sighting says nothing about the pose, so it contributes factor 1.
+
+    Parameters
+    ----------
+    pose : (M, 3) ndarray, the particles' poses
+    mu : (M, K, 2) ndarray, the observed landmarks in every particle's map
+    Sigma : (M, K, 2, 2) ndarray
+    exists : (M, K) bool, whether each particle has mapped each landmark
+    z : (K, 2) ndarray, the observations (no landmark twice)
+    Q : (2, 2) array_like
+    gate : float or None
+        Outlier gate on the squared Mahalanobis distance (see :func:`ekf_update_gated`).
+
+    Returns
+    -------
+    mu : (M, K, 2), Sigma : (M, K, 2, 2), new arrays
+    log_lik : (M,) ndarray, the log weight factor of each particle
+    """
+    pose = np.asarray(pose, dtype=float)
+    z = np.asarray(z, dtype=float)
+    new_m, new_k = np.nonzero(~exists)
+    if len(new_m):
+        # Unmapped entries hold no landmark: initialise them first, so that the
+        # (discarded) update below never computes with an empty slot.
+        mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
+        mu, Sigma = mu.copy(), Sigma.copy()
+        mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
+    if gate is None:
+        mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
+    else:
+        mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate)
+    if len(new_m):
+        mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
+    return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
 
 
 # ---------------------------------------------------------------- weights

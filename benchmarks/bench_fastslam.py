@@ -1,0 +1,112 @@
+"""Benchmark of the reference FastSLAM: accuracy, real data and speed.
+
+Usage::
+
+    python benchmarks/bench_fastslam.py              # everything (a few minutes)
+    python benchmarks/bench_fastslam.py accuracy     # loop world, 10 seeds
+    python benchmarks/bench_fastslam.py real         # MR.CLAM robots 1-5 and Freiburg
+    python benchmarks/bench_fastslam.py speed        # time per update vs particles and observations
+
+Prints plain-text tables; numbers are what the issue notes report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sim.metrics import format_table, summarize_runs
+from sim.synthetic import SyntheticWorld, simulate
+from solutions.evaluate import score_run
+from solutions.fastslam import FastSLAM, FastSLAMConfig, chi2_gate, run_fastslam
+
+
+def accuracy(seeds: int = 10, scenario: str = "loop") -> None:
+    from sim.record import record
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    rows: dict[str, list] = {"dead reckoning": [], "FastSLAM 1.0, M=100": [], "FastSLAM 2.0, M=10": [], "FastSLAM 1.0, M=10": []}
+    maps: dict[str, list] = {k: [] for k in rows if k != "dead reckoning"}
+    t_rec = []
+    for seed in range(seeds):
+        t0 = time.perf_counter()
+        log = record(sc, seed=seed)
+        t_rec.append(time.perf_counter() - t0)
+        for name, cfg in [
+            ("FastSLAM 1.0, M=100", FastSLAMConfig(100, "1.0", keep_history=True)),
+            ("FastSLAM 2.0, M=10", FastSLAMConfig(10, "2.0")),
+            ("FastSLAM 1.0, M=10", FastSLAMConfig(10, "1.0")),
+        ]:
+            s = score_run(log, run_fastslam(log, cfg, rng=seed))
+            rows[name].append(s.path_rmse)
+            maps[name].append(s.map_rmse)
+        rows["dead reckoning"].append(s.dr_rmse)
+    dr = np.mean(rows["dead reckoning"])
+    print(f"\n{scenario} world, {seeds} seeds (recording seed = filter seed); recording took {np.mean(t_rec):.1f} s on average")
+    print(f"sensor noise: sigma_range = {np.sqrt(log.Q[0, 0]):.3f} m, sigma_bearing = {np.sqrt(log.Q[1, 1]):.3f} rad")
+    fail = 0.1 * dr
+    print(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
+    print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
+
+
+def real(root: str | None = None) -> None:
+    from sim.datasets import load_dataset
+
+    print("\nMR.CLAM Dataset 6, known association, FastSLAM 1.0 (M=100) and 2.0 (M=20), outlier gate chi2(0.999)")
+    print(f"{'robot':>5}  {'steps':>6}  {'obs':>6}  {'DR RMSE':>8}  {'1.0 RMSE':>9}  {'2.0 RMSE':>9}  {'1.0 map':>8}  {'time 1.0':>8}")
+    for robot in range(1, 6):
+        log = load_dataset("mrclam", root, dataset=6, robot=robot)
+        s1 = score_run(log, run_fastslam(log, FastSLAMConfig(100, "1.0", gate=chi2_gate(0.999), keep_history=False), rng=0))
+        s2 = score_run(log, run_fastslam(log, FastSLAMConfig(20, "2.0", gate=chi2_gate(0.999), keep_history=False), rng=0))
+        print(f"{robot:>5}  {log.n_steps:>6}  {log.n_observations:>6}  {s1.dr_rmse:>7.3f}m  {s1.path_rmse:>8.3f}m  {s2.path_rmse:>8.3f}m  {s1.map_rmse:>7.3f}m  {s1.seconds:>7.1f}s")
+    log = load_dataset("freiburg", root)
+    print("\nFreiburg robot-mapping course data (no robot truth): map error against world.dat")
+    for variant, M in (("1.0", 100), ("2.0", 20)):
+        s = score_run(log, run_fastslam(log, FastSLAMConfig(M, variant), rng=0))
+        print(f"  FastSLAM {variant} M={M}: map RMSE {s.map_rmse:.3f} m over {s.n_mapped} landmarks ({s.seconds:.2f} s)")
+
+
+def speed() -> None:
+    print("\nspeed: time per step and per particle-observation update (FastSLAM 1.0, dense map)")
+    print(f"{'M':>6}  {'obs/step':>8}  {'ms/step':>8}  {'us/update':>9}")
+    for K in (5, 10, 40):
+        world = SyntheticWorld(n_landmarks=K, n_steps=200, max_range=60.0, fov=2 * np.pi)
+        log = simulate(world, rng=0)
+        obs = log.n_observations / log.n_steps
+        for M in (10, 100, 1000):
+            res = run_fastslam(log, FastSLAMConfig(M, "1.0", keep_history=False), rng=0)
+            print(f"{M:>6}  {obs:>8.1f}  {1e3 * res.elapsed / log.n_steps:>8.3f}  {1e6 * res.elapsed / res.n_updates:>9.3f}")
+    # The update itself, without the per-step bookkeeping of run_fastslam.
+    log = simulate(SyntheticWorld(n_landmarks=40, n_steps=200, max_range=60.0, fov=2 * np.pi), rng=0)
+    for variant in ("1.0", "2.0"):
+        f = FastSLAM(FastSLAMConfig(1000, variant), log.initial_pose, log.alpha, log.Q, np.random.default_rng(0))
+        n, t = 0, 0.0
+        for k in range(log.n_steps):
+            z, ids = log.observations(k)
+            t0 = time.perf_counter()
+            n += f.update(log.u[k], z, ids)
+            t += time.perf_counter() - t0
+            f.resample_if_needed()
+        print(f"FastSLAM {variant} update alone, M=1000, {log.n_observations / log.n_steps:.0f} obs/step: {1e6 * t / n:.3f} us per particle-observation")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("parts", nargs="*", choices=["accuracy", "real", "speed", []], default=[])
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--data-root", default=None)
+    a = p.parse_args()
+    parts = a.parts or ["speed", "accuracy", "real"]
+    if "speed" in parts:
+        speed()
+    if "accuracy" in parts:
+        accuracy(a.seeds)
+    if "real" in parts:
+        real(a.data_root)
+
+
+if __name__ == "__main__":
+    main()
