@@ -125,6 +125,10 @@ class Log:
         ``landmark_radius`` (per landmark or one value), and anything else.
     meta : dict
         JSON-able provenance: scenario name, seed, parameters, citation.
+    obs_extra : dict of str to (K,) float
+        Optional per-observation attributes beside range and bearing, e.g.
+        ``"diameter"`` [m] of each tree detected in Victoria Park; empty for
+        most logs. Sliced with the observations by :meth:`head`.
     """
 
     source: str
@@ -144,6 +148,7 @@ class Log:
     scans: LidarScans | None = None
     world: dict[str, Any] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    obs_extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -196,6 +201,7 @@ class Log:
             obs_id=self.obs_id[:end],
             scans=scans,
             meta={**self.meta, "head": n_steps},
+            obs_extra={name: a[:end] for name, a in self.obs_extra.items()},
         )
 
 
@@ -240,6 +246,11 @@ def validate(log: Log) -> None:
     _check(np.allclose(log.Q, log.Q.T) and bool(np.all(np.linalg.eigvalsh(log.Q) > 0)), "Q must be symmetric positive definite")
     _check(len(np.unique(log.landmark_id)) == len(log.landmark_id), "landmark ids must be unique")
     _check(log.max_range > 0 and log.fov > 0, "max_range and fov must be positive")
+    _check(isinstance(log.obs_extra, dict), "obs_extra must be a dict of per-observation arrays")
+    for name, a in log.obs_extra.items():
+        _check(isinstance(name, str) and name != "", "obs_extra names must be non-empty strings")
+        _check(isinstance(a, np.ndarray) and np.issubdtype(a.dtype, np.number), f"obs_extra '{name}' must be a numeric array")
+        _shape(f"obs_extra.{name}", a, (K,))
     s = log.scans
     if s is not None:
         S, B = s.ranges.shape if s.ranges.ndim == 2 else (-1, -1)
@@ -276,12 +287,15 @@ def save_log(log: Log, path: str | Path, *, overwrite: bool = False) -> Path:
         "world": log.world,
         "meta": log.meta,
         "scans": None,
+        "obs_extra": sorted(log.obs_extra),
     }
     arrays: dict[str, np.ndarray] = {name: getattr(log, name) for name in _ARRAYS}
     if log.scans is not None:
         header["scans"] = {"max_range": log.scans.max_range, "min_range": log.scans.min_range, "sigma": log.scans.sigma}
         for name in _SCAN_ARRAYS:
             arrays["scans." + name] = getattr(log.scans, name)
+    for name, a in log.obs_extra.items():
+        arrays["obs_extra." + name] = a
     arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     tmp = path.with_name(path.name + ".part")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -333,6 +347,12 @@ def load_log(path: str | Path) -> Log:
             raise LogError(f"{path}: the lidar scans lack the fields {', '.join(missing)}")
         sh = header["scans"]
         scans = LidarScans(**{n: data["scans." + n] for n in _SCAN_ARRAYS}, **{k: float(sh[k]) for k in ("max_range", "min_range", "sigma")})
+    extra_names = header.get("obs_extra") or []
+    if not isinstance(extra_names, list) or not all(isinstance(n, str) for n in extra_names):
+        raise LogError(f"{path}: malformed log header (obs_extra must list names)")
+    missing = [n for n in extra_names if "obs_extra." + n not in data]
+    if missing:
+        raise LogError(f"{path}: the log lacks the per-observation fields {', '.join(missing)}")
     try:
         max_range = float(header["max_range"])
         fov = float(header["fov"])
@@ -344,6 +364,7 @@ def load_log(path: str | Path) -> Log:
             scans=scans,
             world=dict(header.get("world") or {}),
             meta=dict(header.get("meta") or {}),
+            obs_extra={n: data["obs_extra." + n] for n in extra_names},
         )
     except LogError as e:
         raise LogError(f"{path}: {e}") from None

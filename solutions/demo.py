@@ -135,8 +135,8 @@ def _write_figures(log: Log, result: FastSLAMResult, frames: list, out: OutputFo
             "FastSLAM": np.linalg.norm(result.path[:, :2] - log.truth[:, :2], axis=1),
             "dead reckoning": np.linalg.norm(log.dead_reckoning()[:, :2] - log.truth[:, :2], axis=1),
         }
-        plot_errors_over_time(axes[1], log.t - log.t[0], err)
-        axes[1].set_title("position error")
+        plot_errors_over_time(axes[1], log.t - log.t[0], err, ylabel="position error [m]")
+        axes[1].set(title="position error against the truth", xlabel="t [s]")
     else:
         axes[1].plot(log.t - log.t[0], result.n_eff)
         axes[1].set(title="effective sample size", xlabel="t [s]", ylabel="N_eff")

@@ -1,0 +1,367 @@
+"""Loader of the UTIAS Multi-Robot Cooperative Localization and Mapping data set (MR.CLAM).
+
+K. Y. K. Leung, Y. Halpern, T. D. Barfoot, H. H. T. Liu, "The UTIAS
+multi-robot cooperative localization and mapping dataset", International
+Journal of Robotics Research 30(8), 969-974, 2011.
+
+Five robots drive among 15 barcoded cylindrical landmarks; each robot logs
+commanded velocities (``RobotN_Odometry.dat``, ``time v omega``, about
+67 Hz) and camera range-bearing sightings of barcodes
+(``RobotN_Measurement.dat``, ``time barcode range bearing``); a Vicon system
+gives the robots' true poses (``RobotN_Groundtruth.dat``, ``time x y theta``)
+and the landmarks' true positions (``Landmark_Groundtruth.dat``,
+``subject x y sx sy``). ``Barcodes.dat`` maps subject numbers to barcodes:
+subjects 1-5 are the robots, 6-20 the landmarks.
+
+How the log is made
+-------------------
+Time span
+    From the first time at which both odometry and Vicon truth exist to the
+    last such time (Robot1 of Dataset6: Vicon stops after 772 s while its
+    odometry runs on to 900 s). ``Log.t`` is in seconds from that start; the
+    Unix time of the start is ``meta["time_origin_unix"]``.
+Sensing steps (default, ``step_dt=None``)
+    One step at each measurement time, so that a sighting is used at the pose
+    where it was taken and nothing has to be corrected. Sightings logged
+    within ``merge_dt`` (10 ms) of the first sighting of a group share one
+    step: the camera reports the barcodes of one frame with time stamps a
+    millisecond or two apart, and over 10 ms the robot moves at most 1 mm
+    and turns at most 6 mrad. Where two steps are more than ``max_gap``
+    (0.5 s) apart, evenly spaced steps without observations are inserted, so
+    that no odometry increment spans a long, curved stretch of path (the
+    measurement gaps reach 50 s). A step is also placed at the start and the
+    end of the time span.
+Sensing steps with ``step_dt``
+    A fixed-rate grid; each sighting is assigned to its nearest step and used
+    uncorrected, which misplaces it by up to ``step_dt / 2`` of motion (at
+    0.4 rad/s and ``step_dt = 0.2`` s, up to 0.04 rad of bearing). Offered
+    for lessons that want a regular clock; the default is more faithful.
+Odometry
+    Each velocity record holds until the next one (the robots execute the
+    last command); the pieces are integrated exactly as circular arcs
+    (:func:`sim.datasets._common.integrate_unicycle`) and the increments are
+    :func:`sim.geometry.relative_motion` of the integrated poses at the steps.
+Truth
+    Vicon poses interpolated linearly at each step (heading on the circle),
+    ``nan`` where the two bracketing Vicon samples are more than
+    ``truth_max_gap`` (0.5 s) apart. ``initial_pose`` is the truth at step 0,
+    so the estimate lives in the Vicon frame and the landmark truth applies.
+Observations
+    Barcodes are mapped to subjects; sightings of the other robots (subjects
+    1-5) and of barcodes that map to no subject (misreads) are dropped and
+    counted in ``meta["dropped"]``, as are sightings outside the time span.
+    Landmark ids are the subject numbers (6-20). Bearings are wrapped.
+Noise (``alpha=None``, ``Q=None``: estimated from this robot's own data)
+    ``Q``: the residuals of the kept sightings against the range and bearing
+    predicted from the Vicon pose and the landmark truth are heavy-tailed
+    (mostly ranges that are too short); ``Q = diag(s_r^2, s_b^2)`` with the
+    robust (median absolute deviation) standard deviations of the range and
+    bearing residuals. ``alpha``: non-negative least-squares fit of the
+    squared residuals of the odometry increments against the Vicon
+    increments at the same steps to the model's variances
+    (:func:`sim.datasets._common.fit_alpha`). Both, with the residual
+    statistics, are recorded in ``meta["noise"]``. Pass ``alpha`` or ``Q`` to
+    override. The values depend on the step scheme (``alpha`` is per step).
+    Dataset6 Robot1 with the default steps: ``Q`` standard deviations
+    0.079 m and 0.011 rad (plain standard deviations 0.12 m and 0.019 rad;
+    18 % of the sightings lie beyond three robust standard deviations, so a
+    filter may want a larger ``Q`` or outlier gating), and
+    ``alpha = (0.12, 0.26, 0.013, 0.015)``. Over 2 s windows the robots
+    drive 5-9 % less far and turn 5-30 % less than commanded (Robot1: 5 %
+    and 5 %), and the commands act about 0.2 s after their time stamps
+    (see ``command_delay``; with 0.2 s the fit gives
+    ``alpha = (0.040, 0.11, 0.0064, 0.015)``).
+Drift
+    Dead reckoning of Dataset6 Robot1 ends 8.3 m from the Vicon truth after
+    760 s (Robot2: 3.6 m, Robot3: 4.9 m, Robot4: 3.2 m, Robot5: 2.2 m after
+    about 885 s).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.datasets._common import (
+    DatasetError,
+    check_time,
+    fit_alpha,
+    increments,
+    integrate_unicycle,
+    interpolate_poses,
+    nearest_step,
+    read_table,
+    require_file,
+    require_folder,
+    robust_std,
+    step_times,
+)
+from sim.geometry import range_bearing, wrap_angle
+from sim.log import Log, make_log
+
+__all__ = ["load_mrclam", "CITATION", "ROBOT_SUBJECTS"]
+
+CITATION = (
+    "K. Y. K. Leung, Y. Halpern, T. D. Barfoot, H. H. T. Liu, 'The UTIAS multi-robot cooperative "
+    "localization and mapping dataset', International Journal of Robotics Research 30(8):969-974, 2011. "
+    "http://asrl.utias.utoronto.ca/datasets/mrclam/"
+)
+
+#: Subject numbers of the five robots; the other subjects are landmarks.
+ROBOT_SUBJECTS = (1, 2, 3, 4, 5)
+
+_WHAT = "MR.CLAM"
+
+
+def load_mrclam(
+    folder: str | Path,
+    robot: int = 1,
+    *,
+    step_dt: float | None = None,
+    max_gap: float = 0.5,
+    merge_dt: float = 0.01,
+    truth_max_gap: float = 0.5,
+    command_delay: float = 0.0,
+    alpha: ArrayLike | None = None,
+    Q: ArrayLike | None = None,
+) -> Log:
+    """Load one robot of one MR.CLAM data set as a :class:`~sim.log.Log`.
+
+    See the module docstring for how steps, increments, truth and noise are made.
+
+    Parameters
+    ----------
+    folder : str or Path
+        An ``MRCLAM_DatasetN`` folder.
+    robot : int
+        Robot number, 1..5.
+    step_dt : float or None, [s]
+        ``None``: a step at every measurement time (plus fillers); otherwise a
+        fixed step period, measurements assigned to the nearest step.
+    max_gap : float, [s]
+        Longest interval between steps when ``step_dt`` is ``None``.
+    merge_dt : float, [s]
+        Sightings this close to the first of a group share a step.
+    truth_max_gap : float, [s]
+        Longest Vicon gap across which the truth is interpolated.
+    command_delay : float, [s]
+        Delay between a velocity command's time stamp and its execution:
+        record ``i`` is taken to act from ``t_i + command_delay``. The default
+        uses the records as logged. On Dataset6 the increments agree best
+        with Vicon at about 0.2 s for all five robots (the RMS error of the
+        rotation per 0.25 s step drops by 35-50%, e.g. Robot1 from 0.019 to
+        0.012 rad), while the sightings agree best with Vicon at no time shift.
+    alpha : (4,) array_like or None
+        Motion noise; ``None`` estimates it against the Vicon truth.
+    Q : (2, 2) array_like or None, [m^2, rad^2]
+        Measurement noise; ``None`` estimates it against the truth.
+
+    Returns
+    -------
+    Log
+        ``source = "mrclam:MRCLAM_DatasetN/RobotR"``.
+
+    Raises
+    ------
+    DatasetError
+        Missing files, malformed lines (file and line named), decreasing times,
+        no time span where both odometry and truth exist.
+    """
+    folder = Path(folder)
+    if robot not in ROBOT_SUBJECTS:
+        raise ValueError(f"robot must be one of {ROBOT_SUBJECTS}, got {robot!r}")
+    folder = require_folder(folder, _WHAT)
+    if step_dt is not None and not step_dt > 0:
+        raise ValueError(f"step_dt must be positive, got {step_dt!r}")
+    if not np.isfinite(command_delay):
+        raise ValueError(f"command_delay must be finite, got {command_delay!r}")
+    if not (max_gap > 0 and merge_dt >= 0 and truth_max_gap > 0):
+        raise ValueError("max_gap and truth_max_gap must be positive and merge_dt non-negative")
+
+    f_bar = require_file(folder, "Barcodes.dat", _WHAT)
+    f_lm = require_file(folder, "Landmark_Groundtruth.dat", _WHAT)
+    f_odo = require_file(folder, f"Robot{robot}_Odometry.dat", _WHAT)
+    f_meas = require_file(folder, f"Robot{robot}_Measurement.dat", _WHAT)
+    f_gt = require_file(folder, f"Robot{robot}_Groundtruth.dat", _WHAT)
+
+    barcodes = read_table(f_bar, 2, what=_WHAT, min_rows=1)
+    lm = read_table(f_lm, 5, what=_WHAT)
+    odo = read_table(f_odo, 3, what=_WHAT, min_rows=2)
+    meas = read_table(f_meas, 4, what=_WHAT)
+    gt = read_table(f_gt, 4, what=_WHAT, min_rows=1)
+    for table, path in ((odo, f_odo), (meas, f_meas), (gt, f_gt)):
+        check_time(table[:, 0], path, what=_WHAT)
+
+    # barcode -> subject
+    code_to_subject: dict[int, int] = {}
+    for subject, code in barcodes.astype(np.int64):
+        if int(code) in code_to_subject:
+            raise DatasetError(f"{_WHAT}: {f_bar}: barcode {int(code)} is listed twice")
+        code_to_subject[int(code)] = int(subject)
+    landmark_id = lm[:, 0].astype(np.int64)
+    if len(np.unique(landmark_id)) != len(landmark_id):
+        raise DatasetError(f"{_WHAT}: {f_lm}: a landmark subject is listed twice")
+
+    odo[:, 0] += command_delay
+    # time span where both odometry and truth exist
+    t_start = max(odo[0, 0], gt[0, 0])
+    t_end = min(odo[-1, 0], gt[-1, 0])
+    if not t_end > t_start:
+        raise DatasetError(f"{_WHAT}: the odometry ({f_odo}) and the ground truth ({f_gt}) do not overlap in time")
+
+    # classify the sightings
+    codes = meas[:, 1].astype(np.int64)
+    subject = np.array([code_to_subject.get(int(c), -1) for c in codes], dtype=np.int64)
+    in_span = (meas[:, 0] >= t_start) & (meas[:, 0] <= t_end)
+    is_robot = np.isin(subject, ROBOT_SUBJECTS)
+    misread = subject < 0
+    keep = in_span & ~is_robot & ~misread
+    dropped = {
+        "robot_sightings": int(np.sum(is_robot & in_span)),
+        "misreads": int(np.sum(misread & in_span)),
+        "outside_time_span": int(np.sum(~in_span)),
+    }
+    tm = meas[keep, 0]
+    obs_z = np.column_stack([meas[keep, 2], wrap_angle(meas[keep, 3])])
+    obs_id = subject[keep]
+    if np.any(obs_z[:, 0] < 0):
+        i = int(np.flatnonzero(keep)[np.flatnonzero(obs_z[:, 0] < 0)[0]])
+        raise DatasetError(f"{_WHAT}: {f_meas}: negative range on data row {i + 1}")
+
+    # sensing steps
+    if step_dt is None:
+        t = step_times(t_start, t_end, tm, merge_dt=merge_dt, max_gap=max_gap)
+        obs_step = np.searchsorted(t, tm, side="right") - 1  # the group each sighting joined
+    else:
+        t = t_start + step_dt * np.arange(int(np.floor((t_end - t_start) / step_dt + 1e-9)) + 1)
+        obs_step = nearest_step(t, tm)
+    order = np.argsort(obs_step, kind="stable")
+    obs_step, obs_z, obs_id, tm = obs_step[order], obs_z[order], obs_id[order], tm[order]
+
+    # odometry and truth at the steps
+    poses = integrate_unicycle(odo[:, 0], odo[:, 1], odo[:, 2], t)
+    u = increments(poses)
+    truth = interpolate_poses(gt[:, 0], gt[:, 1:4], t, truth_max_gap)
+    if not np.isfinite(truth[0]).all():
+        raise DatasetError(f"{_WHAT}: {f_gt}: no ground truth at the start of the log (t = {t_start:.3f})")
+
+    # noise: estimated against the truth unless given
+    lm_xy = {int(i): xy for i, xy in zip(landmark_id, lm[:, 1:3])}
+    noise = _estimate_noise(u, truth, obs_step, obs_z, obs_id, lm_xy)
+    alpha_v = np.asarray(noise["alpha"] if alpha is None else alpha, dtype=float)
+    Q_v = np.asarray(np.diag(np.square(noise["Q_std"])) if Q is None else Q, dtype=float)
+    noise["alpha_source"] = "estimated" if alpha is None else "given"
+    noise["Q_source"] = "estimated" if Q is None else "given"
+
+    dataset = folder.resolve().name
+    meta: dict[str, Any] = {
+        "dataset": "mrclam",
+        "citation": CITATION,
+        "folder": dataset,
+        "robot": robot,
+        "time_origin_unix": float(t_start),
+        "t_end_unix": float(t_end),
+        "steps": "measurement times" if step_dt is None else f"fixed rate {step_dt} s",
+        "step_dt": step_dt,
+        "max_gap": max_gap,
+        "merge_dt": merge_dt,
+        "truth_max_gap": truth_max_gap,
+        "command_delay": command_delay,
+        "n_measurement_records": int(meas.shape[0]),
+        "n_odometry_records": int(odo.shape[0]),
+        "dropped": dropped,
+        "noise": noise,
+    }
+    return make_log(
+        source=f"mrclam:{dataset}/Robot{robot}",
+        t=t - t_start,
+        u=u,
+        initial_pose=truth[0],
+        obs_step=obs_step,
+        obs_z=obs_z,
+        obs_id=obs_id,
+        alpha=alpha_v,
+        Q=Q_v,
+        truth=truth,
+        landmark_id=landmark_id,
+        landmark_xy=lm[:, 1:3],
+        max_range=float("inf"),
+        fov=2.0 * np.pi,
+        world={"name": f"UTIAS MR.CLAM {dataset}"},
+        meta=meta,
+    )
+
+
+def _estimate_noise(
+    u: NDArray[np.float64],
+    truth: NDArray[np.float64],
+    obs_step: NDArray[np.int64],
+    obs_z: NDArray[np.float64],
+    obs_id: NDArray[np.int64],
+    lm_xy: dict[int, NDArray[np.float64]],
+) -> dict[str, Any]:
+    """Noise estimates and residual statistics of sightings and increments against the truth (JSON-able).
+
+    Parameters
+    ----------
+    u : (T, 3) float
+        Odometry increments of the log.
+    truth : (T, 3) float
+        Interpolated Vicon poses (``nan`` where unknown).
+    obs_step : (K,) int
+    obs_z : (K, 2) float, [m, rad]
+    obs_id : (K,) int
+    lm_xy : dict of int to (2,) float
+        True landmark positions by subject.
+
+    Returns
+    -------
+    dict
+        ``Q_std`` (range [m], bearing [rad]), ``alpha``, the methods used and
+        residual statistics (medians, plain standard deviations, fraction of
+        sightings beyond 3 robust standard deviations).
+    """
+    out: dict[str, Any] = {}
+    has = np.array([int(i) in lm_xy for i in obs_id], dtype=bool)
+    pose = truth[obs_step]
+    ok = has & np.isfinite(pose).all(axis=1)
+    if ok.sum() >= 10:
+        xy = np.array([lm_xy[int(i)] for i in obs_id[ok]])
+        zhat = range_bearing(pose[ok], xy)
+        er = obs_z[ok, 0] - zhat[:, 0]
+        eb = wrap_angle(obs_z[ok, 1] - zhat[:, 1])
+        s = [max(robust_std(er), _MIN_Q_STD[0]), max(robust_std(eb), _MIN_Q_STD[1])]
+        out["Q_std"] = s
+        out["Q_method"] = "1.4826 x median absolute deviation of the residuals against Vicon pose + landmark truth"
+        out["residual_median"] = [float(np.median(er)), float(np.median(eb))]
+        out["residual_median_abs"] = [float(np.median(np.abs(er))), float(np.median(np.abs(eb)))]
+        out["residual_std"] = [float(np.std(er)), float(np.std(eb))]
+        out["fraction_beyond_3_sigma"] = float(np.mean((np.abs(er) > 3 * s[0]) | (np.abs(eb) > 3 * s[1])))
+        out["n_residuals"] = int(ok.sum())
+    else:  # too little truth to estimate: fall back to the values measured on Dataset6 Robot1
+        out["Q_std"] = list(_FALLBACK_Q_STD)
+        out["Q_method"] = "fallback (fewer than 10 sightings with truth): the estimate of Dataset6 Robot1"
+        out["n_residuals"] = int(ok.sum())
+    u_true = np.full_like(u, np.nan)
+    valid = np.isfinite(truth).all(axis=1)
+    both = valid[1:] & valid[:-1]
+    u_true[1:][both] = increments(truth)[1:][both]
+    if both.sum() >= 20:
+        out["alpha"] = [float(a) for a in fit_alpha(u[1:], u_true[1:])]
+        out["alpha_method"] = "non-negative least squares of squared increment residuals against Vicon increments"
+    else:
+        out["alpha"] = list(_FALLBACK_ALPHA)
+        out["alpha_method"] = "fallback (fewer than 20 increments with truth): the estimate of Dataset6 Robot1"
+    return out
+
+
+#: Used only when a robot has too little ground truth to estimate from: the
+#: estimates for Dataset6 Robot1 with the default steps.
+_FALLBACK_Q_STD = (0.079, 0.011)
+_FALLBACK_ALPHA = (0.12, 0.26, 0.013, 0.015)
+#: Floors of the estimated standard deviations (keep Q positive definite on noise-free input).
+_MIN_Q_STD = (1e-3, 1e-4)
+

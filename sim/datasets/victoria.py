@@ -1,0 +1,330 @@
+"""Loader of the Victoria Park data set (ASCII export of its tree detections, inputs and GPS).
+
+J. Guivant, E. Nebot, "Optimization of the simultaneous localization and
+map-building algorithm for real-time implementation", IEEE Transactions on
+Robotics and Automation 17(3), 242-257, 2001; data set by J. Guivant and
+E. Nebot, Australian Centre for Field Robotics, University of Sydney.
+
+A utility car drives through Victoria Park (Sydney) with a SICK laser
+scanner. ``measurements.dat`` holds the trees detected in the scans
+(``time range bearing diameter``; the bearing runs from 0 to pi across the
+scan, pi/2 straight ahead), ``inputs.dat`` the rear-wheel encoder speed and
+the steering angle (``time speed steering``, 40 Hz), ``gps.dat`` the GPS
+fixes (``time x y``; intermittent, the unit was failing).
+
+How the log is made
+-------------------
+Time
+    The export's three files share one time axis. ``gps.dat`` equals
+    ``aa3_gpsx.mat`` with ``time = timeGps / 1000 - 20.967`` and
+    ``inputs.dat`` equals ``aa3_dr.mat`` with ``time = time / 1000 - 20.967``
+    (both checked record by record): the export subtracted the time of the
+    first GPS fix (20.967 s on the vehicle's clock) from every stream, which
+    is why the GPS axis "starts at its own first fix". No offset is applied.
+    The laser time stamps cannot be checked against ``aa3_lsr2.mat`` (not
+    included), but trees tracked between consecutive scans agree best with
+    the dead reckoning within 0.1 s of no shift, and the GPS fixes agree
+    best at no shift as well.
+Car model (``info.txt``)
+    Wheelbase ``L = 2.83`` m; the laser ``a = 0.95`` m ahead of the front
+    axle and ``b = 0.5`` m to the left (``L + a = 3.78`` m ahead of the rear
+    axle); the speed encoder on the rear left wheel, ``H = 0.76`` m left of
+    the centre line, so the rear-axle centre speed is
+    ``v_c = v / (1 - tan(steering) H / L)`` (the inner wheel of a left turn
+    is slower). The rear-axle centre moves as a unicycle with speed ``v_c``
+    and turn rate ``v_c tan(steering) / L``; each 40 Hz input record is held
+    until the next and integrated exactly as an arc.
+Pose
+    The log's pose is the LASER pose: position of the laser, heading of the
+    car. Observations are then plain range-bearing from the pose:
+    ``z = (range, bearing - pi/2)``, bearing wrapped.
+Steps
+    One step per laser scan with detections (unique ``measurements.dat``
+    times), plus evenly spaced steps wherever two steps are more than
+    ``max_gap`` (0.5 s) apart (scans without trees), plus the start (first
+    input record; the one scan before it is dropped and counted) and the
+    last input record. Increments are ``relative_motion`` of the integrated
+    laser poses.
+Start pose
+    By default the laser's start pose in the GPS frame of ``gps.dat``, found
+    by fitting the first ``gps_align_time`` (30 s) of dead reckoning to the
+    GPS fixes (rigid fit, 0.9 m rms; the start pose comes out as
+    (-1.2 m, -1.9 m, 4.1 degrees)), so that estimates and the GPS truth share
+    a frame.
+    ``align_to_gps=False`` starts at ``(0, 0, 0)`` instead; ``gps.dat`` is
+    then only roughly aligned with the estimate (the exporter shifted and
+    rotated the GPS by hand).
+Truth
+    GPS positions only (heading ``nan``), linearly interpolated at the steps
+    that lie between two fixes at most ``gps_max_gap`` (0.5 s; the GPS runs
+    at 5 Hz) apart, ``nan`` elsewhere - better than matching the nearest fix,
+    which would misplace the truth by up to 0.1 s of motion (0.6 m at the
+    car's top speed). The GPS antenna's position on the car is not
+    documented: the truth is the antenna, the pose the laser.
+Observations
+    Unknown data association: ``obs_id`` all ``-1``, no landmark truth. The
+    tree diameters [m] are kept in ``obs_extra["diameter"]``.
+Noise
+    No ground truth for the trees or the heading, so:
+    ``Q``: trees were tracked from scan to scan (nearest neighbour, 1 m
+    gate) and each track's first 2 s were averaged, in the world frame of
+    the dead reckoning, to a tree position; the detections' range and
+    bearing residuals against it have standard deviations of 0.09 m and
+    0.0088 rad (robust: 0.06 m and 0.005 rad). ``Q = diag(0.1^2, 0.009^2)``,
+    i.e. 0.1 m and 0.5 degrees (the laser's beam spacing). These are
+    short-term errors: what stays constant while a tree is passed (the
+    estimated centre of an irregular trunk) is not in them, so a filter
+    may need a larger ``Q``.
+    ``alpha``: calibrated against the GPS. Over 60 windows of 30 s, the dead
+    reckoning was rigidly aligned to the GPS on the window's first 5 s; its
+    distance from the GPS at the end of the window has a median of 4.5 m
+    (90 %: 9.2 m). Sampling the motion model with
+    ``alpha = (0.001, 0.0003, 0.0005, 0)`` and repeating the procedure
+    (with 7 cm of GPS noise, the GPS's short-term scatter) gives 4.8 m
+    (90 %: 11 m). Most of the drift comes from ``a2``, the heading noise
+    per metre driven (0.017 rad/m): the steering angle is slightly biased,
+    so the dead reckoning's heading drifts by about 0.01 rad/s. Over the
+    whole run the dead reckoning ends about 200 m from the GPS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.datasets._common import (
+    DatasetError,
+    check_time,
+    data_line_numbers,
+    increments,
+    integrate_unicycle,
+    interpolate_points,
+    read_table,
+    require_file,
+    require_folder,
+    step_times,
+)
+from sim.geometry import to_world, wrap_angle
+from sim.log import UNKNOWN_ID, Log, make_log
+
+__all__ = ["load_victoria_park", "CarGeometry", "car_poses", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE"]
+
+CITATION = (
+    "J. Guivant, E. Nebot, 'Optimization of the simultaneous localization and map-building algorithm "
+    "for real-time implementation', IEEE Transactions on Robotics and Automation 17(3):242-257, 2001. "
+    "Victoria Park data set, Australian Centre for Field Robotics, University of Sydney."
+)
+
+_WHAT = "Victoria Park"
+
+#: Motion noise ``(a1, a2, a3, a4)``, calibrated against the GPS (see the module docstring).
+ALPHA = (0.001, 0.0003, 0.0005, 0.0)
+#: Standard deviations of range [m] and bearing [rad] (see the module docstring).
+Q_STD = (0.1, 0.009)
+#: The laser's maximum range [m] (``info.txt``: ranges above 80 m mean no reflection).
+MAX_RANGE = 80.0
+
+
+@dataclass(frozen=True)
+class CarGeometry:
+    """The car's dimensions (``info.txt``), all in metres.
+
+    Attributes
+    ----------
+    L : float
+        Wheelbase.
+    a : float
+        Laser ahead of the front axle.
+    b : float
+        Laser to the left of the centre line.
+    H : float
+        Speed encoder (rear left wheel) to the left of the centre line.
+    """
+
+    L: float = 2.83
+    a: float = 0.95
+    b: float = 0.5
+    H: float = 0.76
+
+    @property
+    def laser_offset(self) -> NDArray[np.float64]:
+        """Laser position in the rear-axle frame (x forward, y left), ``(2,)`` [m]."""
+        return np.array([self.L + self.a, self.b])
+
+
+def car_poses(
+    t_inputs: NDArray[np.float64],
+    speed: NDArray[np.float64],
+    steering: NDArray[np.float64],
+    t: NDArray[np.float64],
+    car: CarGeometry = CarGeometry(),
+) -> NDArray[np.float64]:
+    """Laser poses at times ``t`` by integrating the Ackermann model (start at the origin).
+
+    Parameters
+    ----------
+    t_inputs : (n,) float, [s]
+    speed : (n,) float, [m/s]
+        Rear left wheel speed.
+    steering : (n,) float, [rad]
+    t : (q,) float, [s], within the inputs' time span.
+    car : CarGeometry
+
+    Returns
+    -------
+    (q, 3) ndarray, laser poses [m, m, rad]; the rear axle starts at ``(0, 0, 0)``.
+    """
+    tan_s = np.tan(steering)
+    v_c = speed / (1.0 - tan_s * car.H / car.L)
+    rear = integrate_unicycle(t_inputs, v_c, v_c * tan_s / car.L, t)
+    return np.column_stack([to_world(rear, car.laser_offset), rear[:, 2]])
+
+
+def _rigid_fit(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+    """Rotation angle and shift of the rigid motion that best maps points ``a`` onto ``b`` (least squares)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    S = (a - ca).T @ (b - cb)
+    angle = float(np.arctan2(S[0, 1] - S[1, 0], S[0, 0] + S[1, 1]))
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    return angle, cb - R @ ca
+
+
+def gps_alignment(
+    poses: NDArray[np.float64], gps_xy: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
+    """The start pose in the GPS frame from dead-reckoned poses matched to GPS positions.
+
+    Parameters
+    ----------
+    poses : (n, 3) float
+        Dead-reckoned poses (any start), [m, m, rad].
+    gps_xy : (n, 2) float
+        GPS positions at the same times; rows with ``nan`` are ignored.
+
+    Returns
+    -------
+    start : (3,) ndarray
+        ``poses[0]`` mapped into the GPS frame.
+    rms : float, [m]
+        Residual of the fit.
+    """
+    ok = np.isfinite(gps_xy).all(axis=1)
+    if ok.sum() < 3:
+        raise DatasetError(f"{_WHAT}: too few GPS fixes to align the start pose (pass align_to_gps=False)")
+    angle, shift = _rigid_fit(poses[ok, :2], gps_xy[ok])
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    fitted = poses[ok, :2] @ R.T + shift
+    rms = float(np.sqrt(np.mean(np.sum((fitted - gps_xy[ok]) ** 2, axis=1))))
+    start = np.array([*(R @ poses[0, :2] + shift), float(wrap_angle(poses[0, 2] + angle))])
+    return start, rms
+
+
+def load_victoria_park(
+    folder: str | Path,
+    *,
+    max_gap: float = 0.5,
+    gps_max_gap: float = 0.5,
+    align_to_gps: bool = True,
+    gps_align_time: float = 30.0,
+    car: CarGeometry = CarGeometry(),
+) -> Log:
+    """Load the Victoria Park ASCII export (``measurements.dat``, ``inputs.dat``, ``gps.dat``).
+
+    See the module docstring for the model, frames, steps, truth and noise.
+
+    Parameters
+    ----------
+    folder : str or Path
+    max_gap : float, [s]
+        Longest interval between steps.
+    gps_max_gap : float, [s]
+        Longest interval between two GPS fixes across which the truth is interpolated.
+    align_to_gps : bool
+        Start in the GPS frame (``True``) or at the origin.
+    gps_align_time : float, [s]
+        Length of the initial stretch fitted to the GPS for the start pose.
+    car : CarGeometry
+
+    Returns
+    -------
+    Log
+        ``source = "victoria_park"``, ``obs_id`` all ``-1``,
+        ``obs_extra["diameter"]`` [m], GPS truth (heading ``nan``).
+
+    Raises
+    ------
+    DatasetError
+        Missing file, malformed line (file and line named), decreasing times.
+    """
+    folder = require_folder(folder, _WHAT)
+    if not (max_gap > 0 and gps_max_gap > 0 and gps_align_time > 0):
+        raise ValueError("max_gap, gps_max_gap and gps_align_time must be positive")
+    f_meas = require_file(folder, "measurements.dat", _WHAT)
+    f_inp = require_file(folder, "inputs.dat", _WHAT)
+    f_gps = require_file(folder, "gps.dat", _WHAT)
+    meas = read_table(f_meas, 4, what=_WHAT)
+    inp = read_table(f_inp, 3, what=_WHAT, min_rows=2)
+    gps = read_table(f_gps, 3, what=_WHAT)
+    for table, path in ((meas, f_meas), (inp, f_inp), (gps, f_gps)):
+        check_time(table[:, 0], path, what=_WHAT)
+    bad = np.flatnonzero((meas[:, 1] < 0) | (meas[:, 3] < 0))
+    if bad.size:
+        line = data_line_numbers(f_meas)[int(bad[0])]
+        raise DatasetError(f"{_WHAT}: {f_meas}, line {line}: negative range or diameter")
+
+    t_start, t_end = float(inp[0, 0]), float(inp[-1, 0])
+    in_span = (meas[:, 0] >= t_start) & (meas[:, 0] <= t_end)
+    m = meas[in_span]
+    t = step_times(t_start, t_end, np.unique(m[:, 0]), merge_dt=0.0, max_gap=max_gap)
+    obs_step = np.searchsorted(t, m[:, 0], side="right") - 1
+    obs_z = np.column_stack([m[:, 1], wrap_angle(m[:, 2] - np.pi / 2.0)])
+
+    poses = car_poses(inp[:, 0], inp[:, 1], inp[:, 2], t, car)
+    u = increments(poses)
+
+    truth = np.full((len(t), 3), np.nan)
+    if len(gps):
+        truth[:, :2] = interpolate_points(gps[:, 0], gps[:, 1:3], t, gps_max_gap)
+
+    meta: dict[str, Any] = {
+        "dataset": "victoria_park",
+        "citation": CITATION,
+        "time": "seconds from the first GPS fix (20.967 s on the vehicle clock), shared by all files",
+        "pose": "laser pose (laser position, car heading); truth is the GPS antenna position",
+        "car": {"L": car.L, "a": car.a, "b": car.b, "H": car.H},
+        "max_gap": max_gap,
+        "gps_max_gap": gps_max_gap,
+        "n_measurement_records": int(meas.shape[0]),
+        "n_input_records": int(inp.shape[0]),
+        "n_gps_fixes": int(gps.shape[0]),
+        "dropped": {"outside_time_span": int((~in_span).sum())},
+        "noise": "Q from scan-to-scan tree tracks, alpha calibrated against GPS; see sim.datasets.victoria",
+    }
+    initial_pose = np.zeros(3)
+    if align_to_gps:
+        early = t <= t_start + gps_align_time
+        initial_pose, rms = gps_alignment(poses[early], truth[early, :2])
+        meta["gps_alignment"] = {"time": gps_align_time, "rms": rms, "start_pose": initial_pose.tolist()}
+    return make_log(
+        source="victoria_park",
+        t=t,
+        u=u,
+        initial_pose=initial_pose,
+        obs_step=obs_step,
+        obs_z=obs_z,
+        obs_id=np.full(len(obs_z), UNKNOWN_ID),
+        alpha=np.array(ALPHA),
+        Q=np.diag(np.square(Q_STD)),
+        truth=truth,
+        max_range=MAX_RANGE,
+        fov=np.pi,
+        world={"name": "Victoria Park, Sydney"},
+        meta=meta,
+        obs_extra={"diameter": m[:, 3].copy()},
+    )
