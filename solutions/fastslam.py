@@ -31,6 +31,7 @@ from sim.geometry import apply_motion, wrap_angle
 from sim.log import Log
 from sim.metrics import particle_mean_cov
 from solutions.maps import DenseMap
+from solutions.tree import TreeMap
 from solutions.models import (
     LOG_2PI,
     effective_sample_size,
@@ -44,6 +45,7 @@ from solutions.models import (
     normalize_log_weights,
     sample_motion,
     update_landmarks,
+    update_landmarks_gated,
 )
 
 __all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam", "chi2_gate"]
@@ -77,6 +79,12 @@ class FastSLAMConfig:
     keep_history : bool
         Keep every step's particle poses and resampling ancestry, needed for
         the best particle's path and animations (``T M`` poses of memory).
+    map_backend : "dense" or "tree"
+        How the particles' maps are stored: dense arrays
+        (:class:`solutions.maps.DenseMap`, resampling copies ``M N`` landmarks)
+        or persistent trees shared between particles
+        (:class:`solutions.tree.TreeMap`, ``O(M log N)``). Both give the same
+        estimates for the same seed.
     """
 
     n_particles: int = 100
@@ -86,6 +94,7 @@ class FastSLAMConfig:
     Q: tuple[tuple[float, float], tuple[float, float]] | None = None
     gate: float | None = None
     keep_history: bool = True
+    map_backend: Literal["dense", "tree"] = "dense"
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
@@ -94,6 +103,8 @@ class FastSLAMConfig:
             raise ValueError(f"variant must be '1.0' or '2.0', got {self.variant!r}")
         if not 0.0 <= self.resample_threshold <= 1.0:
             raise ValueError(f"resample_threshold must be in [0, 1], got {self.resample_threshold}")
+        if self.map_backend not in ("dense", "tree"):
+            raise ValueError(f"map_backend must be 'dense' or 'tree', got {self.map_backend!r}")
         if self.gate is not None and not self.gate > 0:
             raise ValueError(f"gate must be positive, got {self.gate}")
 
@@ -123,7 +134,7 @@ class FastSLAM:
     ----------
     pose : (M, 3) ndarray
     log_w : (M,) ndarray, normalised log-weights
-    map : DenseMap
+    map : DenseMap or TreeMap
     landmark_ids : list of int
         The landmark id held in each map slot (slots are shared by all
         particles because the association is known).
@@ -137,7 +148,7 @@ class FastSLAM:
         self.rng = rng
         self.pose = np.tile(np.asarray(initial_pose, dtype=float), (M, 1))
         self.log_w = np.full(M, -np.log(M))
-        self.map = DenseMap.empty(M)
+        self.map = DenseMap.empty(M) if config.map_backend == "dense" else TreeMap.empty(M)
         self.landmark_ids: list[int] = []
         self._slot_of_id: dict[int, int] = {}
 
@@ -229,7 +240,10 @@ class FastSLAM:
         for sel in _unique_passes(slots):
             s = slots[sel]
             mu, Sigma, exists = self.map.gather(s)
-            mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate)
+            if self.config.gate is None:
+                mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q)
+            else:
+                mu, Sigma, ll = update_landmarks_gated(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate)
             log_lik += ll
             self.map.scatter(s, mu, Sigma)
         return log_lik

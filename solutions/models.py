@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
+from sim.linalg import inv2  # re-exported: solutions.models.inv2 stays valid
 
 __all__ = [
     "motion_std",
@@ -27,6 +28,7 @@ __all__ = [
     "ekf_update",
     "ekf_update_gated",
     "update_landmarks",
+    "update_landmarks_gated",
     "gaussian_log_likelihood",
     "inv2",
     "normalize_log_weights",
@@ -171,28 +173,6 @@ def measurement_jacobians(pose: ArrayLike, mu: ArrayLike) -> tuple[NDArray[np.fl
     return H_m, H_x
 
 
-def inv2(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Inverse and determinant of a stack of 2x2 matrices, in closed form.
-
-    Parameters
-    ----------
-    A : (..., 2, 2) ndarray
-
-    Returns
-    -------
-    A_inv : (..., 2, 2) ndarray
-    det : (...) ndarray
-    """
-    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
-    det = a * d - b * c
-    inv = np.empty_like(A)
-    inv[..., 0, 0] = d / det
-    inv[..., 0, 1] = -b / det
-    inv[..., 1, 0] = -c / det
-    inv[..., 1, 1] = a / det
-    return inv, det
-
-
 def landmark_init(pose: ArrayLike, z: ArrayLike, Q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Initialise a landmark EKF from its first measurement (inverse model ``g``).
 
@@ -241,7 +221,11 @@ def gaussian_log_likelihood(nu: NDArray[np.float64], S: NDArray[np.float64]) -> 
 
 
 def _ekf(mu, Sigma, pose, z, Q):
-    """Shared EKF algebra: updated mean and covariance, innovation, S^-1 and det S."""
+    """The EKF algebra of :func:`ekf_update`, also returning the innovation, S^-1 and det S (for gating).
+
+    :func:`ekf_update` spells the same algebra out in full, because its body is
+    lesson 1's reference solution and must stand on its own.
+    """
     z_hat = measurement_model(pose, mu)
     H, _ = measurement_jacobians(pose, mu)
     Ht = np.swapaxes(H, -1, -2).copy()
@@ -281,8 +265,23 @@ def ekf_update(
     log_lik : (...) ndarray, ``log N(z; h(x, mu), H Sigma H^T + Q)``, the
         importance weight factor of this observation.
     """
-    mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
-    return mu_new, Sigma_new, _log_normal(nu, S_inv, det)
+    Q = np.asarray(Q, dtype=float)
+    z_hat = range_bearing(pose, mu)  # predicted measurement h(x, mu)
+    H, _ = measurement_jacobians(pose, mu)
+    Ht = np.swapaxes(H, -1, -2).copy()
+    Sigma_Ht = Sigma @ Ht
+    S = H @ Sigma_Ht + Q  # innovation covariance
+    S_inv, det_S = inv2(S)
+    K = Sigma_Ht @ S_inv  # Kalman gain
+    nu = np.asarray(z, dtype=float) - z_hat  # innovation, with the bearing wrapped
+    nu[..., 1] = wrap_angle(nu[..., 1])
+    mu_new = mu + (K @ nu[..., None])[..., 0]
+    # (I - K H) Sigma = Sigma - K S K^T, written so that it is symmetric by construction.
+    Sigma_new = Sigma - K @ (S @ np.swapaxes(K, -1, -2))
+    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))
+    d2 = (nu[..., None, :] @ S_inv @ nu[..., :, None])[..., 0, 0]  # squared Mahalanobis distance
+    log_lik = -0.5 * d2 - 0.5 * np.log(det_S) - np.log(2.0 * np.pi)
+    return mu_new, Sigma_new, log_lik
 
 
 def ekf_update_gated(
@@ -336,7 +335,6 @@ def update_landmarks(
     exists: NDArray[np.bool_],
     z: NDArray[np.float64],
     Q: ArrayLike,
-    gate: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """FastSLAM's measurement step for the landmarks observed in one scan.
 
@@ -353,8 +351,6 @@ def update_landmarks(
     exists : (M, K) bool, whether each particle has mapped each landmark
     z : (K, 2) ndarray, the observations (no landmark twice)
     Q : (2, 2) array_like
-    gate : float or None
-        Outlier gate on the squared Mahalanobis distance (see :func:`ekf_update_gated`).
 
     Returns
     -------
@@ -370,10 +366,35 @@ def update_landmarks(
         mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
         mu, Sigma = mu.copy(), Sigma.copy()
         mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
-    if gate is None:
-        mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
-    else:
-        mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate)
+    mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
+    if len(new_m):
+        mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
+    return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
+
+
+def update_landmarks_gated(
+    pose: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    exists: NDArray[np.bool_],
+    z: NDArray[np.float64],
+    Q: ArrayLike,
+    gate: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`update_landmarks` with outlier gating (see :func:`ekf_update_gated`).
+
+    An observation farther than ``gate`` (squared Mahalanobis distance) from a
+    mapped landmark leaves it unchanged and contributes the likelihood at the
+    gate's boundary. Parameters and returns as :func:`update_landmarks`.
+    """
+    pose = np.asarray(pose, dtype=float)
+    z = np.asarray(z, dtype=float)
+    new_m, new_k = np.nonzero(~exists)
+    if len(new_m):
+        mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
+        mu, Sigma = mu.copy(), Sigma.copy()
+        mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
+    mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate)
     if len(new_m):
         mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
     return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
