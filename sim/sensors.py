@@ -1,0 +1,379 @@
+"""The robot's sensors: wheel odometry, a range-bearing landmark sensor and a 2D lidar.
+
+Each sensor has a frozen dataclass configuration and functions (or a small
+class) that compute its readings; all noise comes from a
+``numpy.random.Generator`` passed in by the caller. The parts that need the
+PyBullet world (line of sight, lidar rays) take a :class:`sim.world.World`;
+everything else is plain NumPy and can be used and tested without one.
+
+Sensors sit at the robot's base frame origin (the pose logged as ground
+truth) at a height ``height`` above the ground, looking along the robot's
+heading; bearings and beam angles are counter-clockwise from straight ahead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim.geometry import range_bearing, wrap_angle
+
+if TYPE_CHECKING:  # pragma: no cover
+    from sim.world import World
+
+__all__ = [
+    "OdometryConfig",
+    "WheelOdometry",
+    "integrate_diff_drive",
+    "wheel_travel",
+    "LandmarkSensorConfig",
+    "landmark_candidates",
+    "measure_landmarks",
+    "observe_landmarks",
+    "LidarConfig",
+    "beam_angles",
+    "lidar_scan",
+    "CLUTTER_ID",
+]
+
+#: ``obs_id`` of a false detection (same as :data:`sim.log.UNKNOWN_ID`).
+CLUTTER_ID = -1
+
+
+# ------------------------------------------------------------------ odometry
+@dataclass(frozen=True)
+class OdometryConfig:
+    """Wheel odometry of a skid-steered robot.
+
+    Attributes
+    ----------
+    track_width : float, [m]
+        Effective track width of the differential-drive model. For skid
+        steering it is larger than the geometric track (0.571 m for the
+        Husky) because the wheels slip sideways in turns.
+    wheel_radius : float, [m]
+    sigma_travel : float, [sqrt(m)]
+        Extra random-walk noise of each side's wheel travel: a travel ``d``
+        is read as ``d + sigma_travel * sqrt(|d|) * n``, ``n ~ N(0, 1)``, so the
+        error variance grows with the distance driven, independently of the
+        update rate.
+    scale_error : (float, float)
+        Systematic relative error of the left and right travel (a wheel
+        radius calibration error), e.g. ``(0.003, -0.002)``.
+    """
+
+    track_width: float = 1.0
+    wheel_radius: float = 0.17775
+    sigma_travel: float = 0.0
+    scale_error: tuple[float, float] = (0.0, 0.0)
+
+
+def wheel_travel(d_angle: ArrayLike, wheel_radius: float) -> NDArray[np.float64]:
+    """Left and right travel from wheel angle changes.
+
+    Parameters
+    ----------
+    d_angle : (..., 4) array_like, [rad]
+        Angle changes of the ``front_left, rear_left, front_right, rear_right`` wheels.
+    wheel_radius : float, [m]
+
+    Returns
+    -------
+    (..., 2) ndarray, [m]
+        ``(left, right)``: radius times the mean angle change of each side.
+    """
+    d = np.asarray(d_angle, dtype=float)
+    return wheel_radius * np.stack([0.5 * (d[..., 0] + d[..., 1]), 0.5 * (d[..., 2] + d[..., 3])], axis=-1)
+
+
+def integrate_diff_drive(pose: ArrayLike, d_left: ArrayLike, d_right: ArrayLike, track_width: float) -> NDArray[np.float64]:
+    """Move ``pose`` by the wheel travels of a differential drive (exact circular arc).
+
+    Parameters
+    ----------
+    pose : (..., 3) array_like, [m, m, rad]
+    d_left, d_right : (...) array_like, [m]
+        Travel of the left and right wheels.
+    track_width : float, [m]
+
+    Returns
+    -------
+    (..., 3) ndarray, heading wrapped.
+    """
+    p = np.asarray(pose, dtype=float)
+    dl = np.asarray(d_left, dtype=float)
+    dr = np.asarray(d_right, dtype=float)
+    ds = 0.5 * (dl + dr)
+    dth = (dr - dl) / track_width
+    # chord of the arc: length ds * sinc(dth / 2), direction theta + dth / 2
+    chord = ds * np.sinc(dth / (2.0 * np.pi))
+    heading = p[..., 2] + 0.5 * dth
+    x = p[..., 0] + chord * np.cos(heading)
+    y = p[..., 1] + chord * np.sin(heading)
+    return np.stack(np.broadcast_arrays(x, y, wrap_angle(p[..., 2] + dth)), axis=-1)
+
+
+class WheelOdometry:
+    """Integrate wheel encoder readings into an odometry pose.
+
+    Parameters
+    ----------
+    config : OdometryConfig
+    pose : (3,) array_like
+        Odometry pose at the first reading (usually the true start pose).
+    wheel_angles : (4,) array_like, [rad]
+        First encoder reading.
+
+    Call :meth:`update` with every new encoder reading (at any rate).
+    """
+
+    def __init__(self, config: OdometryConfig, pose: ArrayLike, wheel_angles: ArrayLike) -> None:
+        self.config = config
+        self.pose = np.asarray(pose, dtype=float).reshape(3).copy()
+        self._angles = np.asarray(wheel_angles, dtype=float).reshape(4).copy()
+
+    def update(self, wheel_angles: ArrayLike, rng: np.random.Generator) -> NDArray[np.float64]:
+        """Read the encoders, integrate, and return the new odometry pose ``(3,)``."""
+        # Scalar arithmetic: this runs at the control rate, thousands of times per run;
+        # it equals wheel_travel() followed by integrate_diff_drive().
+        c = self.config
+        a = [float(v) for v in np.asarray(wheel_angles, dtype=float).reshape(4)]
+        p = self._angles
+        dl = c.wheel_radius * 0.5 * ((a[0] - p[0]) + (a[1] - p[1])) * (1.0 + c.scale_error[0])
+        dr = c.wheel_radius * 0.5 * ((a[2] - p[2]) + (a[3] - p[3])) * (1.0 + c.scale_error[1])
+        self._angles = np.array(a)
+        if c.sigma_travel > 0:
+            n = rng.standard_normal(2)
+            dl += c.sigma_travel * math.sqrt(abs(dl)) * float(n[0])
+            dr += c.sigma_travel * math.sqrt(abs(dr)) * float(n[1])
+        ds = 0.5 * (dl + dr)
+        dth = (dr - dl) / c.track_width
+        half = 0.5 * dth
+        chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+        x, y, th = (float(v) for v in self.pose)
+        heading = th + half
+        th_new = (th + dth + math.pi) % (2.0 * math.pi) - math.pi
+        self.pose = np.array([x + chord * math.cos(heading), y + chord * math.sin(heading), th_new])
+        return self.pose.copy()
+
+
+# ----------------------------------------------------------- landmark sensor
+@dataclass(frozen=True)
+class LandmarkSensorConfig:
+    """A range-bearing landmark detector.
+
+    Attributes
+    ----------
+    max_range, min_range : float, [m]
+        Landmarks whose axis is outside ``[min_range, max_range]`` are not seen.
+    fov : float, [rad]
+        Field of view centred straight ahead (``2 pi`` for all round).
+    sigma_range : float, [m]
+    sigma_bearing : float, [rad]
+        Standard deviations of the Gaussian measurement noise.
+    detection_probability : float
+        Probability that a visible landmark is reported.
+    clutter_rate : float
+        Mean number of false detections per scan (Poisson), uniform in the
+        field of view and in ``[min_range, max_range]``, with id ``-1``.
+    occlusion : bool
+        Whether a landmark hidden behind another body is unseen.
+    height : float, [m]
+        Height of the sensor above the ground (for the line of sight).
+    """
+
+    max_range: float = 12.0
+    min_range: float = 0.3
+    fov: float = math.pi
+    sigma_range: float = 0.1
+    sigma_bearing: float = math.radians(1.0)
+    detection_probability: float = 1.0
+    clutter_rate: float = 0.0
+    occlusion: bool = True
+    height: float = 0.6
+
+    @property
+    def Q(self) -> NDArray[np.float64]:
+        """Measurement noise covariance ``diag(sigma_range^2, sigma_bearing^2)``, ``(2, 2)``."""
+        return np.diag([self.sigma_range**2, self.sigma_bearing**2])
+
+
+def landmark_candidates(
+    pose: ArrayLike, landmark_xy: ArrayLike, config: LandmarkSensorConfig
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Landmarks within range and field of view (no ray cast).
+
+    Parameters
+    ----------
+    pose : (3,) array_like, [m, m, rad]
+    landmark_xy : (N, 2) array_like, [m]
+    config : LandmarkSensorConfig
+
+    Returns
+    -------
+    index : (K,) int
+        Indices of the candidate landmarks, increasing.
+    z : (K, 2) float
+        Their true range and bearing.
+    """
+    xy = np.asarray(landmark_xy, dtype=float).reshape(-1, 2)
+    pose = np.asarray(pose, dtype=float)
+    # cheap box test first, so that thousands of landmarks stay fast
+    near = np.nonzero(
+        (np.abs(xy[:, 0] - pose[0]) <= config.max_range) & (np.abs(xy[:, 1] - pose[1]) <= config.max_range)
+    )[0]
+    z = range_bearing(pose, xy[near])
+    keep = (z[:, 0] <= config.max_range) & (z[:, 0] >= config.min_range)
+    if config.fov < 2.0 * math.pi:
+        keep &= np.abs(z[:, 1]) <= 0.5 * config.fov
+    return near[keep], z[keep]
+
+
+def measure_landmarks(
+    z_true: ArrayLike, ids: ArrayLike, config: LandmarkSensorConfig, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Turn the true measurements of visible landmarks into a noisy scan.
+
+    Applies, in this order: missed detections, Gaussian noise, clutter, and a
+    random order of the reported measurements (so that clutter is not always last).
+
+    Parameters
+    ----------
+    z_true : (K, 2) array_like, [m, rad]
+        True range and bearing of the visible landmarks.
+    ids : (K,) array_like of int
+    config : LandmarkSensorConfig
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    z : (J, 2) float, [m, rad]
+        Ranges are non-negative, bearings wrapped.
+    ids : (J,) int
+        True landmark id, :data:`CLUTTER_ID` for false detections.
+    """
+    z_true = np.asarray(z_true, dtype=float).reshape(-1, 2)
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    detected = rng.random(z_true.shape[0]) < config.detection_probability
+    z = z_true[detected] + rng.standard_normal((int(detected.sum()), 2)) * [config.sigma_range, config.sigma_bearing]
+    out_ids = ids[detected]
+    n_clutter = int(rng.poisson(config.clutter_rate)) if config.clutter_rate > 0 else 0
+    if n_clutter:
+        half = 0.5 * min(config.fov, 2.0 * math.pi)
+        zc = np.column_stack(
+            [rng.uniform(config.min_range, config.max_range, n_clutter), rng.uniform(-half, half, n_clutter)]
+        )
+        z = np.vstack([z, zc])
+        out_ids = np.concatenate([out_ids, np.full(n_clutter, CLUTTER_ID, dtype=np.int64)])
+    order = rng.permutation(z.shape[0])
+    z, out_ids = z[order], out_ids[order]
+    z[:, 0] = np.maximum(z[:, 0], 0.0)
+    z[:, 1] = wrap_angle(z[:, 1])
+    return z, out_ids
+
+
+def observe_landmarks(
+    world: "World", pose: ArrayLike, config: LandmarkSensorConfig, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """One scan of the landmark sensor in ``world`` from ``pose``.
+
+    Candidates are selected analytically (:func:`landmark_candidates`), then,
+    if ``config.occlusion``, checked for a line of sight with one ray each,
+    then measured (:func:`measure_landmarks`).
+
+    Returns
+    -------
+    z : (J, 2) float, [m, rad]
+    ids : (J,) int
+    """
+    idx, z_true = landmark_candidates(pose, world.landmark_xy, config)
+    if config.occlusion and idx.size:
+        seen = world.line_of_sight(np.asarray(pose, dtype=float)[:2], idx, config.height)
+        idx, z_true = idx[seen], z_true[seen]
+    return measure_landmarks(z_true, world.landmark_id[idx], config, rng)
+
+
+# --------------------------------------------------------------------- lidar
+@dataclass(frozen=True)
+class LidarConfig:
+    """A planar scanning lidar.
+
+    Attributes
+    ----------
+    beams : int
+    fov : float, [rad]
+        Angular span of the beams, centred straight ahead; ``2 pi`` for a full turn.
+    min_range, max_range : float, [m]
+        Returns outside this interval are reported as ``inf``.
+    sigma : float, [m]
+        Standard deviation of the Gaussian range noise.
+    height : float, [m]
+        Height of the scan plane above the ground.
+    rate : float, [Hz]
+        Scans per second (a divisor of the sensing rate).
+    """
+
+    beams: int = 360
+    fov: float = 2.0 * math.pi
+    min_range: float = 0.1
+    max_range: float = 20.0
+    sigma: float = 0.02
+    height: float = 0.6
+    rate: float = 10.0
+
+
+def beam_angles(config: LidarConfig) -> NDArray[np.float64]:
+    """Beam angles in the robot frame, ``(beams,)`` [rad], counter-clockwise.
+
+    A full turn has ``beams`` evenly spaced beams starting at ``-pi``; a
+    smaller field of view has beams from ``-fov/2`` to ``+fov/2`` inclusive.
+    """
+    if config.fov >= 2.0 * math.pi - 1e-12:
+        return -math.pi + 2.0 * math.pi * np.arange(config.beams) / config.beams
+    return np.linspace(-0.5 * config.fov, 0.5 * config.fov, config.beams)
+
+
+def lidar_scan(
+    world: "World", pose: ArrayLike, config: LidarConfig, rng: np.random.Generator, angles: ArrayLike | None = None
+) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
+    """One lidar scan in ``world`` from ``pose`` (robots are transparent to the beams).
+
+    Parameters
+    ----------
+    world : sim.world.World
+    pose : (3,) array_like, [m, m, rad]
+    config : LidarConfig
+    rng : numpy.random.Generator
+    angles : (B,) array_like, optional
+        Beam angles (default :func:`beam_angles`).
+
+    Returns
+    -------
+    ranges : (B,) float32, [m]
+        Noisy ranges clipped to ``[min_range, max_range]``; ``inf`` for no
+        return (nothing within ``max_range``, or closer than ``min_range``).
+    hit_id : (B,) int32
+        Landmark id, ``-2`` for a wall, box or other structure, ``-3`` for no return.
+    """
+    pose = np.asarray(pose, dtype=float)
+    a = beam_angles(config) if angles is None else np.asarray(angles, dtype=float)
+    heading = pose[2] + a
+    origin = np.array([pose[0], pose[1], config.height])
+    ends = np.column_stack(
+        [
+            pose[0] + config.max_range * np.cos(heading),
+            pose[1] + config.max_range * np.sin(heading),
+            np.full(a.shape, config.height),
+        ]
+    )
+    hits = world.cast_rays(origin, ends)
+    true_range = hits.fraction * config.max_range
+    valid = (hits.hit_id != -3) & (true_range >= config.min_range)
+    noisy = true_range + config.sigma * rng.standard_normal(a.shape)
+    ranges = np.where(valid, np.clip(noisy, config.min_range, config.max_range), np.inf).astype(np.float32)
+    hit_id = np.where(valid, hits.hit_id, -3).astype(np.int32)
+    return ranges, hit_id
