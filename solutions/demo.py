@@ -39,6 +39,7 @@ class DemoOptions:
     mrclam_dataset: int = 6
     particles: int = 100
     variant: str = "1.0"
+    map_backend: str = "dense"
     seed: int = 0
     out: str = "fastslam-demo"
     force: bool = False
@@ -61,6 +62,9 @@ class OutputFolder:
             raise DemoError(f"output path {self.path} exists and is not a folder")
         if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / MARKER).exists() and not force:
             raise DemoError(f"output folder {self.path} holds files the demo did not write; choose another --out or pass --force")
+
+    def create(self) -> None:
+        """Make the folder (once the run's input is known to be good)."""
         self.path.mkdir(parents=True, exist_ok=True)
         (self.path / MARKER).write_text("written by `fastslam demo`; files here are replaced by the next run\n")
 
@@ -96,19 +100,27 @@ def run_demo(opts: DemoOptions, say=print) -> tuple[Log, FastSLAMResult, RunScor
     """Run the demo end to end; returns what it computed and where it wrote."""
     out = OutputFolder(opts.out, opts.force)
     log = load_source(opts, say)
+    out.create()
     if opts.log is None:
         save_log(log, out / "log.npz", overwrite=True)
     say(f"log: {log.source}, {log.n_steps} steps, {log.n_observations} observations, {len(log.landmark_id)} true landmarks")
     real = not log.source.startswith(("sim", "synthetic"))
-    config = FastSLAMConfig(n_particles=opts.particles, variant=opts.variant, gate=chi2_gate(0.999) if real else None)
+    config = FastSLAMConfig(
+        n_particles=opts.particles,
+        variant=opts.variant,
+        gate=chi2_gate(0.999) if real else None,
+        map_backend=opts.map_backend,
+    )
     frames = []
     every = max(1, log.n_steps // max(opts.frames, 1)) if opts.animation else 0
 
     def take_frame(k: int, slam: FastSLAM) -> None:
         if every and (k % every == 0 or k == log.n_steps - 1):
-            from sim.animation import make_frame
+            from sim.animation import Frame
 
-            frames.append(make_frame(k, slam.pose, slam.log_w, slam.map.mu, slam.map.Sigma, slam.map.exists))
+            _, mu, Sigma = slam.landmarks(slam.best())
+            w = np.exp(slam.log_w)
+            frames.append(Frame(k, slam.pose, w, mu, Sigma, slam.mean_and_cov()[0]))
 
     result = run_fastslam(log, config, rng=opts.seed, progress=opts.progress, callback=take_frame)
     score = score_run(log, result)
