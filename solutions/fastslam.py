@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim.geometry import apply_motion, wrap_angle
 from sim.log import Log
 from sim.metrics import particle_mean_cov
+from solutions.association import AssociationConfig, association_log_likelihoods, associate, candidate_landmarks
 from solutions.maps import DenseMap
 from solutions.tree import TreeMap
 from solutions.models import (
@@ -54,6 +55,34 @@ __all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam", "chi2
 def chi2_gate(probability: float) -> float:
     """Squared Mahalanobis distance below which a 2D innovation falls with ``probability``."""
     return float(-2.0 * np.log1p(-probability))
+
+
+@dataclass(frozen=True)
+class ExistenceConfig:
+    """Existence log-odds of landmarks under unknown data association.
+
+    A landmark starts at ``hit``; each scan adds ``hit`` when it is observed
+    and ``miss`` (negative) when it should have been seen (within the
+    sensor's range and field of view from the particle's pose) but was not.
+    It is removed when its log-odds fall below ``remove_below``; they never
+    exceed ``max_odds``, so that a landmark that disappears is forgotten in
+    bounded time. Landmarks below ``confirm`` are tentative: the filter keeps
+    and uses them, but the reported map (:meth:`FastSLAM.landmarks`) leaves
+    them out, since clutter seen once far away may never be checked again. Clutter seen once is gone after a couple of scans, while a
+    real landmark detected with probability ``p`` gains ``p hit + (1-p) miss``
+    per scan.
+    """
+
+    hit: float = 1.0
+    miss: float = -0.25
+    remove_below: float = 0.0
+    confirm: float = 3.0
+    max_odds: float = 6.0
+    range_fraction: float = 0.9  # "should have been seen" within this fraction of max_range
+
+    def __post_init__(self) -> None:
+        if not (self.hit > 0 > self.miss):
+            raise ValueError("existence hit must be positive and miss negative")
 
 
 @dataclass(frozen=True)
@@ -85,6 +114,15 @@ class FastSLAMConfig:
         or persistent trees shared between particles
         (:class:`solutions.tree.TreeMap`, ``O(M log N)``). Both give the same
         estimates for the same seed.
+    association : "known" or "ml"
+        Known data association (the observations' landmark ids) or
+        per-particle maximum likelihood with gating, a new-landmark threshold
+        and mutual exclusion (:mod:`solutions.association`, settings ``da``);
+        observation ids are then ignored.
+    da : AssociationConfig
+    existence : ExistenceConfig or None
+        With ``association="ml"``: the existence estimate that removes
+        spurious landmarks (``None`` keeps every landmark).
     """
 
     n_particles: int = 100
@@ -95,6 +133,9 @@ class FastSLAMConfig:
     gate: float | None = None
     keep_history: bool = True
     map_backend: Literal["dense", "tree"] = "dense"
+    association: Literal["known", "ml"] = "known"
+    da: AssociationConfig = AssociationConfig()
+    existence: ExistenceConfig | None = ExistenceConfig()
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 1:
@@ -105,6 +146,10 @@ class FastSLAMConfig:
             raise ValueError(f"resample_threshold must be in [0, 1], got {self.resample_threshold}")
         if self.map_backend not in ("dense", "tree"):
             raise ValueError(f"map_backend must be 'dense' or 'tree', got {self.map_backend!r}")
+        if self.association not in ("known", "ml"):
+            raise ValueError(f"association must be 'known' or 'ml', got {self.association!r}")
+        if self.association == "ml" and self.variant == "2.0":
+            raise ValueError("FastSLAM 2.0 runs with known data association only in this version; use variant='1.0' with association='ml'")
         if self.gate is not None and not self.gate > 0:
             raise ValueError(f"gate must be positive, got {self.gate}")
 
@@ -129,6 +174,8 @@ class FastSLAM:
     alpha : (4,) array_like
     Q : (2, 2) array_like
     rng : numpy.random.Generator
+    max_range, fov : float, [m], [rad]
+        The sensor's limits, for the existence estimate of unknown association.
 
     Attributes
     ----------
@@ -140,8 +187,21 @@ class FastSLAM:
         particles because the association is known).
     """
 
-    def __init__(self, config: FastSLAMConfig, initial_pose: ArrayLike, alpha: ArrayLike, Q: ArrayLike, rng: np.random.Generator):
+    def __init__(
+        self,
+        config: FastSLAMConfig,
+        initial_pose: ArrayLike,
+        alpha: ArrayLike,
+        Q: ArrayLike,
+        rng: np.random.Generator,
+        *,
+        max_range: float = float("inf"),
+        fov: float = 2 * np.pi,
+    ):
         M = int(config.n_particles)
+        self.max_range, self.fov = float(max_range), float(fov)
+        self.n_slots = np.zeros(M, dtype=np.intp)  # slots used per particle (unknown association)
+        self.last_slots: NDArray[np.intp] | None = None  # (M, K): each observation's slot in each particle
         self.config = config
         self.alpha = np.asarray(config.alpha if config.alpha is not None else alpha, dtype=float)
         self.Q = np.asarray(config.Q if config.Q is not None else Q, dtype=float)
@@ -176,6 +236,10 @@ class FastSLAM:
         u = np.asarray(u, dtype=float)
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         ids = np.asarray(ids).reshape(-1)
+        if self.config.association == "ml":
+            self.pose = sample_motion(self.pose, u, self.alpha, self.rng)
+            self.log_w = normalize_log_weights(self.log_w + self._update_unknown(z))
+            return len(z) * self.n_particles
         keep = ids >= 0
         z, ids = z[keep], ids[keep]
         slots = self._slots(ids)
@@ -199,6 +263,7 @@ class FastSLAM:
     def resample(self, idx: NDArray[np.intp]) -> None:
         """Replace the particles by copies of particles ``idx``, with uniform weights."""
         self.pose = self.pose[idx]
+        self.n_slots = self.n_slots[idx]
         self.map = self.map.take(idx)
         self.log_w = np.full(len(idx), -np.log(len(idx)))
 
@@ -211,8 +276,17 @@ class FastSLAM:
         return int(np.argmax(self.log_w))
 
     def landmarks(self, i: int) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        """Ids ``(N,)``, means ``(N, 2)`` and covariances ``(N, 2, 2)`` of particle ``i``'s map."""
+        """Ids ``(N,)``, means ``(N, 2)`` and covariances ``(N, 2, 2)`` of particle ``i``'s map.
+
+        With unknown association the ids are the particle's own slot numbers.
+        """
         slots, mu, Sigma = self.map.particle(i)
+        if self.config.association == "ml":
+            ex = self.config.existence
+            if ex is not None:
+                confirmed = self.map.gather_odds(slots[None].repeat(self.n_particles, 0))[i] >= ex.confirm
+                slots, mu, Sigma = slots[confirmed], mu[confirmed], Sigma[confirmed]
+            return slots.astype(np.int64), mu, Sigma  # ids are the particle's own slot numbers
         return np.asarray(self.landmark_ids, dtype=np.int64)[slots], mu, Sigma
 
     def mean_and_cov(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -247,6 +321,66 @@ class FastSLAM:
             log_lik += ll
             self.map.scatter(s, mu, Sigma)
         return log_lik
+
+    def _update_unknown(self, z: NDArray) -> NDArray[np.float64]:
+        """Associate, update or create landmarks per particle, keep the existence estimate.
+
+        Returns the log weight factor of each particle, ``(M,)``.
+        """
+        M, K, da = self.n_particles, len(z), self.config.da
+        reach = self.max_range + da.search_margin if np.isfinite(self.max_range) else np.inf
+        mu_all, exists_all = self.map.all_landmarks()
+        cand = candidate_landmarks(self.pose, mu_all, exists_all, reach)  # (M, C), -1 padded
+        valid = cand >= 0
+        cand0 = np.where(valid, cand, 0)
+        mu_c, Sigma_c, _ = self.map.gather(cand0)
+        ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
+        choice = associate(ll, da.new_log_likelihood, da.mutual_exclusion)  # (M, K)
+        unexplained = choice < 0
+        # Near a landmark but outside its gate: ambiguous, neither used nor mapped.
+        ignored = unexplained & (d2.min(axis=2, initial=np.inf) <= (da.new_gate if da.new_gate is not None else -1.0))
+        new = unexplained & ~ignored
+        fresh = self.n_slots[:, None] + np.cumsum(new, axis=1) - 1
+        old = np.take_along_axis(cand0, np.maximum(choice, 0), axis=1) if cand.shape[1] else fresh
+        slots = np.where(new, fresh, np.where(ignored, -1, old))
+        self.n_slots = self.n_slots + new.sum(axis=1)
+        self.map.reserve(int(self.n_slots.max()) if M else 0)
+        self.last_slots = slots
+        log_lik = unexplained.sum(axis=1) * da.new_log_likelihood
+        used = slots >= 0
+        if used.any():
+            slots0 = np.where(used, slots, 0)
+            mu, Sigma, exists = self.map.gather(slots0)
+            mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
+            log_lik = log_lik + ll_upd
+            odds = None
+            ex = self.config.existence
+            if ex is not None:
+                odds = np.where(new, ex.hit, np.minimum(self.map.gather_odds(slots0) + ex.hit, ex.max_odds))
+            self.map.scatter(slots0, mu, Sigma, mask=None if used.all() else used, odds=odds)
+        if self.config.existence is not None and cand.shape[1]:
+            self._forget_missed(cand0, valid, mu_c, choice)
+        return log_lik
+
+    def _forget_missed(self, cand: NDArray, valid: NDArray, mu_c: NDArray, choice: NDArray) -> None:
+        """Lower the log-odds of candidates that should have been seen but were not; drop the unlikely."""
+        ex = self.config.existence
+        M, C = cand.shape
+        r, b = np.moveaxis(measurement_model(self.pose[:, None, :], mu_c), -1, 0)
+        expected = valid & (r <= ex.range_fraction * self.max_range) & (np.abs(b) <= 0.5 * self.fov)
+        seen = np.zeros((M, C + 1), dtype=bool)
+        np.put_along_axis(seen, np.where(choice >= 0, choice, C), True, axis=1)
+        missed = expected & ~seen[:, :C]
+        if not missed.any():
+            return
+        odds = self.map.gather_odds(cand) + ex.miss
+        gone = missed & (odds < ex.remove_below)
+        keep = missed & ~gone
+        if keep.any():
+            mu, Sigma, _ = self.map.gather(cand)
+            self.map.scatter(cand, mu, Sigma, mask=keep, odds=odds)
+        if gone.any():
+            self.map.remove(cand, gone)
 
     def _propose_fastslam2(self, u: NDArray, z: NDArray, slots: NDArray[np.intp]) -> tuple[NDArray, NDArray]:
         """Draw poses from the FastSLAM 2.0 proposal; return them and the log-weights ``(M,)``."""
@@ -332,6 +466,11 @@ class FastSLAMResult:
     n_updates : int
         Particle-observation updates done.
     config : FastSLAMConfig
+    obs_slot : (K,) int or None
+        With unknown association and ``keep_history``: the map slot that the
+        final best particle's lineage gave each observation of the log
+        (compare with the log's ``obs_id`` using :func:`sim.metrics.association_metrics`;
+        slots of removed landmarks may appear).
     """
 
     t: NDArray[np.float64]
@@ -349,6 +488,7 @@ class FastSLAMResult:
     elapsed: float
     n_updates: int
     config: FastSLAMConfig = field(repr=False)
+    obs_slot: NDArray[np.int64] | None = None
 
 
 def run_fastslam(
@@ -373,7 +513,7 @@ def run_fastslam(
         recorded; use it to take animation frames.
     """
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    slam = FastSLAM(config, log.initial_pose, log.alpha, log.Q, rng)
+    slam = FastSLAM(config, log.initial_pose, log.alpha, log.Q, rng, max_range=log.max_range, fov=log.fov)
     T, M = log.n_steps, config.n_particles
     mean = np.empty((T, 3))
     cov = np.empty((T, 3, 3))
@@ -385,6 +525,7 @@ def run_fastslam(
     log_w = np.empty((T, M), dtype=np.float32) if hist else None
     parents = np.empty((T, M), dtype=np.int32) if hist else None
     identity = np.arange(M, dtype=np.int32)
+    slot_hist: list[NDArray[np.int32]] = []
     n_updates = 0
     steps = range(T)
     if progress:
@@ -401,6 +542,8 @@ def run_fastslam(
         if hist:
             particles[k] = slam.pose
             log_w[k] = slam.log_w
+        if hist and slam.last_slots is not None:
+            slot_hist.append(slam.last_slots.astype(np.int32))
         if callback is not None:
             callback(k, slam)
         # The last step keeps its weights, so that the best particle is known.
@@ -411,21 +554,31 @@ def run_fastslam(
     elapsed = time.perf_counter() - start
     ids, mu, Sigma = slam.landmarks(slam.best())
     path = _trace_back(particles, log_w, parents) if hist else best_pose
+    obs_slot = None
+    if hist and config.association == "ml":
+        lineage = _lineage(log_w, parents)
+        obs_slot = np.concatenate([slot_hist[k][lineage[k]] for k in range(T)]).astype(np.int64) if T else np.zeros(0, np.int64)
     return FastSLAMResult(
         t=log.t.copy(), mean=mean, cov=cov, path=path, n_eff=n_eff, resampled=resampled,
         landmark_id=ids, landmark_mu=mu, landmark_Sigma=Sigma,
         particles=particles, log_w=log_w, parents=parents,
-        elapsed=elapsed, n_updates=n_updates, config=config,
+        elapsed=elapsed, n_updates=n_updates, config=config, obs_slot=obs_slot,
     )
+
+
+def _lineage(log_w: NDArray, parents: NDArray) -> NDArray[np.intp]:
+    """Index, at every step, of the ancestor of the last step's best particle, ``(T,)``."""
+    T = log_w.shape[0]
+    lineage = np.empty(T, dtype=np.intp)
+    i = int(np.argmax(log_w[-1]))
+    for k in range(T - 1, -1, -1):
+        lineage[k] = i
+        if k > 0:
+            i = int(parents[k - 1, i])
+    return lineage
 
 
 def _trace_back(particles: NDArray, log_w: NDArray, parents: NDArray) -> NDArray[np.float64]:
     """The path of the last step's best particle, following its ancestry back."""
-    T = particles.shape[0]
-    path = np.empty((T, 3))
-    i = int(np.argmax(log_w[-1]))
-    for k in range(T - 1, -1, -1):
-        path[k] = particles[k, i]
-        if k > 0:
-            i = int(parents[k - 1, i])
-    return path
+    lineage = _lineage(log_w, parents)
+    return particles[np.arange(len(lineage)), lineage].astype(np.float64)

@@ -35,17 +35,20 @@ class DenseMap:
     Sigma : (M, N, 2, 2) float, [m^2]
     exists : (M, N) bool
         Whether slot ``n`` holds a landmark in particle ``m``'s map.
+    odds : (M, N) float
+        Existence log-odds of each landmark (used with unknown data association).
     """
 
     mu: NDArray[np.float64]
     Sigma: NDArray[np.float64]
     exists: NDArray[np.bool_]
+    odds: NDArray[np.float64]
 
     @classmethod
     def empty(cls, n_particles: int, capacity: int = 16) -> "DenseMap":
         """A map of ``n_particles`` empty maps with room for ``capacity`` landmarks."""
         M, N = int(n_particles), int(capacity)
-        return cls(np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), dtype=bool))
+        return cls(np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), dtype=bool), np.zeros((M, N)))
 
     @property
     def n_particles(self) -> int:
@@ -61,9 +64,9 @@ class DenseMap:
             return
         N = max(int(capacity), 2 * self.capacity)
         M, old = self.n_particles, self.capacity
-        mu, Sigma, exists = np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), dtype=bool)
-        mu[:, :old], Sigma[:, :old], exists[:, :old] = self.mu, self.Sigma, self.exists
-        self.mu, self.Sigma, self.exists = mu, Sigma, exists
+        grown = DenseMap.empty(M, N)
+        grown.mu[:, :old], grown.Sigma[:, :old], grown.exists[:, :old], grown.odds[:, :old] = self.mu, self.Sigma, self.exists, self.odds
+        self.mu, self.Sigma, self.exists, self.odds = grown.mu, grown.Sigma, grown.exists, grown.odds
 
     def gather(self, slots: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
         """Landmarks at ``slots`` of every particle.
@@ -79,12 +82,21 @@ class DenseMap:
         rows = self._rows()
         return self.mu[rows, slots], self.Sigma[rows, slots], self.exists[rows, slots]
 
+    def all_landmarks(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Every slot's mean and existence flag, ``(M, N, 2)`` and ``(M, N)`` (views)."""
+        return self.mu, self.exists
+
+    def gather_odds(self, slots: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Existence log-odds at ``slots``, ``(M, K)``."""
+        return self.odds[self._rows(), slots]
+
     def scatter(
         self,
         slots: NDArray[np.intp],
         mu: NDArray[np.float64],
         Sigma: NDArray[np.float64],
         mask: NDArray[np.bool_] | None = None,
+        odds: NDArray[np.float64] | None = None,
     ) -> None:
         """Write landmarks into ``slots`` in place, marking them as existing.
 
@@ -94,18 +106,30 @@ class DenseMap:
         mu : (M, K, 2), Sigma : (M, K, 2, 2)
         mask : (M, K) bool or None
             Only entries where ``mask`` is true are written.
+        odds : (M, K) float or None
+            Existence log-odds to store; ``None`` keeps the slots' values.
         """
         rows = np.broadcast_to(self._rows(), mu.shape[:2])
         cols = np.broadcast_to(slots, mu.shape[:2])
         if mask is not None:
             rows, cols, mu, Sigma = rows[mask], cols[mask], mu[mask], Sigma[mask]
+            odds = None if odds is None else np.broadcast_to(odds, mask.shape)[mask]
         self.mu[rows, cols] = mu
         self.Sigma[rows, cols] = Sigma
         self.exists[rows, cols] = True
+        if odds is not None:
+            self.odds[rows, cols] = odds
+
+    def remove(self, slots: NDArray[np.intp], mask: NDArray[np.bool_]) -> None:
+        """Delete the landmarks at ``slots`` where ``mask`` is true (in place)."""
+        rows = np.broadcast_to(self._rows(), mask.shape)[mask]
+        cols = np.broadcast_to(slots, mask.shape)[mask]
+        self.exists[rows, cols] = False
+        self.odds[rows, cols] = 0.0
 
     def take(self, idx: NDArray[np.intp]) -> "DenseMap":
         """The maps of particles ``idx``, copied (``M' = len(idx)``)."""
-        return DenseMap(self.mu[idx], self.Sigma[idx], self.exists[idx])
+        return DenseMap(self.mu[idx], self.Sigma[idx], self.exists[idx], self.odds[idx])
 
     def particle(self, i: int) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
         """Slots, means and covariances of the landmarks in particle ``i``'s map."""
@@ -114,7 +138,7 @@ class DenseMap:
 
     def nbytes(self) -> int:
         """Memory held by the map arrays [bytes]."""
-        return self.mu.nbytes + self.Sigma.nbytes + self.exists.nbytes
+        return self.mu.nbytes + self.Sigma.nbytes + self.exists.nbytes + self.odds.nbytes
 
     def _rows(self) -> NDArray[np.intp]:
         return np.arange(self.n_particles)[:, None]

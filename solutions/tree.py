@@ -53,6 +53,7 @@ class Arena:
     child: NDArray[np.int64]
     leaf_mu: NDArray[np.float64]
     leaf_Sigma: NDArray[np.float64]
+    leaf_odds: NDArray[np.float64]
     n_nodes: int = 1
     n_leaves: int = 1
 
@@ -62,6 +63,7 @@ class Arena:
             np.zeros((max(node_capacity, 1), 2), dtype=_INDEX),
             np.zeros((max(leaf_capacity, 1), 2)),
             np.zeros((max(leaf_capacity, 1), 2, 2)),
+            np.zeros(max(leaf_capacity, 1)),
         )
 
     def add_nodes(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -73,24 +75,25 @@ class Arena:
         self.n_nodes += n
         return np.arange(self.n_nodes - n, self.n_nodes, dtype=_INDEX)
 
-    def add_leaves(self, mu: NDArray[np.float64], Sigma: NDArray[np.float64]) -> NDArray[np.int64]:
-        """Append leaves (landmark EKFs); return their indices."""
+    def add_leaves(self, mu: NDArray[np.float64], Sigma: NDArray[np.float64], odds: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Append leaves (landmark EKFs and existence log-odds); return their indices."""
         n = len(mu)
         if self.n_leaves + n > len(self.leaf_mu):
-            self.leaf_mu = _grown(self.leaf_mu, self.n_leaves + n)
-            self.leaf_Sigma = _grown(self.leaf_Sigma, self.n_leaves + n)
+            self.grow_leaves(self.n_leaves + n)
         self.leaf_mu[self.n_leaves : self.n_leaves + n] = mu
         self.leaf_Sigma[self.n_leaves : self.n_leaves + n] = Sigma
+        self.leaf_odds[self.n_leaves : self.n_leaves + n] = odds
         self.n_leaves += n
         return np.arange(self.n_leaves - n, self.n_leaves, dtype=_INDEX)
 
+    def grow_leaves(self, needed: int) -> None:
+        self.leaf_mu = _grown(self.leaf_mu, needed)
+        self.leaf_Sigma = _grown(self.leaf_Sigma, needed)
+        self.leaf_odds = _grown(self.leaf_odds, needed)
+
     def nbytes(self) -> int:
         """Memory allocated by the arena's arrays [bytes]."""
-        return self.child.nbytes + self.leaf_mu.nbytes + self.leaf_Sigma.nbytes
-
-    def used_nbytes(self) -> int:
-        """Memory of the rows in use [bytes]."""
-        return self.n_nodes * self.child.itemsize * 2 + self.n_leaves * (self.leaf_mu.itemsize * 6)
+        return self.child.nbytes + self.leaf_mu.nbytes + self.leaf_Sigma.nbytes + self.leaf_odds.nbytes
 
 
 def _grown(a: np.ndarray, needed: int) -> np.ndarray:
@@ -177,6 +180,18 @@ class TreeMap:
         leaf = np.where(inside, leaf, 0)
         return self.arena.leaf_mu[leaf], self.arena.leaf_Sigma[leaf], leaf != 0
 
+    def all_landmarks(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Every slot's mean and existence flag, ``(M, 2**D, 2)`` and ``(M, 2**D)`` (``O(M N)``)."""
+        leaves = _leaves_of(self.arena.child, self.roots, self.depth)
+        return self.arena.leaf_mu[leaves], leaves != 0
+
+    def gather_odds(self, slots: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Existence log-odds of the landmarks at ``slots``, ``(M, K)`` (0 where none)."""
+        slots = np.asarray(slots, dtype=_INDEX)
+        inside = slots < self.capacity
+        leaf = np.where(inside, self._descend(np.where(inside, slots, 0))[-1], 0)
+        return self.arena.leaf_odds[leaf]
+
     def particle(self, i: int) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
         """Slots, means and covariances of the landmarks in particle ``i``'s map."""
         leaves = _leaves_of(self.arena.child, np.array([self.roots[i]]), self.depth)[0]
@@ -190,15 +205,19 @@ class TreeMap:
         mu: NDArray[np.float64],
         Sigma: NDArray[np.float64],
         mask: NDArray[np.bool_] | None = None,
+        odds: NDArray[np.float64] | None = None,
     ) -> "TreeMap":
         """A new version with landmarks written into ``slots`` (path copying).
 
         Parameters
         ----------
-        slots : (K,) or (M, K) int, below :attr:`capacity`; no slot may repeat within one particle
+        slots : (K,) or (M, K) int, below :attr:`capacity`; no written slot may repeat
+            within one particle (masked-out entries may repeat any slot)
         mu : (M, K, 2), Sigma : (M, K, 2, 2)
         mask : (M, K) bool or None
             Only entries where ``mask`` is true are written; the others are untouched.
+        odds : (M, K) float or None
+            Existence log-odds to store; ``None`` keeps each slot's old value (0 for new landmarks).
 
         Returns
         -------
@@ -207,25 +226,51 @@ class TreeMap:
         the paths of one particle's entries meet).
         """
         slots = np.asarray(slots, dtype=_INDEX)
-        M = self.n_particles
-        if slots.size == 0:
-            return TreeMap(self.arena, self.roots.copy(), self.depth, self.compact_factor)
+        M, K = mu.shape[:2]
+        self._check_slots(slots)
+        self._maybe_compact(extra_leaves=M * K, extra_nodes=M * K * self.depth)
+        if mask is not None and slots.ndim == 2 and not np.all(mask):
+            # Masked-out entries may repeat a written slot (padding): put them
+            # first, so that the written leaf is the one that lands.
+            order = np.argsort(mask, axis=1, kind="stable")
+            slots, mask = np.take_along_axis(slots, order, 1), np.take_along_axis(mask, order, 1)
+            mu, Sigma = np.take_along_axis(mu, order[..., None], 1), np.take_along_axis(Sigma, order[..., None, None], 1)
+            odds = None if odds is None else np.take_along_axis(np.broadcast_to(odds, (M, K)), order, 1)
+        path = self._descend(slots)
+        old_leaf = path[-1]
+        if odds is None:
+            odds = self.arena.leaf_odds[old_leaf]
+        if mask is None or np.all(mask):
+            leaves = self.arena.add_leaves(mu.reshape(-1, 2), Sigma.reshape(-1, 2, 2), np.ravel(odds)).reshape(M, K)
+        else:
+            mask = np.broadcast_to(mask, (M, K))
+            leaves = old_leaf.copy()  # entries left out keep their old leaf
+            leaves[mask] = self.arena.add_leaves(mu[mask], Sigma[mask], np.broadcast_to(odds, (M, K))[mask])
+        return self._with_leaves(slots, path, leaves)
+
+    def removed(self, slots: NDArray[np.intp], mask: NDArray[np.bool_]) -> "TreeMap":
+        """A new version without the landmarks at ``slots`` where ``mask`` is true."""
+        slots = np.asarray(slots, dtype=_INDEX)
+        self._check_slots(slots)
+        M, K = np.shape(mask)
+        self._maybe_compact(extra_leaves=0, extra_nodes=M * K * self.depth)
+        if slots.ndim == 2:
+            order = np.argsort(mask, axis=1, kind="stable")  # as in updated(): removals land last
+            slots, mask = np.take_along_axis(slots, order, 1), np.take_along_axis(mask, order, 1)
+        path = self._descend(slots)
+        return self._with_leaves(slots, path, np.where(mask, 0, path[-1]))
+
+    def _check_slots(self, slots: NDArray[np.int64]) -> None:
         if np.any(slots >= self.capacity) or np.any(slots < 0):
             raise IndexError(f"slots must be in 0..{self.capacity - 1}; call reserve() first")
-        shared = slots.ndim == 1
-        if mask is not None and not np.all(mask):
-            # Entries left out keep their old leaf: write it back unchanged.
-            mask = np.broadcast_to(mask, (M, slots.shape[-1]))
-        self._maybe_compact(extra_leaves=mu.shape[0] * mu.shape[1], extra_nodes=mu.shape[0] * mu.shape[1] * self.depth)
+
+    def _with_leaves(self, slots: NDArray[np.int64], path: list[NDArray[np.int64]], new: NDArray[np.int64]) -> "TreeMap":
+        """Path-copy the trees so that ``slots`` lead to the leaves ``new (M, K)``."""
         arena = self.arena
-        path = self._descend(slots)
-        K = slots.shape[-1]
-        if mask is None or np.all(mask):
-            new = arena.add_leaves(mu.reshape(-1, 2), Sigma.reshape(-1, 2, 2)).reshape(M, K)
-        else:
-            new = path[-1].copy()
-            new[mask] = arena.add_leaves(mu[mask], Sigma[mask])
-        if shared:
+        M, K = new.shape
+        if K == 0:
+            return TreeMap(arena, self.roots.copy(), self.depth, self.compact_factor)
+        if slots.ndim == 1:
             # The same slots in every particle: group the entries once, on (K,),
             # in slot order so that entries passing the same node are adjacent.
             order = np.argsort(slots, kind="stable")
@@ -243,13 +288,12 @@ class TreeMap:
                 rows[rows_m, 2 * inv + ((s_sorted >> (shift - 1)) & 1)] = new  # with their new children
                 new = arena.add_nodes(rows.reshape(-1, 2)).reshape(M, len(first))[:, inv]
         else:
-            slots_mk = slots
             m_key = np.arange(M, dtype=_INDEX)[:, None] << (self.depth + 1)
             for level in range(self.depth - 1, -1, -1):
                 shift = self.depth - level
-                _, first, inv = np.unique((m_key | (slots_mk >> shift)).ravel(), return_index=True, return_inverse=True)
+                _, first, inv = np.unique((m_key | (slots >> shift)).ravel(), return_index=True, return_inverse=True)
                 rows = arena.child[path[level].ravel()[first]]  # (G, 2)
-                rows[inv, ((slots_mk >> (shift - 1)) & 1).ravel()] = new.ravel()
+                rows[inv, ((slots >> (shift - 1)) & 1).ravel()] = new.ravel()
                 new = arena.add_nodes(rows)[inv].reshape(M, K)
         roots = new[:, 0].copy()  # every entry of a particle ends at its one new root
         return TreeMap(arena, roots, self.depth, self.compact_factor)
@@ -260,9 +304,15 @@ class TreeMap:
         mu: NDArray[np.float64],
         Sigma: NDArray[np.float64],
         mask: NDArray[np.bool_] | None = None,
+        odds: NDArray[np.float64] | None = None,
     ) -> None:
         """Write landmarks into ``slots``: this object becomes the :meth:`updated` version."""
-        new = self.updated(slots, mu, Sigma, mask)
+        new = self.updated(slots, mu, Sigma, mask, odds)
+        self.arena, self.roots = new.arena, new.roots
+
+    def remove(self, slots: NDArray[np.intp], mask: NDArray[np.bool_]) -> None:
+        """Delete landmarks: this object becomes the :meth:`removed` version."""
+        new = self.removed(slots, mask)
         self.arena, self.roots = new.arena, new.roots
 
     def take(self, idx: NDArray[np.intp]) -> "TreeMap":
@@ -307,7 +357,7 @@ class TreeMap:
         rows[~is_bottom] = node_map[rows[~is_bottom]]
         arena = Arena.empty(2 * (len(old_nodes) + 1), 2 * (len(old_leaves) + 1))
         arena.add_nodes(rows)
-        arena.add_leaves(self.arena.leaf_mu[old_leaves], self.arena.leaf_Sigma[old_leaves])
+        arena.add_leaves(self.arena.leaf_mu[old_leaves], self.arena.leaf_Sigma[old_leaves], self.arena.leaf_odds[old_leaves])
         self.arena, self.roots = arena, node_map[self.roots]
 
     def _maybe_compact(self, extra_leaves: int, extra_nodes: int) -> None:
@@ -323,8 +373,7 @@ class TreeMap:
         if a.n_nodes + extra_nodes > len(a.child):
             a.child = _grown(a.child, 2 * (a.n_nodes + extra_nodes))
         if a.n_leaves + extra_leaves > len(a.leaf_mu):
-            a.leaf_mu = _grown(a.leaf_mu, 2 * (a.n_leaves + extra_leaves))
-            a.leaf_Sigma = _grown(a.leaf_Sigma, 2 * (a.n_leaves + extra_leaves))
+            a.grow_leaves(2 * (a.n_leaves + extra_leaves))
 
 
 def _reachable(child: NDArray[np.int64], roots: NDArray[np.int64], depth: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:

@@ -136,3 +136,20 @@ def test_tree_backed_filter_matches_dense_backed_filter(variant):
     np.testing.assert_array_equal(a.landmark_id, b.landmark_id)
     np.testing.assert_array_equal(a.landmark_mu, b.landmark_mu)
     np.testing.assert_array_equal(a.landmark_Sigma, b.landmark_Sigma)
+
+
+def test_masked_out_entries_may_repeat_a_written_slot():
+    """Padding entries (masked out) that repeat a slot must not undo the write to it."""
+    M = 3
+    for first_masked in (True, False):
+        tree, dense = TreeMap.empty(M, 8), DenseMap.empty(M, 8)
+        slots = np.array([[0, 0, 2]] * M)
+        mask = np.array([[first_masked, not first_masked, True]] * M)
+        mu = np.arange(M * 3 * 2, dtype=float).reshape(M, 3, 2) + 1
+        Sigma = np.tile(np.eye(2), (M, 3, 1, 1))
+        tree.scatter(slots, mu, Sigma, mask)
+        dense.scatter(slots, mu, Sigma, mask)
+        assert_same(tree, dense)
+        tree.remove(slots, np.array([[False, True, False]] * M))
+        dense.remove(slots, np.array([[False, True, False]] * M))
+        assert_same(tree, dense)

@@ -1,0 +1,187 @@
+"""Data association for FastSLAM with unknown correspondences (lesson 3's reference).
+
+Each particle decides for itself which of its landmarks each observation
+belongs to, so wrong decisions die out with the particles that made them
+(Montemerlo et al. 2002; Nieto, Guivant, Nebot 2003):
+
+- **likelihood**: observation ``z_k`` against landmark ``n`` of particle
+  ``m`` has innovation ``nu = z_k - h(x_m, mu_mn)`` (bearing wrapped) and
+  covariance ``S = H Sigma H^T + Q``; its log-likelihood is
+  ``-d2/2 - log det(2 pi S)/2`` with the squared Mahalanobis distance
+  ``d2 = nu^T S^-1 nu``;
+- **gating**: pairs with ``d2`` above a chi-square gate are impossible;
+- **new-landmark threshold**: an observation whose best likelihood is below
+  ``p0`` starts a new landmark, and contributes ``p0`` to the weight;
+- **mutual exclusion**: within one scan a landmark explains at most one
+  observation. The joint decision that maximises the product of likelihoods
+  (each new landmark counting ``p0``) is an assignment problem, solved per
+  particle with the Hungarian method
+  (:func:`scipy.optimize.linear_sum_assignment`).
+
+Everything is vectorised across particles except the assignment itself; only
+landmarks near each particle's pose are considered, so the cost does not grow
+with the size of the map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from sim.linalg import inv2
+from solutions.models import LOG_2PI, innovation, measurement_jacobians, measurement_model
+
+__all__ = ["AssociationConfig", "candidate_landmarks", "association_log_likelihoods", "associate"]
+
+NEW = -1  #: association of an observation that starts a new landmark
+
+
+@dataclass(frozen=True)
+class AssociationConfig:
+    """Settings of maximum-likelihood data association.
+
+    Attributes
+    ----------
+    gate : float
+        Squared Mahalanobis distance beyond which a pairing is impossible
+        (``chi2_gate(0.999)``, about 13.8 for 2 dof).
+    new_log_likelihood : float
+        ``log p0``: an observation whose best pairing is less likely starts
+        a new landmark (and this is its weight factor).
+    mutual_exclusion : bool
+        Solve each particle's scan jointly so that no landmark is used twice;
+        otherwise each observation takes its most likely landmark on its own.
+    search_margin : float, [m]
+        Landmarks farther than the sensor's maximum range plus this margin
+        from a particle are not considered.
+    new_gate : float or None
+        An observation left without a landmark starts a new one only if no
+        landmark lies within this squared Mahalanobis distance; between
+        ``gate`` and ``new_gate`` it is ambiguous and ignored (weight factor
+        ``p0``), which keeps a landmark that is slightly off from being
+        mapped twice. ``None``: no ambiguous band.
+    """
+
+    gate: float = 13.8
+    new_log_likelihood: float = -8.0
+    mutual_exclusion: bool = True
+    search_margin: float = 2.0
+    new_gate: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.gate > 0:
+            raise ValueError(f"gate must be positive, got {self.gate}")
+        if self.new_gate is not None and not self.new_gate >= self.gate:
+            raise ValueError(f"new_gate must be at least gate ({self.gate}), got {self.new_gate}")
+        if not np.isfinite(self.new_log_likelihood):
+            raise ValueError("new_log_likelihood must be finite")
+
+
+def candidate_landmarks(
+    pose: NDArray[np.float64], mu: NDArray[np.float64], exists: NDArray[np.bool_], max_distance: float
+) -> NDArray[np.intp]:
+    """Slots of each particle's landmarks within ``max_distance`` of its pose.
+
+    Parameters
+    ----------
+    pose : (M, 3), mu : (M, N, 2), exists : (M, N) bool
+    max_distance : float, [m]
+
+    Returns
+    -------
+    (M, C) int ndarray, padded with ``-1`` (``C`` is the largest count).
+    """
+    dx = mu[..., 0] - pose[:, None, 0]
+    dy = mu[..., 1] - pose[:, None, 1]
+    near = exists & (dx * dx + dy * dy <= max_distance**2)
+    m, n = np.nonzero(near)  # row-major: slots in order within each particle
+    counts = np.bincount(m, minlength=len(pose))
+    C = int(counts.max()) if m.size else 0
+    column = np.arange(m.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    out = np.full((len(pose), C), -1, dtype=np.intp)
+    out[m, column] = n
+    return out
+
+
+def association_log_likelihoods(
+    pose: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    z: NDArray[np.float64],
+    Q: ArrayLike,
+    gate: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Log-likelihood of every observation against every candidate landmark, gated.
+
+    Parameters
+    ----------
+    pose : (M, 3)
+    mu : (M, C, 2), Sigma : (M, C, 2, 2), valid : (M, C) bool
+        Each particle's candidate landmarks (invalid entries are padding).
+    z : (K, 2)
+    Q : (2, 2)
+    gate : float
+
+    Returns
+    -------
+    log_lik : (M, K, C) ndarray, ``-inf`` for padding and for pairs outside the gate
+    d2 : (M, K, C) ndarray, squared Mahalanobis distances (``inf`` for padding)
+    """
+    Q = np.asarray(Q, dtype=float)
+    safe_mu = np.where(valid[..., None], mu, pose[:, None, :2] + 1.0)  # padding: any point off the pose
+    H, _ = measurement_jacobians(pose[:, None, :], safe_mu)
+    S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q  # (M, C, 2, 2): the same for every observation
+    S_inv, det = inv2(S)
+    nu = innovation(z[None, :, None, :], measurement_model(pose[:, None, None, :], safe_mu[:, None, :, :]))
+    n0, n1 = nu[..., 0], nu[..., 1]
+    Si = S_inv[:, None]
+    d2 = n0 * (Si[..., 0, 0] * n0 + Si[..., 0, 1] * n1) + n1 * (Si[..., 1, 0] * n0 + Si[..., 1, 1] * n1)
+    d2 = np.where(valid[:, None, :], d2, np.inf)
+    ll = -0.5 * d2 - 0.5 * np.log(det)[:, None, :] - LOG_2PI
+    return np.where(d2 <= gate, ll, -np.inf), d2
+
+
+def associate(log_lik: NDArray[np.float64], new_log_likelihood: float, mutual_exclusion: bool = True) -> NDArray[np.intp]:
+    """Each particle's most likely joint association of a scan.
+
+    Parameters
+    ----------
+    log_lik : (M, K, C) ndarray
+        From :func:`association_log_likelihoods` (``-inf``: impossible).
+    new_log_likelihood : float
+        ``log p0`` of starting a new landmark.
+    mutual_exclusion : bool
+        At most one observation per landmark (an assignment per particle);
+        otherwise every observation picks its best landmark independently.
+
+    Returns
+    -------
+    (M, K) int ndarray: the candidate column of each observation, or
+    :data:`NEW` (``-1``) for a new landmark.
+    """
+    M, K, C = log_lik.shape
+    best = np.argmax(log_lik, axis=2) if C else np.zeros((M, K), dtype=np.intp)
+    best_ll = np.take_along_axis(log_lik, best[..., None], axis=2)[..., 0] if C else np.full((M, K), -np.inf)
+    choice = np.where(best_ll > new_log_likelihood, best, NEW)
+    if not mutual_exclusion or K < 2 or C == 0:
+        return choice
+    # Only particles where two observations want the same landmark need the assignment.
+    taken = np.where(choice >= 0, choice, C + np.arange(K))
+    sorted_taken = np.sort(taken, axis=1)
+    conflict = np.any(sorted_taken[:, 1:] == sorted_taken[:, :-1], axis=1)
+    big = 1e6
+    for m in np.flatnonzero(conflict):
+        # Columns: the C candidates, then one "new landmark" column per observation.
+        cost = np.full((K, C + K), big)
+        finite = np.isfinite(log_lik[m])
+        cost[:, :C][finite] = -log_lik[m][finite]
+        cost[np.arange(K), C + np.arange(K)] = -new_log_likelihood
+        rows, cols = linear_sum_assignment(cost)
+        out = np.full(K, NEW)
+        out[rows] = np.where(cols < C, cols, NEW)
+        choice[m] = out
+    return choice

@@ -1,0 +1,129 @@
+"""Data association with unknown correspondences (lesson 3's reference)."""
+
+import numpy as np
+import pytest
+
+from sim.geometry import range_bearing
+from sim.metrics import association_metrics, ate, map_error
+from sim.synthetic import SyntheticWorld, simulate
+from solutions.association import NEW, associate, association_log_likelihoods, candidate_landmarks
+from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
+
+Q = np.diag([0.1**2, 0.02**2])
+
+
+def one_particle_map(landmarks, sigma=0.05):
+    mu = np.asarray(landmarks, float)[None]
+    Sigma = np.tile(np.eye(2) * sigma**2, (1, len(landmarks), 1, 1))
+    return np.zeros((1, 3)), mu, Sigma, np.ones((1, len(landmarks)), dtype=bool)
+
+
+def test_a_measurement_between_two_landmarks_goes_to_the_nearer_in_mahalanobis_terms():
+    pose, mu, Sigma, valid = one_particle_map([[5.0, -0.3], [5.0, 0.3]])
+    z = range_bearing(pose[0], [[5.0, 0.08]])  # closer to the upper landmark
+    ll, _ = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=9.21)
+    assert np.argmax(ll[0, 0]) == 1
+    assert associate(ll, new_log_likelihood=-8.0)[0, 0] == 1
+
+
+def test_a_measurement_far_from_all_landmarks_starts_a_new_one():
+    pose, mu, Sigma, valid = one_particle_map([[5.0, -0.3], [5.0, 0.3]])
+    z = range_bearing(pose[0], [[2.0, 3.0]])
+    ll, _ = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=9.21)
+    assert np.all(np.isneginf(ll))  # gated out
+    assert associate(ll, -8.0)[0, 0] == NEW
+
+
+def test_the_new_landmark_threshold_decides_just_outside_the_likely_region():
+    pose, mu, Sigma, valid = one_particle_map([[5.0, 0.0]])
+    z = range_bearing(pose[0], [[5.25, 0.0]])  # 2.5 sigma in range
+    ll, _ = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=100.0)
+    assert associate(ll, new_log_likelihood=ll[0, 0, 0] - 1)[0, 0] == 0
+    assert associate(ll, new_log_likelihood=ll[0, 0, 0] + 1)[0, 0] == NEW
+
+
+def test_mutual_exclusion_gives_each_landmark_at_most_one_observation():
+    pose, mu, Sigma, valid = one_particle_map([[5.0, -0.4], [5.0, 0.4]])
+    # both observations are nearest to landmark 1, the first one clearly so
+    z = range_bearing(pose[0], [[5.0, 0.38], [5.0, 0.15]])
+    ll, _ = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=1e6)
+    independent = associate(ll, -1e3, mutual_exclusion=False)
+    assert list(independent[0]) == [1, 1]
+    joint = associate(ll, -1e3, mutual_exclusion=True)
+    assert joint[0, 0] == 1 and joint[0, 1] in (0, NEW)
+
+
+def test_candidates_are_the_landmarks_near_each_particle():
+    pose = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    mu = np.array([[[1.0, 0.0], [9.0, 0.0], [20.0, 0.0]]] * 2)
+    exists = np.array([[True, True, True], [True, False, True]])
+    cand = candidate_landmarks(pose, mu, exists, max_distance=5.0)
+    assert sorted(cand[0][cand[0] >= 0]) == [0] and sorted(cand[1][cand[1] >= 0]) == []
+    cand = candidate_landmarks(pose, mu, exists, max_distance=10.5)
+    assert sorted(cand[0][cand[0] >= 0]) == [0, 1] and sorted(cand[1][cand[1] >= 0]) == [0, 2]
+
+
+def test_clutter_created_landmarks_are_removed_while_real_ones_stay():
+    rng = np.random.default_rng(0)
+    f = FastSLAM(FastSLAMConfig(5, association="ml"), [0, 0, 0], np.zeros(4), Q, rng, max_range=10.0, fov=np.pi)
+    real = np.array([[4.0, 1.0], [6.0, -2.0]])
+    for k in range(12):
+        z = range_bearing(np.zeros(3), real) + rng.normal(0, [0.1, 0.02], (2, 2))
+        if k == 3:
+            z = np.vstack([z, range_bearing(np.zeros(3), [[5.0, 3.0]])])  # one clutter detection
+        f.step([0, 0, 0], z, [-1] * len(z))
+        if k == 3:
+            assert f.map.exists.sum(axis=1).min() == 3
+    for i in range(5):
+        _, mu, _ = f.landmarks(i)
+        assert len(mu) == 2 and np.allclose(np.sort(mu[:, 0]), [4.0, 6.0], atol=0.2)
+    assert f.map.exists.sum(axis=1).max() == 2  # the clutter landmark is gone from every particle
+
+
+def test_the_tree_backend_gives_the_same_estimate_with_unknown_association():
+    log = simulate(SyntheticWorld(n_steps=200), rng=4)
+    a = run_fastslam(log, FastSLAMConfig(20, association="ml"), rng=1)
+    b = run_fastslam(log, FastSLAMConfig(20, association="ml", map_backend="tree"), rng=1)
+    np.testing.assert_array_equal(a.path, b.path)
+    np.testing.assert_array_equal(a.landmark_mu, b.landmark_mu)
+
+
+@pytest.fixture(scope="module")
+def ambiguous_log():
+    from sim.record import record
+    from sim.scenario import load_scenario
+
+    return record(load_scenario("ambiguous"), seed=0, duration=90.0)
+
+
+def test_association_on_the_ambiguous_world(ambiguous_log):
+    log = ambiguous_log
+    assert np.mean(log.obs_id < 0) > 0.1, "the ambiguous world must have clutter"
+    known = run_fastslam(log, FastSLAMConfig(50), rng=2)
+    ml = run_fastslam(log, FastSLAMConfig(50, association="ml"), rng=2)
+    am = association_metrics(log.obs_id, ml.obs_slot)
+    assert am.correct > 0.85 and am.wrong < 0.05
+    e_known, e_ml = ate(known.path, log.truth).rmse_xy, ate(ml.path, log.truth).rmse_xy
+    assert e_ml < 1.5 * e_known + 0.1
+    seen = np.unique(log.obs_id[log.obs_id >= 0])
+    me = map_error(ml.landmark_mu, log.landmark_xy[np.isin(log.landmark_id, seen)], max_distance=1.0)
+    assert me.n_matched >= 0.9 * len(seen) and me.n_spurious <= 0.35 * len(seen)
+
+
+def test_association_metrics_on_hand_made_cases():
+    true = np.array([0, 0, 0, 1, 1, 1, 2, 2, -1, -1])
+    slot = np.array([5, 5, 5, 6, 6, 7, 5, 8, 9, 6])
+    am = association_metrics(true, slot)
+    # landmark 0 -> slot 5 (primary); 1 -> slot 6 (primary), one obs in duplicate slot 7;
+    # 2 -> one obs wrongly in slot 5, one in slot 8 (its primary); clutter: one absorbed by slot 6
+    assert am.n_observations == 8
+    assert am.correct == pytest.approx(6 / 8)
+    assert am.false_new == pytest.approx(1 / 8)
+    assert am.wrong == pytest.approx(1 / 8)
+    assert am.n_duplicates == 1 and am.n_merged == 1
+    assert am.clutter_absorbed == pytest.approx(0.5)
+
+
+def test_fastslam2_with_unknown_association_is_refused_clearly():
+    with pytest.raises(ValueError, match="known data association"):
+        FastSLAMConfig(variant="2.0", association="ml")
