@@ -1099,8 +1099,9 @@ def detection_metrics(
     z : (K, 2) array_like, ``(range [m], bearing [rad])``
         Detected centres in the robot frame.
     segment : (K, 2) array_like of int or None
-        ``[start, stop)`` beam indices of each detection's segment (modulo the
-        number of beams), as from :func:`solutions.detection.segment_scan`.
+        ``[start, stop)`` beam indices of each detection's segment, taken
+        modulo the number of beams (``stop`` may exceed it for a segment
+        across the seam of a full-turn scan).
     Q : (K, 2, 2) array_like or None, [m^2, m rad, rad^2]
         Covariance of each ``z``, for the NEES.
     radius : (K,) array_like or None, [m]
@@ -1266,14 +1267,21 @@ def detection_metrics(
     )
 
 
-def log_detection_metrics(detected: Log, **kwargs) -> DetectionMetrics:
+def log_detection_metrics(
+    detected: Log,
+    *,
+    max_range: float = 8.0,
+    min_beams: int = 3,
+    gate: float = 0.5,
+    range_bins: Sequence[float] = DETECTION_RANGE_BINS,
+) -> DetectionMetrics:
     """:func:`detection_metrics` of a log whose observations are detections.
 
-    Reads the observations' steps and ``z``, and from ``obs_extra`` (as written
-    by :func:`solutions.detection.detect_log`) the segments (``"beam_start"``,
+    Reads the observations' steps and ``z``, and from ``obs_extra`` (as the
+    reference detector's ``detect_log`` writes them) the segments (``"beam_start"``,
     ``"beam_stop"``), covariances (``"q_rr"``, ``"q_rb"``, ``"q_bb"``) and
-    ``"radius"`` where present. ``kwargs`` go to :func:`detection_metrics`
-    (``max_range``, ``min_beams``, ``gate``, ``range_bins``).
+    ``"radius"`` where present. The other parameters are those of
+    :func:`detection_metrics`.
     """
     ex = detected.obs_extra
     segment = Q = radius = None
@@ -1284,7 +1292,18 @@ def log_detection_metrics(detected: Log, **kwargs) -> DetectionMetrics:
         Q = np.stack([np.stack([rr, rb], axis=-1), np.stack([rb, bb], axis=-1)], axis=-2)
     if "radius" in ex:
         radius = ex["radius"]
-    return detection_metrics(detected, detected.obs_step(), detected.obs_z, segment=segment, Q=Q, radius=radius, **kwargs)
+    return detection_metrics(
+        detected,
+        detected.obs_step(),
+        detected.obs_z,
+        segment=segment,
+        Q=Q,
+        radius=radius,
+        max_range=max_range,
+        min_beams=min_beams,
+        gate=gate,
+        range_bins=range_bins,
+    )
 
 
 def format_detection_table(m: DetectionMetrics, *, title: str | None = None) -> str:

@@ -1,0 +1,666 @@
+"""Properties of the post detector (solutions.detection) and its metrics (sim.metrics).
+
+Synthetic scans come from a small exact ray caster (circles and line segments
+seen from the origin, range noise added with a seeded generator); the
+end-to-end checks run on a 20 s recording of the ``lidar`` scenario.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from sim.geometry import range_bearing, wrap_angle
+from sim.log import UNKNOWN_ID, Log, load_log, save_log, validate
+from sim.metrics import (
+    NOT_SCORED,
+    detection_metrics,
+    format_detection_table,
+    log_detection_metrics,
+    nees_bounds,
+)
+from sim.record import record
+from sim.scenario import load_scenario
+from solutions.detection import (
+    REJECTIONS,
+    DetectorConfig,
+    circle_measurement,
+    detect,
+    detect_log,
+    detect_scans,
+    detection_covariances,
+    explain_segments,
+    find_breaks,
+    fit_circle,
+    fit_circle_algebraic,
+    fit_corner,
+    fit_line,
+    gather_segments,
+    is_full_turn,
+    refine_circle,
+    scan_points,
+    segment_scan,
+    segment_scans,
+)
+
+B = 360
+ANGLES = -np.pi + 2.0 * np.pi * np.arange(B) / B  # the lidar world's beams
+SIGMA = 0.02  # the lidar world's range noise [m]
+CFG = DetectorConfig()
+
+
+# ------------------------------------------------------------------ a tiny ray caster
+def cast(circles=(), segments=(), angles=ANGLES, max_range=20.0):
+    """Exact ranges (B,) from the origin and what each beam hit: circle index, -2 segment, -3 nothing."""
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    best = np.full(angles.shape, np.inf)
+    label = np.full(angles.shape, -3)
+    for i, (cx, cy, R) in enumerate(circles):
+        b = u @ np.array([cx, cy])
+        disc = b**2 - (cx**2 + cy**2 - R**2)
+        t = np.where(disc >= 0, b - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+        t = np.where(t > 0, t, np.inf)
+        closer = t < best
+        best[closer], label[closer] = t[closer], i
+    for x0, y0, x1, y1 in segments:
+        dx, dy = x1 - x0, y1 - y0
+        den = -u[:, 0] * dy + u[:, 1] * dx
+        safe = np.where(np.abs(den) > 1e-12, den, 1.0)
+        t = (-x0 * dy + y0 * dx) / safe
+        s = (u[:, 0] * y0 - u[:, 1] * x0) / safe
+        t = np.where((np.abs(den) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1), t, np.inf)
+        closer = t < best
+        best[closer], label[closer] = t[closer], -2
+    best[best > max_range] = np.inf
+    label[~np.isfinite(best)] = -3
+    return best, label
+
+
+def box(cx, cy, sx, sy, yaw):
+    """The four sides of a box as segments."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[-sx, -sy], [sx, -sy], [sx, sy], [-sx, sy]]) / 2.0 @ np.array([[c, s], [-s, c]]) + [cx, cy]
+    return [tuple(corners[i]) + tuple(corners[(i + 1) % 4]) for i in range(4)]
+
+
+def wall(distance, normal_angle, half_length=10.0):
+    """A straight wall at ``distance`` from the origin, facing it."""
+    c, s = np.cos(normal_angle), np.sin(normal_angle)
+    return [(distance * c - half_length * s, distance * s + half_length * c, distance * c + half_length * s, distance * s - half_length * c)]
+
+
+def noisy(r, rng, sigma=SIGMA):
+    return np.where(np.isfinite(r), r + sigma * rng.standard_normal(r.shape), np.inf)
+
+
+def arc(centre, radius, start, stop, n):
+    """``n`` points on a circle from angle ``start`` to ``stop`` [rad]."""
+    t = np.linspace(start, stop, n)
+    return np.asarray(centre) + radius * np.stack([np.cos(t), np.sin(t)], axis=-1)
+
+
+def facing_arc(centre, radius, half_span, n):
+    """An arc of the circle facing the origin (what a sensor there sees)."""
+    mid = np.arctan2(-centre[1], -centre[0])
+    return arc(centre, radius, mid - half_span, mid + half_span, n)
+
+
+def beams(segment, n_beams=B):
+    return np.arange(segment[0], segment[1]) % n_beams
+
+
+# ------------------------------------------------------------------ points and segments
+def test_scan_points_keeps_beam_rows_and_masks_missing_returns():
+    r = np.array([1.0, np.inf, 2.0, np.nan])
+    a = np.array([0.0, 0.5, np.pi / 2, 1.0])
+    p = scan_points(a, r)
+    assert p.shape == (4, 2)
+    np.testing.assert_allclose(p[0], [1.0, 0.0])
+    np.testing.assert_allclose(p[2], [0.0, 2.0], atol=1e-15)
+    assert np.isnan(p[1]).all() and np.isnan(p[3]).all()
+    assert scan_points(a, np.stack([r, r])).shape == (2, 4, 2)
+    with pytest.raises(ValueError):
+        scan_points(a, r[:3])
+
+
+def test_is_full_turn():
+    assert is_full_turn(ANGLES)
+    assert not is_full_turn(np.linspace(-np.pi / 2, np.pi / 2, 181))
+
+
+@pytest.mark.parametrize("r0", [1.0, 8.0])
+def test_jump_threshold_grows_with_range(r0):
+    thr = CFG.jump_abs + CFG.jump_rel * r0
+    below = find_breaks(np.array([r0, r0 + 0.95 * thr, r0 + 0.95 * thr]), CFG, circular=False)
+    above = find_breaks(np.array([r0, r0 + 1.05 * thr, r0 + 1.05 * thr]), CFG, circular=False)
+    assert not below[0] and above[0]
+    assert below[-1] and above[-1]  # the end of a scan that is not a ring
+
+
+def test_segment_scan_cuts_at_jumps_and_missing_returns():
+    r = np.array([2.0, 2.01, 2.02, np.inf, 3.0, 3.01, 5.0, 5.02, 5.01, np.inf])
+    seg = segment_scan(r, CFG, circular=False)
+    np.testing.assert_array_equal(seg, [[0, 3], [4, 6], [6, 9]])
+    assert np.isfinite(r[np.concatenate([np.arange(a, b) for a, b in seg])]).all()
+
+
+def test_segment_scan_runs_across_the_seam_of_a_ring():
+    r = np.full(B, np.inf)
+    r[[355, 356, 357, 358, 359, 0, 1, 2]] = 4.0
+    r[100:110] = 2.0
+    ring = segment_scan(r, CFG, circular=True)
+    np.testing.assert_array_equal(ring, [[100, 110], [355, 363]])
+    line = segment_scan(r, CFG, circular=False)
+    np.testing.assert_array_equal(line, [[0, 3], [100, 110], [355, 360]])
+    np.testing.assert_array_equal(segment_scan(np.full(B, 5.0), CFG, circular=True), [[0, B]])
+    assert segment_scan(np.full(B, np.inf), CFG, circular=True).shape == (0, 2)
+
+
+def test_segment_scans_of_a_stack_equal_segments_of_each_scan():
+    rng = np.random.default_rng(7)
+    rows = []
+    for _ in range(12):
+        circles = [(rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(0.1, 0.3)) for _ in range(6)]
+        r, _ = cast(circles, box(rng.uniform(-5, 5), rng.uniform(-5, 5), 1.0, 0.6, rng.uniform(0, 3)) + wall(9.0, rng.uniform(-3, 3)))
+        rows.append(noisy(r, rng))
+    rows.append(np.full(B, 5.0))  # a ring without breaks
+    rows.append(np.full(B, np.inf))  # nothing at all
+    stack = np.stack(rows)
+    seg = segment_scans(stack, CFG, circular=True)
+    for s in range(stack.shape[0]):
+        np.testing.assert_array_equal(seg[seg[:, 0] == s, 1:], segment_scan(stack[s], CFG, circular=True))
+
+
+def test_gather_segments_pads_masks_and_wraps():
+    r = np.arange(1.0, B + 1.0)
+    pts = scan_points(ANGLES, r)
+    P, mask = gather_segments(pts, np.array([[10, 13], [358, 362]]))
+    assert P.shape == (2, 4, 2) and mask.tolist() == [[True, True, True, False], [True] * 4]
+    np.testing.assert_array_equal(P[1, :, 0], pts[[358, 359, 0, 1], 0])
+    assert np.all(P[0, 3] == 0.0)
+    P2, mask2 = gather_segments(np.stack([pts, 2 * pts]), np.array([[1, 10, 13]]))
+    np.testing.assert_array_equal(P2[0], 2 * P[0, :3])
+
+
+# ------------------------------------------------------------------ fits
+ARCS = [
+    ((3.0, 1.0), 0.25, 0.4, 5),  # a short arc: +-23 degrees, 5 points
+    ((-2.0, 4.0), 0.1, 1.2, 8),
+    ((5.0, -5.0), 0.3, np.pi / 2, 20),  # the half circle facing the sensor
+    ((0.5, 0.2), 2.0, 3.0, 50),
+]
+
+
+@pytest.mark.parametrize("centre, radius, half_span, n", ARCS)
+def test_circle_fits_are_exact_on_noise_free_arcs(centre, radius, half_span, n):
+    p = facing_arc(centre, radius, half_span, n)
+    c, R = fit_circle_algebraic(p)
+    np.testing.assert_allclose(c, centre, atol=1e-9)
+    assert R == pytest.approx(radius, abs=1e-9)
+    free = fit_circle(p, sigma=SIGMA)
+    np.testing.assert_allclose(free.centre, centre, atol=1e-9)
+    assert free.radius == pytest.approx(radius, abs=1e-9) and free.rss < 1e-18
+    known = fit_circle(p, sigma=SIGMA, radius_prior=(radius, 0.0))
+    np.testing.assert_allclose(known.centre, centre, atol=1e-9)
+    assert known.radius == radius and known.radius_std == 0.0 and known.dof == n - 2
+    # Gauss-Newton from a poor start converges to the same circle.
+    c2, R2, A, rss = refine_circle(p, np.asarray(centre) + [0.05, -0.03], radius * 1.2, sigma=SIGMA, iterations=15)
+    np.testing.assert_allclose(c2, centre, atol=1e-9)
+    assert R2 == pytest.approx(radius, abs=1e-9) and A.shape == (3, 3)
+
+
+def test_fits_broadcast_over_a_padded_batch():
+    rng = np.random.default_rng(3)
+    sets = [facing_arc(c, r, h, n) + 0.01 * rng.standard_normal((n, 2)) for c, r, h, n in ARCS]
+    L = max(len(s) for s in sets)
+    P = np.zeros((len(sets), L, 2))
+    mask = np.zeros((len(sets), L), bool)
+    for i, s in enumerate(sets):
+        P[i, : len(s)] = s
+        mask[i, : len(s)] = True
+    batch = fit_circle(P, mask, sigma=SIGMA, radius_prior=(0.2, 0.1))
+    _, line_rss = fit_line(P, mask)
+    corner_rss, _ = fit_corner(P, mask)
+    for i, s in enumerate(sets):
+        one = fit_circle(s, sigma=SIGMA, radius_prior=(0.2, 0.1))
+        np.testing.assert_allclose(batch.centre[i], one.centre, atol=1e-12)
+        np.testing.assert_allclose(batch.cov[i], one.cov, rtol=1e-9)
+        assert line_rss[i] == pytest.approx(fit_line(s)[1], rel=1e-9)
+        assert corner_rss[i] == pytest.approx(fit_corner(s)[0], rel=1e-9, abs=1e-15)
+
+
+def test_geometric_refinement_lowers_the_geometric_cost():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        p = facing_arc((3.0, 0.0), 0.2, 1.0, 8) + 0.02 * rng.standard_normal((8, 2))
+        c0, R0 = fit_circle_algebraic(p)
+        cost0 = np.sum((np.hypot(*(p - c0).T) - R0) ** 2)
+        fit = fit_circle(p, sigma=SIGMA)
+        assert fit.rss <= cost0 + 1e-15
+
+
+def test_covariance_of_the_fit_matches_isotropic_noise():
+    """300 fits of noisy 15-point arcs: the centre NEES averages 2 (2 dof) within the 99 % band."""
+    rng = np.random.default_rng(5)
+    centre, radius = np.array([2.0, 1.0]), 0.3
+    p0 = facing_arc(centre, radius, 1.2, 15)
+    e = []
+    for _ in range(300):
+        fit = fit_circle(p0 + SIGMA * rng.standard_normal(p0.shape), sigma=SIGMA, range_noise=False)
+        d = fit.centre - centre
+        e.append(d @ np.linalg.solve(fit.cov, d))
+    lo, hi = nees_bounds(2, 300, 0.99)
+    # The fit is mildly nonlinear on a 137 degree arc: allow 10 % below the band.
+    assert 0.9 * lo < np.mean(e) < hi
+    # And no single fit is off by more than the 99.99 % ellipse of its own covariance.
+    assert max(e) < chi2.ppf(0.9999, 2)
+
+
+@pytest.mark.parametrize("post", [(2.0, 0.5, 0.3), (1.0, 1.0, 0.1), (4.0, -1.0, 0.2)])
+def test_covariance_of_the_fit_matches_range_noise(post):
+    """Noise along the beams: the sandwich covariance gives an average NEES of about 2.
+
+    Band [1.5, 2.7] for 400 fits: the chi-square 99 % band is about [1.75, 2.27],
+    widened for the linearisation of arcs of 5 to 17 beams.
+    """
+    rng = np.random.default_rng(6)
+    r, label = cast([post])
+    idx = np.flatnonzero(label == 0)
+    e = []
+    for _ in range(400):
+        rr = r[idx] + SIGMA * rng.standard_normal(idx.size)
+        p = np.stack([rr * np.cos(ANGLES[idx]), rr * np.sin(ANGLES[idx])], axis=-1)
+        fit = fit_circle(p, sigma=SIGMA, radius_prior=(0.2, 0.1))
+        d = fit.centre - np.array(post[:2])
+        e.append(d @ np.linalg.solve(fit.cov, d))
+    assert 1.5 < np.mean(e) < 2.7
+
+
+def test_known_radius_and_prior_tighten_the_centre():
+    # At the same solution (noise-free points, the prior centred on the true radius)
+    # information only adds: each covariance is below the previous one.
+    p = facing_arc((3.0, 0.0), 0.2, 0.8, 6)
+    free = fit_circle(p, sigma=SIGMA, range_noise=False)
+    prior = fit_circle(p, sigma=SIGMA, radius_prior=(0.2, 0.1), range_noise=False)
+    known = fit_circle(p, sigma=SIGMA, radius_prior=(0.2, 0.0), range_noise=False)
+    assert free.radius_std > prior.radius_std > known.radius_std == 0.0
+    assert np.all(np.linalg.eigvalsh(free.cov - prior.cov) > -1e-12)
+    assert np.all(np.linalg.eigvalsh(prior.cov - known.cov) > -1e-12)
+
+
+def test_radius_prior_keeps_three_point_fits_sane():
+    """Three noisy beams on a post: a free fit may throw the centre far away, the prior does not."""
+    rng = np.random.default_rng(9)
+    post = (5.0, 0.1, 0.1)
+    r, label = cast([post])
+    idx = np.flatnonzero(label == 0)
+    assert idx.size == 3
+    worst_free, worst_prior = 0.0, 0.0
+    for _ in range(200):
+        rr = r[idx] + SIGMA * rng.standard_normal(3)
+        p = np.stack([rr * np.cos(ANGLES[idx]), rr * np.sin(ANGLES[idx])], axis=-1)
+        for fit, name in ((fit_circle(p, sigma=SIGMA), "free"), (fit_circle(p, sigma=SIGMA, radius_prior=(0.2, 0.1)), "prior")):
+            err = np.hypot(*(fit.centre - post[:2])) if np.isfinite(fit.radius) else np.inf
+            if name == "free":
+                worst_free = max(worst_free, err)
+            else:
+                worst_prior = max(worst_prior, err)
+    assert worst_prior < 0.3
+    assert worst_free > worst_prior
+
+
+def test_collinear_points_have_no_free_circle():
+    p = np.stack([np.linspace(0.0, 1.0, 6), np.full(6, 2.0)], axis=-1)
+    c, R = fit_circle_algebraic(p)
+    assert np.isnan(R) and np.isnan(c).all()
+    assert np.isnan(fit_circle(p, sigma=SIGMA).radius)
+    normal, rss = fit_line(p)
+    assert rss == pytest.approx(0.0, abs=1e-15)
+    assert abs(normal @ [1.0, 0.0]) < 1e-12
+
+
+def test_corner_fit_is_exact_on_two_straight_pieces():
+    p = np.concatenate([np.stack([np.linspace(1.0, 0.0, 6), np.zeros(6)], -1), np.stack([np.zeros(5), np.linspace(0.2, 1.0, 5)], -1)])
+    p = p + [3.0, 1.0]
+    rss, n_min = fit_corner(p)
+    assert rss == pytest.approx(0.0, abs=1e-15) and n_min == 6
+    assert fit_line(p)[1] > 0.1
+
+
+def test_circle_measurement_propagates_with_the_jacobian():
+    c = np.array([[-3.0, 1e-9], [2.0, -1.0]])
+    P = np.array([[[0.01, 0.002], [0.002, 0.004]], [[0.001, 0.0], [0.0, 0.003]]])
+    z, Q = circle_measurement(c, P)
+    assert np.all((z[:, 1] >= -np.pi) & (z[:, 1] < np.pi))
+    for i in range(2):
+        G = np.zeros((2, 2))
+        for j in range(2):
+            d = np.zeros(2)
+            d[j] = 1e-6
+            zp = range_bearing(np.zeros(3), c[i] + d)
+            zm = range_bearing(np.zeros(3), c[i] - d)
+            G[:, j] = [(zp[0] - zm[0]) / 2e-6, wrap_angle(zp[1] - zm[1]) / 2e-6]
+        np.testing.assert_allclose(Q[i], G @ P[i] @ G.T, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(z[i], range_bearing(np.zeros(3), c[i]), atol=1e-12)
+
+
+# ------------------------------------------------------------------ detection on synthetic scans
+POSTS = [(3.0, 1.0, 0.2), (-4.0, 1e-3, 0.3), (0.5, -3.5, 0.1), (-2.0, -2.0, 0.3), (6.5, -3.0, 0.2)]
+
+
+def test_isolated_posts_are_found_exactly_without_noise():
+    r, label = cast(POSTS)
+    d = detect(ANGLES, r, replace(CFG, radius_prior=None))
+    assert len(d) == len(POSTS)
+    for i, (cx, cy, R) in enumerate(POSTS):
+        k = int(np.argmin(np.hypot(*(d.centre - [cx, cy]).T)))
+        np.testing.assert_allclose(d.centre[k], [cx, cy], atol=1e-9)
+        assert d.radius[k] == pytest.approx(R, abs=1e-9)
+        np.testing.assert_allclose(d.z[k], range_bearing(np.zeros(3), [cx, cy]), atol=1e-9)
+        assert set(label[beams(d.segment[k])]) == {i}
+    # The post behind the robot straddles the seam of the ring (bearing -pi).
+    seam = np.flatnonzero(d.segment[:, 1] > B)
+    assert seam.size == 1 and abs(abs(d.z[seam[0], 1]) - np.pi) < 1e-3 and -np.pi <= d.z[seam[0], 1] < np.pi
+
+
+def test_noisy_posts_are_found_with_consistent_covariances():
+    rng = np.random.default_rng(10)
+    r, _ = cast(POSTS)
+    found, nees = 0, []
+    for _ in range(100):
+        d = detect(ANGLES, noisy(r, rng), sigma=SIGMA)
+        for cx, cy, _R in POSTS:
+            err = np.hypot(*(d.centre - [cx, cy]).T)
+            if err.size and err.min() < 0.3:
+                k = int(np.argmin(err))
+                found += 1
+                nu = d.z[k] - range_bearing(np.zeros(3), [cx, cy])
+                nu[1] = wrap_angle(nu[1])
+                nees.append(nu @ np.linalg.solve(d.Q[k], nu))
+        assert len(d) <= len(POSTS)  # nothing but the posts
+    assert found >= 0.97 * 100 * len(POSTS)
+    assert 1.0 < np.mean(nees) < 4.0
+
+
+@pytest.mark.parametrize("distance", [0.8, 2.0, 4.0, 7.0])
+def test_walls_are_rejected(distance):
+    rng = np.random.default_rng(11)
+    for normal_angle in np.linspace(-3.0, 3.0, 7):
+        r, _ = cast(segments=wall(distance, normal_angle))
+        for _ in range(5):
+            assert len(detect(ANGLES, noisy(r, rng))) == 0
+
+
+@pytest.mark.parametrize("distance", [1.5, 3.0, 4.0])
+@pytest.mark.parametrize("size", [(0.6, 0.6), (1.0, 0.6), (1.2, 1.2)])
+def test_box_corners_are_rejected(distance, size):
+    """Boxes at least 0.6 m on a side, corner towards the sensor or not, up to 4 m away."""
+    rng = np.random.default_rng(12)
+    for yaw in np.linspace(0.0, np.pi / 2, 10, endpoint=False):
+        r, _ = cast(segments=box(distance, 0.4, size[0], size[1], yaw))
+        for _ in range(3):
+            r_noisy = noisy(r, rng)
+            assert len(detect(ANGLES, r_noisy)) == 0
+            assert all(reason in REJECTIONS for reason in explain_segments(ANGLES, r_noisy).reason)
+
+
+def test_far_small_boxes_are_rarely_taken_for_posts():
+    """At 5 m a 0.6 m box shows 8 or 9 beams on two short faces: at most 5 % false posts (measured: about 1 %).
+
+    (Boxes as small as a post, 0.4 m, are not told apart beyond about 3 m.)
+    """
+    rng = np.random.default_rng(17)
+    n_false, n_scans = 0, 0
+    for yaw in np.linspace(0.0, np.pi / 2, 20, endpoint=False):
+        r, _ = cast(segments=box(5.0, 0.4, 0.6, 0.6, yaw))
+        for _ in range(5):
+            n_false += len(detect(ANGLES, noisy(r, rng)))
+            n_scans += 1
+    assert n_false <= 0.05 * n_scans
+
+
+@pytest.mark.parametrize("edge", [-0.05, 0.0, 0.03])
+def test_partly_occluded_post_is_found_and_not_merged_with_the_occluder(edge):
+    """A 0.3 m post at 4 m, a box 2 m in front hiding part of it (edge y [m] at x = 2)."""
+    rng = np.random.default_rng(13)
+    post = (4.0, 0.05, 0.3)
+    r, label = cast([post], box(2.0, edge - 0.5, 0.3, 1.0, 0.0))
+    visible = int(np.sum(label == 0))
+    hidden = int(np.sum(cast([post])[1] == 0)) - visible
+    assert visible >= 4 and hidden >= 2  # the arc really is cut
+    n_found = 0
+    for _ in range(30):
+        d = detect(ANGLES, noisy(r, rng))
+        for k in range(len(d)):
+            assert len(set(label[beams(d.segment[k])])) == 1  # never merged with the box
+        err = np.hypot(*(d.centre - post[:2]).T)
+        assert np.all(err < 0.2)  # the only detection is the post, with a sane centre
+        n_found += int(err.size > 0)
+    assert n_found >= 25
+
+
+def test_grazing_post_is_found_or_cleanly_rejected():
+    """An occluder hides more and more of a post: detections stay near it, too few beams are rejected."""
+    rng = np.random.default_rng(14)
+    post = (4.0, 0.05, 0.3)
+    seen = set()
+    for edge in np.linspace(0.0, 0.16, 9):
+        r, label = cast([post], box(2.0, edge - 0.5, 0.3, 1.0, 0.0))
+        visible = np.flatnonzero(label == 0)
+        seen.add(visible.size)
+        for _ in range(10):
+            rr = noisy(r, rng)
+            d = detect(ANGLES, rr)
+            assert np.all(np.hypot(*(d.centre - post[:2]).T) < 0.25)
+            if 0 < visible.size < CFG.min_points:
+                assert len(d) == 0
+                rep = explain_segments(ANGLES, rr)
+                on_post = [k for k in range(len(rep.reason)) if set(label[beams(rep.segment[k])]) == {0}]
+                assert on_post and all(rep.reason[k] == "too_few_points" for k in on_post)
+    assert {1, 2} <= seen and max(seen) >= 5
+
+
+def test_a_scan_that_is_not_a_full_turn():
+    """A 180 degree scan: no ring, the first and last beams are ends; a post cut by the edge is not merged across."""
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 181)
+    assert not is_full_turn(angles)
+    r, label = cast([(3.0, 0.5, 0.2), (-0.1, 3.0, 0.3)], angles=angles)  # the second one straddles the left edge
+    d = detect(angles, r, replace(CFG, radius_prior=None))
+    assert len(d) >= 1
+    k = int(np.argmin(np.hypot(*(d.centre - [3.0, 0.5]).T)))
+    np.testing.assert_allclose(d.centre[k], [3.0, 0.5], atol=1e-9)
+    assert np.all(d.segment[:, 1] <= angles.size)
+
+
+def test_detections_are_well_formed():
+    rng = np.random.default_rng(15)
+    r, _ = cast(POSTS, box(-1.0, 3.0, 1.0, 1.0, 0.3) + wall(9.0, 0.5))
+    d = detect(ANGLES, noisy(r, rng))
+    assert len(d) >= 4
+    assert np.all((d.z[:, 1] >= -np.pi) & (d.z[:, 1] < np.pi)) and np.all(d.z[:, 0] > 0)
+    np.testing.assert_allclose(d.Q, np.swapaxes(d.Q, 1, 2))
+    assert np.all(np.linalg.eigvalsh(d.Q) > 0)
+    assert np.all((d.quality >= 0) & (d.quality <= 1))
+    assert np.all((d.radius >= CFG.min_radius) & (d.radius <= CFG.max_radius))
+    np.testing.assert_array_equal(d.n_points, d.segment[:, 1] - d.segment[:, 0])
+    rep = explain_segments(ANGLES, noisy(r, rng))
+    assert len(rep.reason) == rep.segment.shape[0] and set(rep.reason) <= set(REJECTIONS) | {""}
+    empty = detect(ANGLES, np.full(B, np.inf))
+    assert len(empty) == 0 and empty.z.shape == (0, 2) and empty.Q.shape == (0, 2, 2)
+
+
+def test_explain_segments_agrees_with_detect():
+    rng = np.random.default_rng(16)
+    r, _ = cast(POSTS, box(-1.0, 3.0, 1.0, 1.0, 0.3) + wall(9.0, 0.5))
+    rr = noisy(r, rng)
+    d = detect(ANGLES, rr)
+    rep = explain_segments(ANGLES, rr)
+    np.testing.assert_array_equal(rep.segment[rep.accepted], d.segment)
+    np.testing.assert_allclose(rep.centre[rep.accepted], d.centre)
+
+
+def test_detector_config_is_validated():
+    bad_settings = [
+        {"min_points": 2},
+        {"min_radius": 0.5, "max_radius": 0.4},
+        {"jump_abs": 0.0},
+        {"radius_prior": (0.2,)},
+        {"radius_prior": (-0.1, 0.1)},
+        {"iterations": 0},
+    ]
+    for bad in bad_settings:
+        with pytest.raises(ValueError):
+            DetectorConfig(**bad)
+    with pytest.raises(ValueError):
+        detect(ANGLES, np.ones(B), sigma=0.0)
+    with pytest.raises(ValueError):
+        detect(ANGLES, np.ones((2, B)))
+
+
+# ------------------------------------------------------------------ the recorded lidar world
+@pytest.fixture(scope="module")
+def lidar_log() -> Log:
+    return record(load_scenario("lidar"), seed=0, duration=20.0)
+
+
+@pytest.fixture(scope="module")
+def detected(lidar_log) -> Log:
+    return detect_log(lidar_log)
+
+
+def test_detect_log_keeps_the_run_and_replaces_the_observations(lidar_log, detected):
+    validate(detected)
+    assert detected.n_observations > 5 * lidar_log.scans.step.size  # about 6 posts per scan
+    assert np.all(detected.obs_id == UNKNOWN_ID)
+    assert np.isin(detected.obs_step(), lidar_log.scans.step).all()
+    for name in ("t", "u", "truth", "initial_pose", "landmark_id", "landmark_xy", "alpha"):
+        np.testing.assert_array_equal(getattr(detected, name), getattr(lidar_log, name))
+    assert detected.scans is lidar_log.scans and detected.world == lidar_log.world
+    assert set(detected.obs_extra) >= {"q_rr", "q_rb", "q_bb", "radius", "beam_start", "beam_stop"}
+    Q = detection_covariances(detected)
+    np.testing.assert_allclose(Q, np.swapaxes(Q, 1, 2))
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    np.testing.assert_allclose(detected.Q, np.median(Q, axis=0))
+    assert detected.max_range == CFG.max_range and detected.fov == pytest.approx(2 * np.pi)
+    assert detected.meta["detector"]["radius_prior"] == list(CFG.radius_prior)
+
+
+def test_detect_log_without_posts_or_scans(lidar_log):
+    blind = replace(lidar_log, scans=replace(lidar_log.scans, ranges=np.full_like(lidar_log.scans.ranges, np.inf)))
+    empty = detect_log(blind)
+    assert empty.n_observations == 0 and empty.obs_index[-1] == 0
+    assert all(a.shape == (0,) for a in empty.obs_extra.values())
+    assert np.all(np.linalg.eigvalsh(empty.Q) > 0)
+    with pytest.raises(ValueError, match="scans"):
+        detect_log(replace(lidar_log, scans=None))
+
+
+def test_detect_log_round_trips_through_a_file(detected, tmp_path):
+    back = load_log(save_log(detected, tmp_path / "detected.npz"))
+    for name in ("obs_index", "obs_z", "obs_id", "Q", "truth", "u"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(detected, name))
+    assert set(back.obs_extra) == set(detected.obs_extra)
+    for name, a in detected.obs_extra.items():
+        np.testing.assert_array_equal(back.obs_extra[name], a)
+    np.testing.assert_array_equal(back.scans.ranges, detected.scans.ranges)
+    assert back.meta["detector"] == detected.meta["detector"]
+
+
+def test_detect_scans_equals_detect_scan_by_scan(lidar_log):
+    s = lidar_log.scans
+    many = detect_scans(s.angles, s.ranges[:40], sigma=s.sigma)
+    for row, d in zip(s.ranges[:40], many):
+        one = detect(s.angles, row, sigma=s.sigma)
+        np.testing.assert_array_equal(one.segment, d.segment)
+        np.testing.assert_allclose(one.z, d.z, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(one.Q, d.Q, rtol=1e-9, atol=1e-18)
+
+
+def test_detection_figures_on_the_lidar_world(detected):
+    """Posts within 8 m hit by at least 3 beams: precision >= 0.95, recall >= 0.9, median error < 5 cm."""
+    m = log_detection_metrics(detected)
+    assert m.method == "hit_id" and m.n_eligible > 1000
+    assert m.precision >= 0.95
+    assert m.recall >= 0.9
+    assert m.median_error < 0.05
+    assert np.all(m.bin_recall[:4] >= 0.85) and np.all(m.bin_precision[:4] >= 0.9)
+    assert m.median_radius_error < 0.05
+    # Matching by the nearest landmark instead of the beams' ids gives nearly the same figures.
+    near = detection_metrics(detected, detected.obs_step(), detected.obs_z)
+    assert near.method == "nearest" and abs(near.precision - m.precision) < 0.01 and abs(near.recall - m.recall) < 0.01
+
+
+def test_detection_covariances_are_consistent_on_the_lidar_world(detected):
+    """Mean NEES of the detected centres against the truth within [1, 4] (2 dof: 2 if exact).
+
+    The covariance includes the radius prior and a floor for grazing beams;
+    segments of three beams are somewhat overconfident, so the average lies a
+    little above 2 and a few percent of the values exceed the 99.9 % quantile.
+    """
+    m = log_detection_metrics(detected)
+    assert 1.0 <= m.mean_nees <= 4.0
+
+
+# ------------------------------------------------------------------ detection metrics
+def _truth_detections(log: Log, min_beams: int = 3, max_range: float = 8.0):
+    """Exact detections of every landmark hit by at least ``min_beams`` beams, each with one of its beams as segment."""
+    s = log.scans
+    step, z, seg = [], [], []
+    for i, k in enumerate(s.step):
+        ids, counts = np.unique(s.hit_id[i][s.hit_id[i] >= 0], return_counts=True)
+        for lid, c in zip(ids, counts):
+            xy = log.landmark_xy[np.flatnonzero(log.landmark_id == lid)[0]]
+            zk = range_bearing(log.truth[k], xy)
+            if c >= min_beams and zk[0] <= max_range:
+                b = int(np.flatnonzero(s.hit_id[i] == lid)[0])
+                step.append(k)
+                z.append(zk)
+                seg.append((b, b + 1))
+    return np.array(step), np.array(z), np.array(seg)
+
+
+def test_detection_metrics_of_perfect_detections(lidar_log):
+    step, z, seg = _truth_detections(lidar_log)
+    Q = np.broadcast_to(np.diag([0.01, 1e-4]), (len(z), 2, 2))
+    for m in (detection_metrics(lidar_log, step, z, segment=seg, Q=Q), detection_metrics(lidar_log, step, z)):
+        assert m.precision == 1.0 and m.recall == 1.0
+        assert m.n_found == m.n_eligible == len(z) and m.n_false_positive == 0
+        assert m.median_error < 1e-9 and m.max_error < 1e-9
+        assert np.all(m.match >= 0)
+    assert m.bins[-1] == np.inf and m.bin_n_eligible.sum() == m.n_eligible
+
+
+def test_detection_metrics_count_duplicates_misses_and_range(lidar_log):
+    step, z, seg = _truth_detections(lidar_log)
+    half = np.arange(len(z)) % 2 == 0
+    m = detection_metrics(lidar_log, step[half], z[half], segment=seg[half])
+    assert m.recall == pytest.approx(half.sum() / len(z)) and m.precision == 1.0
+    # A second, slightly worse detection of the same landmark in the same scan is a false positive.
+    dup = z[:10] + [0.05, 0.0]
+    m = detection_metrics(lidar_log, np.concatenate([step, step[:10]]), np.concatenate([z, dup]), segment=np.concatenate([seg, seg[:10]]))
+    assert m.n_true_positive == len(z) and m.n_false_positive == 10 and m.max_error < 1e-9
+    # Far off: beyond the gate it is no match; beyond max_range it is not scored.
+    far = z[:5] + [0.0, 0.5]
+    m = detection_metrics(lidar_log, step[:5], far, segment=seg[:5], gate=0.3)
+    assert m.n_true_positive == 0 and m.precision == 0.0
+    beyond = np.column_stack([np.full(5, 9.0), z[:5, 1]])
+    m = detection_metrics(lidar_log, step[:5], beyond)
+    assert m.n_detections == 0 and np.all(m.match == NOT_SCORED) and np.isnan(m.precision)
+    m = detection_metrics(lidar_log, np.zeros(0, int), np.zeros((0, 2)))
+    assert m.recall == 0.0 and np.isnan(m.precision) and np.isnan(m.median_error)
+    with pytest.raises(ValueError):
+        detection_metrics(lidar_log, np.array([lidar_log.n_steps + 5]), z[:1])  # a step without a scan
+    with pytest.raises(ValueError):
+        detection_metrics(replace(lidar_log, scans=None), step, z)
+
+
+def test_format_detection_table(detected):
+    text = format_detection_table(log_detection_metrics(detected), title="lidar, seed 0")
+    lines = text.splitlines()
+    assert lines[0] == "lidar, seed 0" and "recall" in lines[1] and "precision" in lines[1]
+    assert any(line.startswith("all") for line in lines)
+    assert any(line.startswith("0-2") for line in lines) and any(line.startswith("8+") for line in lines)
+    assert "NEES" in text
