@@ -1,0 +1,618 @@
+"""Hidden checks of lesson 1 (the basic filter). Instructor side: never released.
+
+Every check tests properties with tolerances on randomised (seeded) inputs,
+never an exact sequence of random draws, and runs the public self-check of
+the same function first (so the public checks are a subset of grading).
+While one function is tested, all other graded functions are the reference
+ones (:func:`autograder.checks.isolated`): one mistake costs the points of
+its own task only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from autograder.checks import course_data, isolated, make_grader, student_function
+from sim import checks as public
+from sim.checks import CheckFailed, call
+from sim.geometry import apply_motion, range_bearing, relative_motion, wrap_angle
+from sim.log import load_log
+from sim.metrics import ate, map_error
+from solutions import lesson1 as ref_lesson1
+from solutions import models as ref
+
+__all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]
+
+#: The graded functions of the lesson and their reference implementations.
+REFERENCE = {
+    "motion_std": ref.motion_std,
+    "sample_motion": ref.sample_motion,
+    "measurement_jacobians": ref.measurement_jacobians,
+    "landmark_init": ref.landmark_init,
+    "ekf_update": ref.ekf_update,
+    "update_landmarks": ref.update_landmarks,
+    "normalize_log_weights": ref.normalize_log_weights,
+    "effective_sample_size": ref.effective_sample_size,
+    "low_variance_resample": ref.low_variance_resample,
+    "fastslam_step": ref_lesson1.fastslam_step,
+    "run_filter": ref_lesson1.run_filter,
+}
+
+
+def _fail(msg: str) -> None:
+    raise CheckFailed(msg)
+
+
+def _get(ns: dict, name: str, keep: set[str] | None = None):
+    fn = student_function(ns, name)
+    return fn, isolated(ns, REFERENCE, keep or {name})
+
+
+def _arr(x: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != shape:
+        _fail(f"{what} should have shape {shape}, got {a.shape}")
+    if not np.isfinite(a).all():
+        _fail(f"{what} holds nan or inf values")
+    return a
+
+
+def _configs(rng: np.random.Generator, n: int, max_bearing: float = 2.5):
+    """Random poses and landmarks with |bearing| <= max_bearing."""
+    xy = rng.uniform(-5.0, 5.0, size=(n, 2))
+    pose = np.concatenate([xy, rng.uniform(-np.pi, np.pi, size=(n, 1))], axis=1)
+    b = rng.uniform(-max_bearing, max_bearing, n)
+    r = rng.uniform(1.0, 8.0, n)
+    mu = pose[:, :2] + r[:, None] * np.column_stack([np.cos(pose[:, 2] + b), np.sin(pose[:, 2] + b)])
+    return pose, mu
+
+
+def _random_cov(rng: np.random.Generator, n: int, scale: float = 0.3) -> np.ndarray:
+    A = rng.normal(0, scale, (n, 2, 2))
+    return A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
+
+
+# ------------------------------------------------------------ motion (3 points)
+def motion_std_values(ns: dict) -> None:
+    f, iso = _get(ns, "motion_std")
+    with iso:
+        public.check_motion_std(f)
+        rng = np.random.default_rng(11)
+        u = np.column_stack([rng.uniform(-np.pi, np.pi, 50), rng.uniform(0, 3, 50), rng.uniform(-np.pi, np.pi, 50)])
+        alpha = rng.uniform(0.001, 0.1, 4)
+        out = _arr(call(f, u, alpha), (50, 3), "motion_std(u (50, 3), alpha)")
+        if not np.allclose(out, ref.motion_std(u, alpha), rtol=1e-6, atol=1e-12):
+            _fail("motion_std does not match the odometry noise model on random increments: check each alpha's term")
+
+
+def sample_motion_distribution(ns: dict) -> None:
+    f, iso = _get(ns, "sample_motion")
+    with iso:
+        public.check_sample_motion(f)
+        M = 20000
+        for seed, (u, alpha) in enumerate([((0.3, 1.5, -0.2), (0.05, 0.01, 0.02, 0.01)), ((-0.5, 0.8, 0.4), (0.01, 0.05, 0.1, 0.02))]):
+            pose = np.tile([0.5, -1.0, 0.1], (M, 1))
+            out = _arr(call(f, pose, np.array(u), np.array(alpha), np.random.default_rng(100 + seed)), (M, 3), "sample_motion's result")
+            want = ref.sample_motion(pose, np.array(u), np.array(alpha), np.random.default_rng(200 + seed))
+            m_out, m_want = out.mean(axis=0), want.mean(axis=0)
+            C_out, C_want = np.cov(out.T), np.cov(want.T)
+            se = np.sqrt(np.diag(C_want) / M)
+            if np.any(np.abs(m_out - m_want) > 6 * se + 1e-9):
+                _fail("sample_motion: the mean of many samples is off: the particles should move by u on average")
+            if np.linalg.norm(C_out - C_want) > 0.1 * np.linalg.norm(C_want):
+                _fail("sample_motion: the spread of many samples does not match the motion noise model "
+                      "(add noise of standard deviation motion_std(u, alpha) to each increment, then move)")
+
+
+def sample_motion_independent(ns: dict) -> None:
+    f, iso = _get(ns, "sample_motion")
+    with iso:
+        rng = np.random.default_rng(12)
+        M = 500
+        pose = np.column_stack([rng.uniform(-5, 5, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
+        before = pose.copy()
+        u, alpha = np.array([0.4, 1.2, -0.3]), np.array([0.02, 0.01, 0.02, 0.01])
+        np.random.seed(1)
+        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5)), (M, 3), "sample_motion's result")
+        np.random.seed(2)
+        b = _arr(call(f, pose, u, alpha, np.random.default_rng(5)), (M, 3), "sample_motion's result")
+        if not np.array_equal(pose, before):
+            _fail("sample_motion changed its input `pose`")
+        if not np.allclose(a, b):
+            _fail("sample_motion depends on NumPy's global random state: draw from the `rng` argument only")
+        c = call(f, pose, u, alpha, np.random.default_rng(6))
+        if np.allclose(a, c):
+            _fail("sample_motion gave the same result for differently seeded generators: it should draw noise from `rng`")
+        # Each particle moves from its own pose, with its own noise draw: recover every
+        # particle's sampled increments exactly from its old and new pose.
+        u_hat = relative_motion(pose, a)
+        want = ref.motion_std(u, alpha)
+        dev = np.abs(wrap_angle(u_hat - u))
+        dev[:, 1] = np.abs(u_hat[:, 1] - u[1])
+        if np.any(dev > 7 * want):
+            _fail("sample_motion: particles with different headings should each move by u in their own frame")
+        spread = np.std(u_hat, axis=0)
+        if np.any(spread < 0.5 * want):
+            _fail("sample_motion: the particles' sampled motions hardly differ: every particle needs its own noise draw "
+                  "for each of rot1, trans and rot2 (one draw shared by all particles?)")
+        corr = np.corrcoef(u_hat.T)
+        if np.max(np.abs(corr - np.eye(3))) > 0.3:
+            _fail("sample_motion: the noise of rot1, trans and rot2 should be drawn independently of each other")
+
+
+# ----------------------------------------------------- jacobians (2 points)
+def jacobians_landmark(ns: dict) -> None:
+    f, iso = _get(ns, "measurement_jacobians")
+    with iso:
+        public.check_measurement_jacobians(f)
+        rng = np.random.default_rng(21)
+        pose, mu = _configs(rng, 30, max_bearing=3.0)
+        for p, m in zip(pose, mu):
+            H_m = _arr(call(f, p, m)[0], (2, 2), "H_m")
+            if not np.allclose(H_m, public.numerical_jacobian(lambda q: range_bearing(p, q), m), atol=1e-5):
+                _fail("H_m does not match the numerical derivative of h(x, mu) with respect to mu at random points")
+
+
+def jacobians_pose(ns: dict) -> None:
+    f, iso = _get(ns, "measurement_jacobians")
+    with iso:
+        rng = np.random.default_rng(22)
+        pose, mu = _configs(rng, 30, max_bearing=3.0)
+        for p, m in zip(pose, mu):
+            H_x = _arr(call(f, p, m)[1], (2, 3), "H_x")
+            if not np.allclose(H_x, public.numerical_jacobian(lambda q: range_bearing(q, m), p), atol=1e-5):
+                _fail("H_x does not match the numerical derivative of h(x, mu) with respect to the pose at random points")
+        H_m, H_x = call(f, pose[:, None, :], mu[None, :5, :])
+        R_m, R_x = ref.measurement_jacobians(pose[:, None, :], mu[None, :5, :])
+        if np.shape(H_m) != R_m.shape or np.shape(H_x) != R_x.shape:
+            _fail("measurement_jacobians should broadcast: pose (30, 1, 3) and mu (1, 5, 2) give (30, 5, 2, 2) and (30, 5, 2, 3)")
+        if not (np.allclose(H_m, R_m, atol=1e-8) and np.allclose(H_x, R_x, atol=1e-8)):
+            _fail("measurement_jacobians gives wrong values when called on many particles and landmarks at once")
+
+
+# ------------------------------------------------- landmark init (2 points)
+def landmark_init_mean(ns: dict) -> None:
+    f, iso = _get(ns, "landmark_init")
+    with iso:
+        public.check_landmark_init(f)
+        rng = np.random.default_rng(31)
+        pose, m = _configs(rng, 40, max_bearing=3.1)
+        z = range_bearing(pose, m)
+        Q = np.diag([0.2**2, 0.03**2])
+        out = call(f, pose, z, Q)
+        mu = _arr(out[0], (40, 2), "landmark_init's mu for 40 poses")
+        if not np.allclose(mu, m, atol=1e-8):
+            _fail("landmark_init: the new landmark is not where the measurement puts it (for random poses and bearings)")
+
+
+def landmark_init_cov(ns: dict) -> None:
+    f, iso = _get(ns, "landmark_init")
+    with iso:
+        rng = np.random.default_rng(32)
+        pose, m = _configs(rng, 40, max_bearing=3.1)
+        z = range_bearing(pose, m)
+        for Q in (np.diag([0.2**2, 0.03**2]), np.array([[0.04, 0.001], [0.001, 0.002]])):
+            Sigma = _arr(call(f, pose, z, Q)[1], (40, 2, 2), "landmark_init's Sigma for 40 poses")
+            if not np.allclose(Sigma, np.swapaxes(Sigma, -1, -2), atol=1e-12, rtol=1e-9):
+                _fail("landmark_init's Sigma is not symmetric")
+            if not np.allclose(Sigma, ref.landmark_init(pose, z, Q)[1], rtol=1e-6, atol=1e-12):
+                _fail("landmark_init's Sigma does not map the measurement noise Q into the map frame correctly "
+                      "(Sigma = H_m^-1 Q H_m^-T, H_m at the new landmark)")
+
+
+# ---------------------------------------------------- EKF update (4 points)
+def _ekf_cases(seed: int, n: int = 60, behind: bool = False):
+    rng = np.random.default_rng(seed)
+    pose, m = _configs(rng, n, max_bearing=2.5)
+    if behind:  # landmarks behind the robot: predicted bearing near +-pi, the innovation crosses it
+        b = np.pi - rng.uniform(0.001, 0.02, n) * rng.choice([-1, 1], n)
+        r = rng.uniform(2, 6, n)
+        m = pose[:, :2] + r[:, None] * np.column_stack([np.cos(pose[:, 2] + b), np.sin(pose[:, 2] + b)])
+    Sigma = _random_cov(rng, n)
+    Q = np.diag([0.1**2, 0.02**2])
+    z = range_bearing(pose, m)
+    zn = z + rng.normal(0, [0.15, 0.03], (n, 2))
+    z_meas = zn.copy()
+    z_meas[:, 1] = (zn[:, 1] + np.pi) % (2 * np.pi) - np.pi
+    return m, Sigma, pose, z_meas, Q
+
+
+def _ekf_out(f, case):
+    out = call(f, *case)
+    if not isinstance(out, tuple) or len(out) != 3:
+        _fail("ekf_update should return (mu, Sigma, log_lik)")
+    n = case[0].shape[0]
+    return _arr(out[0], (n, 2), "ekf_update's mu"), _arr(out[1], (n, 2, 2), "ekf_update's Sigma"), _arr(out[2], (n,), "ekf_update's log_lik")
+
+
+def ekf_update_mean(ns: dict) -> None:
+    f, iso = _get(ns, "ekf_update")
+    with iso:
+        public.check_ekf_update(f)
+        case = _ekf_cases(41)
+        mu, _, _ = _ekf_out(f, case)
+        if not np.allclose(mu, ref.ekf_update(*case)[0], rtol=1e-6, atol=1e-8):
+            _fail("ekf_update's updated mean is wrong for random landmarks (check S = H Sigma H^T + Q, K = Sigma H^T S^-1, "
+                  "mu + K (z - z_hat))")
+
+
+def ekf_update_cov(ns: dict) -> None:
+    f, iso = _get(ns, "ekf_update")
+    with iso:
+        case = _ekf_cases(42)
+        _, Sigma, _ = _ekf_out(f, case)
+        if not np.allclose(Sigma, np.swapaxes(Sigma, -1, -2), atol=1e-12, rtol=1e-9):
+            _fail("ekf_update's Sigma is not symmetric (check the transposes; symmetrise the result)")
+        if not np.all(np.linalg.eigvalsh(Sigma) > 0):
+            _fail("ekf_update's Sigma is not positive definite")
+        if not np.allclose(Sigma, ref.ekf_update(*case)[1], rtol=1e-6, atol=1e-10):
+            _fail("ekf_update's updated covariance is wrong for random landmarks ((I - K H) Sigma)")
+
+
+def ekf_update_likelihood(ns: dict) -> None:
+    f, iso = _get(ns, "ekf_update")
+    with iso:
+        case = _ekf_cases(43)
+        _, _, ll = _ekf_out(f, case)
+        want = ref.ekf_update(*case)[2]
+        if np.allclose(np.exp(ll), want, rtol=1e-6, atol=1e-12) or np.allclose(ll, np.exp(want), rtol=1e-6):
+            _fail("ekf_update's log_lik looks like a density, not its logarithm")
+        if not np.allclose(ll, want, rtol=1e-6, atol=1e-6):
+            _fail("ekf_update's log_lik is not log N(z; z_hat, S) (a 2D Gaussian: mind the normalisation "
+                  "-log(2 pi) - log(det S) / 2)")
+
+
+def ekf_update_wrap(ns: dict) -> None:
+    f, iso = _get(ns, "ekf_update")
+    with iso:
+        case = _ekf_cases(44, behind=True)
+        mu, _, ll = _ekf_out(f, case)
+        want = ref.ekf_update(*case)
+        if not (np.allclose(mu, want[0], rtol=1e-6, atol=1e-8) and np.allclose(ll, want[2], rtol=1e-6, atol=1e-6)):
+            _fail("ekf_update fails for landmarks behind the robot, where the predicted and the measured bearing lie on "
+                  "both sides of +-pi: the innovation must be wrapped to [-pi, pi)")
+
+
+# ---------------------------------------------- update landmarks (3 points)
+def _ul_case(seed: int, M: int = 12, K: int = 3, p_exists: float = 0.5):
+    rng = np.random.default_rng(seed)
+    pose = np.column_stack([rng.normal(0, 0.3, (M, 2)), rng.normal(0.2, 0.1, M)])
+    lm = rng.uniform(-6, 6, (K, 2)) + [6.0, 0.0]
+    z = range_bearing(np.array([0.0, 0.0, 0.2]), lm) + rng.normal(0, [0.05, 0.01], (K, 2))
+    mu = lm[None] + rng.normal(0, 0.3, (M, K, 2))
+    Sigma = _random_cov(rng, M * K, 0.2).reshape(M, K, 2, 2)
+    exists = rng.random((M, K)) < p_exists
+    exists[0] = True
+    exists[1] = False
+    return pose, mu, Sigma, exists, z, np.diag([0.1**2, 0.02**2])
+
+
+def _ul_out(f, case):
+    pose, mu, Sigma, exists, z, Q = case
+    copies = [a.copy() for a in case]
+    out = call(f, *case)
+    if not isinstance(out, tuple) or len(out) != 3:
+        _fail("update_landmarks should return (mu, Sigma, log_lik)")
+    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
+        _fail("update_landmarks changed its input arrays; return new arrays")
+    M, K = exists.shape
+    return _arr(out[0], (M, K, 2), "update_landmarks' mu"), _arr(out[1], (M, K, 2, 2), "update_landmarks' Sigma"), _arr(out[2], (M,), "update_landmarks' log_lik")
+
+
+def update_landmarks_new(ns: dict) -> None:
+    f, iso = _get(ns, "update_landmarks")
+    with iso:
+        public.check_update_landmarks(f)
+        case = _ul_case(51)
+        pose, mu, Sigma, exists, z, Q = case
+        mu1, S1, _ = _ul_out(f, case)
+        mu0, S0 = ref.landmark_init(pose[:, None, :], z[None], Q)
+        new = ~exists
+        if not (np.allclose(mu1[new], mu0[new], atol=1e-8) and np.allclose(S1[new], S0[new], rtol=1e-6, atol=1e-12)):
+            _fail("update_landmarks: landmarks a particle has not mapped yet (exists False) should be initialised with "
+                  "landmark_init from that particle's pose")
+
+
+def update_landmarks_mapped(ns: dict) -> None:
+    f, iso = _get(ns, "update_landmarks")
+    with iso:
+        case = _ul_case(52)
+        pose, mu, Sigma, exists, z, Q = case
+        mu1, S1, _ = _ul_out(f, case)
+        mu_u, S_u, _ = ref.ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
+        if not (np.allclose(mu1[exists], mu_u[exists], atol=1e-8) and np.allclose(S1[exists], S_u[exists], rtol=1e-6, atol=1e-12)):
+            _fail("update_landmarks: mapped landmarks (exists True) should be EKF-updated with each particle's own pose")
+
+
+def update_landmarks_weights(ns: dict) -> None:
+    f, iso = _get(ns, "update_landmarks")
+    with iso:
+        for seed in (53, 54):
+            case = _ul_case(seed, K=4, p_exists=0.7)
+            pose, mu, Sigma, exists, z, Q = case
+            _, _, ll = _ul_out(f, case)
+            _, _, l_each = ref.ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
+            want = np.where(exists, l_each, 0.0).sum(axis=1)
+            if not np.allclose(ll, want, rtol=1e-6, atol=1e-6):
+                _fail("update_landmarks' log_lik is wrong: a particle's weight factor is the product of the likelihoods of "
+                      "its mapped landmarks (in logs: their sum); first sightings contribute nothing")
+
+
+# -------------------------------------------------------- weights (2 points)
+def normalize_weights(ns: dict) -> None:
+    f, iso = _get(ns, "normalize_log_weights")
+    with iso:
+        public.check_normalize_log_weights(f)
+        rng = np.random.default_rng(61)
+        for offset in (0.0, 800.0, -5000.0):
+            lw = rng.normal(0, 5, 50) + offset
+            out = np.asarray(call(f, lw), dtype=float)
+            if out.shape != (50,) or not np.isfinite(out).all():
+                _fail(f"normalize_log_weights gives nan or inf for log-weights around {offset:g}")
+            if not np.isclose(np.exp(out).sum(), 1.0) or not np.allclose(out - out[0], lw - lw[0], atol=1e-8):
+                _fail(f"normalize_log_weights is wrong for log-weights around {offset:g}: subtract log(sum(exp(log_w))), "
+                      "computed stably")
+        lw = np.array([0.0, -np.inf, -1.0])
+        out = np.asarray(call(f, lw), dtype=float)
+        if np.isnan(out).any() or not np.isclose(np.exp(out).sum(), 1.0):
+            _fail("normalize_log_weights fails when a particle has weight zero (log-weight -inf)")
+
+
+def effective_sample_size_values(ns: dict) -> None:
+    f, iso = _get(ns, "effective_sample_size")
+    with iso:
+        public.check_effective_sample_size(f)
+        rng = np.random.default_rng(62)
+        for _ in range(5):
+            lw = rng.normal(0, 2, 40) - 300.0
+            w = np.exp(lw - lw.max())
+            w /= w.sum()
+            ess = float(np.asarray(call(f, lw)))
+            if not np.isclose(ess, 1.0 / np.sum(w**2), rtol=1e-6):
+                _fail("effective_sample_size is not 1 / sum(w^2) of the normalised weights for random log-weights")
+
+
+# ----------------------------------------------------- resampling (3 points)
+def _indices(f, lw, rng):
+    idx = np.asarray(call(f, lw, rng))
+    M = len(lw)
+    if idx.shape != (M,) or idx.dtype.kind not in "iu":
+        _fail(f"low_variance_resample should return {M} integer indices")
+    if idx.min() < 0 or idx.max() >= M:
+        _fail(f"low_variance_resample returned indices outside 0..{M - 1}")
+    return idx
+
+
+def resample_basic(ns: dict) -> None:
+    f, iso = _get(ns, "low_variance_resample")
+    with iso:
+        public.check_low_variance_resample(f)
+        for M in (1, 2, 7, 100):
+            lw = np.full(M, -50.0)
+            idx = _indices(f, lw, np.random.default_rng(M))
+            if not np.array_equal(np.sort(idx), np.arange(M)):
+                _fail(f"low_variance_resample with {M} equal weights should keep every particle exactly once")
+
+
+def resample_follows_weights(ns: dict) -> None:
+    f, iso = _get(ns, "low_variance_resample")
+    with iso:
+        rng = np.random.default_rng(71)
+        M, draws = 10, 2000
+        w = rng.dirichlet(np.ones(M) * 0.7)
+        counts = np.zeros(M)
+        for _ in range(draws):
+            counts += np.bincount(_indices(f, np.log(w) + 3.0, rng), minlength=M)
+        freq = counts / (M * draws)
+        if np.max(np.abs(freq - w)) > 0.01:
+            _fail("low_variance_resample does not pick the particles in proportion to their weights "
+                  f"(weights {np.round(w, 3).tolist()}, picked {np.round(freq, 3).tolist()})")
+
+
+def resample_low_variance(ns: dict) -> None:
+    f, iso = _get(ns, "low_variance_resample")
+    with iso:
+        rng = np.random.default_rng(72)
+        for _ in range(40):
+            M = int(rng.integers(5, 60))
+            w = rng.dirichlet(np.ones(M))
+            picks = np.bincount(_indices(f, np.log(w), rng), minlength=M)
+            if np.max(np.abs(picks - M * w)) > 1.0 + 1e-9:
+                _fail("low_variance_resample: some particle was picked far more or less often than M w (low-variance "
+                      "resampling picks each particle floor(M w) or ceil(M w) times; one random number, M pointers)")
+            idx = _indices(f, np.log(w), rng)
+            if np.any(np.diff(idx) < 0):
+                _fail("low_variance_resample should return its indices in increasing order (pointers walk the cumulative weights)")
+
+
+# --------------------------------------------------------- filter (4 points)
+def _step_case(seed: int, M: int = 8, N: int = 4):
+    rng = np.random.default_rng(seed)
+    pose = np.column_stack([rng.normal(0, 0.2, (M, 2)), rng.normal(0, 0.05, M)])
+    lm = np.array([[4.0, 1.0], [3.0, -2.0], [6.0, 0.5], [5.0, 3.0]])[:N]
+    mu = lm[None] + rng.normal(0, 0.2, (M, N, 2))
+    Sigma = np.tile(np.eye(2) * 0.05, (M, N, 1, 1))
+    exists = np.ones((M, N), bool)
+    exists[:, 3] = False
+    log_w = np.log(rng.dirichlet(np.ones(M) * 3))
+    u = np.array([0.05, 0.3, -0.02])
+    slots = np.array([0, 2, 3])
+    z = range_bearing(np.array([0.3, 0.0, 0.0]), lm[slots]) + rng.normal(0, [0.05, 0.01], (3, 2))
+    return pose, log_w, mu, Sigma, exists, u, z, slots, np.zeros(4), np.diag([0.1**2, 0.02**2])
+
+
+def _step_out(f, case, rng, threshold):
+    copies = [np.array(a, copy=True) for a in case]
+    out = call(f, *case, rng, threshold)
+    if not isinstance(out, tuple) or len(out) != 6:
+        _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, n_eff)")
+    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
+        _fail("fastslam_step changed its input arrays; return new arrays")
+    M, N = case[4].shape
+    names, shapes = ["pose", "log_w", "mu", "Sigma", "exists"], [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N)]
+    res = [np.asarray(o) for o in out[:5]]
+    for o, n, s in zip(res, names, shapes):
+        if o.shape != s:
+            _fail(f"fastslam_step's {n} should have shape {s}, got {o.shape}")
+    return res, float(np.asarray(out[5]))
+
+
+def step_weights(ns: dict) -> None:
+    f, iso = _get(ns, "fastslam_step")
+    with iso:
+        public.check_fastslam_step(f)
+        case = _step_case(81)
+        pose, log_w, mu, Sigma, exists, u, z, slots, alpha, Q = case
+        (p1, lw1, mu1, S1, ex1), n_eff = _step_out(f, case, np.random.default_rng(0), 0.0)
+        moved = apply_motion(pose, u)
+        if not np.allclose(p1, moved, atol=1e-9):
+            _fail("fastslam_step: without motion noise and without resampling, each particle should just move by u")
+        _, _, ll = ref.update_landmarks(moved, mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q)
+        want = ref.normalize_log_weights(log_w + ll)
+        if np.allclose(lw1, ref.normalize_log_weights(ll), atol=1e-8):
+            _fail("fastslam_step: the new weights forget the old ones. Importance weights multiply over time "
+                  "(in logs: add the new log-likelihoods to log_w)")
+        if not np.allclose(lw1, want, atol=1e-8):
+            _fail("fastslam_step's log-weights are wrong: normalise(log_w + the log-likelihood of this step's observations)")
+        if not np.isclose(n_eff, ref.effective_sample_size(want), rtol=1e-6):
+            _fail("fastslam_step's n_eff should be the effective sample size of the new weights (before any resampling)")
+        if not (np.array_equal(ex1[:, slots], np.ones((len(pose), 3), bool)) and np.array_equal(ex1[:, 1], exists[:, 1])):
+            _fail("fastslam_step: the observed landmarks should exist afterwards, the others stay as they were")
+
+
+def step_resampling(ns: dict) -> None:
+    f, iso = _get(ns, "fastslam_step")
+    with iso:
+        case = _step_case(82)
+        pose, log_w, mu, Sigma, exists, u, z, slots, alpha, Q = case
+        M = len(pose)
+        # Threshold 1: every non-uniform weight set is resampled.
+        (p1, lw1, mu1, S1, ex1), _ = _step_out(f, case, np.random.default_rng(1), 1.0)
+        if not np.allclose(lw1, -np.log(M)):
+            _fail("fastslam_step: after resampling, all weights should be equal (log_w = -log M)")
+        moved = apply_motion(pose, u)
+        mu_u, S_u, _ = ref.update_landmarks(moved, mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q)
+        full_mu = mu.copy()
+        full_mu[:, slots] = mu_u
+        for i in range(M):
+            src = np.flatnonzero(np.all(np.isclose(moved, p1[i], atol=1e-9), axis=1))
+            if src.size == 0:
+                _fail("fastslam_step: after resampling, every particle should be a copy of one of the moved particles")
+            if not np.allclose(mu1[i], full_mu[src[0]], atol=1e-8):
+                _fail("fastslam_step: resampling must copy each chosen particle's pose together with its map "
+                      "(gather pose, mu, Sigma and exists with the same indices)")
+        # Nearly uniform weights and threshold 0.5: no resampling, weights kept.
+        case = list(case)
+        case[1] = np.full(M, -np.log(M)) + np.linspace(0, 0.1, M)
+        case[6] = np.zeros((0, 2))
+        case[7] = np.zeros(0, dtype=np.intp)
+        (p2, lw2, *_), _ = _step_out(f, tuple(case), np.random.default_rng(2), 0.5)
+        if not np.allclose(lw2, ref.normalize_log_weights(case[1]), atol=1e-9):
+            _fail("fastslam_step resampled although N_eff was above the threshold: resample only when "
+                  "N_eff < resample_threshold * M")
+
+
+def filter_accuracy(ns: dict) -> None:
+    step = student_function(ns, "fastslam_step")  # noqa: F841 (must exist: run_filter uses it)
+    f = student_function(ns, "run_filter")
+    folder, info = course_data("lesson1")
+    with isolated(ns, REFERENCE, {"fastslam_step", "run_filter"}):
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            ates, maps = [], []
+            for seed in item["seeds"]:
+                calls = []
+                out = call(f, log, item["n_particles"], np.random.default_rng(seed),
+                           callback=lambda k, *a: calls.append(k), seconds=item["seconds"])
+                if not isinstance(out, tuple) or len(out) != 3:
+                    _fail("run_filter should return (estimate, n_eff, final)")
+                est = _arr(out[0], (log.n_steps, 3), "run_filter's estimate")
+                if calls != list(range(log.n_steps)):
+                    _fail("run_filter should call `callback` once after every step k = 0, 1, ..., T - 1")
+                final = out[2]
+                if not isinstance(final, tuple) or len(final) != 5:
+                    _fail("run_filter's final particle set should be (pose, log_w, mu, Sigma, exists)")
+                pose, lw, mu, Sigma, exists = (np.asarray(a) for a in final)
+                best = int(np.argmax(lw))
+                ids = np.asarray(log.landmark_id)
+                ates.append(ate(est, log.truth).rmse_xy)
+                maps.append(map_error(mu[best][exists[best]], log.landmark_xy, ids[exists[best]], ids).rmse)
+            e_ate, e_map = float(np.mean(ates)), float(np.mean(maps))
+            if not e_ate <= item["max_ate"]:
+                _fail(f"run_filter is not accurate enough on a held-out log: trajectory error {e_ate:.2f} m "
+                      f"(needs at most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
+            if not e_map <= item["max_map_error"]:
+                _fail(f"run_filter's map is not accurate enough on a held-out log: landmark error {e_map:.2f} m "
+                      f"(needs at most {item['max_map_error']:.2f} m)")
+
+
+#: Grading check of every test cell (grade id -> check).
+GRADERS = {
+    "motion_std_values": motion_std_values,
+    "sample_motion_distribution": sample_motion_distribution,
+    "sample_motion_independent": sample_motion_independent,
+    "jacobians_landmark": jacobians_landmark,
+    "jacobians_pose": jacobians_pose,
+    "landmark_init_mean": landmark_init_mean,
+    "landmark_init_cov": landmark_init_cov,
+    "ekf_update_mean": ekf_update_mean,
+    "ekf_update_cov": ekf_update_cov,
+    "ekf_update_likelihood": ekf_update_likelihood,
+    "ekf_update_wrap": ekf_update_wrap,
+    "update_landmarks_new": update_landmarks_new,
+    "update_landmarks_mapped": update_landmarks_mapped,
+    "update_landmarks_weights": update_landmarks_weights,
+    "normalize_weights": normalize_weights,
+    "effective_sample_size_values": effective_sample_size_values,
+    "resample_basic": resample_basic,
+    "resample_follows_weights": resample_follows_weights,
+    "resample_low_variance": resample_low_variance,
+    "step_weights": step_weights,
+    "step_resampling": step_resampling,
+    "filter_accuracy": filter_accuracy,
+}
+
+#: The lesson's tasks and their test cells (for reports and the mutation tests).
+TASKS = {
+    "sample_motion": ["motion_std_values", "sample_motion_distribution", "sample_motion_independent"],
+    "measurement_jacobians": ["jacobians_landmark", "jacobians_pose"],
+    "landmark_init": ["landmark_init_mean", "landmark_init_cov"],
+    "ekf_update": ["ekf_update_mean", "ekf_update_cov", "ekf_update_likelihood", "ekf_update_wrap"],
+    "update_landmarks": ["update_landmarks_new", "update_landmarks_mapped", "update_landmarks_weights"],
+    "weights": ["normalize_weights", "effective_sample_size_values"],
+    "resampling": ["resample_basic", "resample_follows_weights", "resample_low_variance"],
+    "filter": ["step_weights", "step_resampling", "filter_accuracy"],
+}
+
+grade = make_grader(GRADERS)
+
+
+def calibrate(log, n_particles: int = 30, seeds: tuple[int, ...] = tuple(range(6))) -> dict[str, float]:
+    """Accuracy bounds of the filter check for one held-out log, from the reference filter.
+
+    The bound is generous (a correct filter passes with a wide margin) but
+    well below dead reckoning.
+    """
+    ates, maps = [], []
+    for seed in seeds:
+        est, _, (pose, lw, mu, Sigma, exists) = ref_lesson1.run_filter(log, n_particles, np.random.default_rng(seed))
+        best = int(np.argmax(lw))
+        ids = np.asarray(log.landmark_id)
+        ates.append(ate(est, log.truth).rmse_xy)
+        maps.append(map_error(mu[best][exists[best]], log.landmark_xy, ids[exists[best]], ids).rmse)
+    dr = float(ate(log.dead_reckoning(), log.truth).rmse_xy)
+    # Generous for a correct filter (the mean of two runs is checked against the
+    # worst single reference run times 2.5), far below dead reckoning.
+    max_ate = max(2.5 * max(ates), float(np.mean(ates)) + 0.5)
+    if max_ate > 0.5 * dr:
+        raise ValueError(f"held-out log too easy to tell a filter from dead reckoning (reference {max(ates):.2f} m, dead reckoning {dr:.2f} m)")
+    return {
+        "reference_ate": float(np.mean(ates)),
+        "reference_ate_max": float(max(ates)),
+        "reference_map_error": float(np.mean(maps)),
+        "dead_reckoning_ate": dr,
+        "max_ate": float(max_ate),
+        "max_map_error": float(max(2.5 * max(maps), float(np.mean(maps)) + 0.5)),
+    }

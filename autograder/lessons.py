@@ -1,0 +1,71 @@
+"""The course's lessons: where each lesson's source lives and which logs it needs.
+
+A lesson source is a jupytext percent-format text notebook in ``lessons/``.
+Its cells carry a ``kind`` (and ``grade_id``, ``points``, ``source``) in their
+headers; :mod:`autograder.notebooks` turns them into an nbgrader source
+notebook. The logs are recorded at build time (:mod:`autograder.logs`): the
+public ones go to the students with the notebook, the held-out ones stay in
+the instructor's course tree for grading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Lesson", "LESSONS", "get_lesson", "LESSONS_DIR"]
+
+#: The lesson sources of the repository.
+LESSONS_DIR = Path(__file__).resolve().parents[1] / "lessons"
+
+
+@dataclass(frozen=True)
+class Lesson:
+    """One lesson (one nbgrader assignment).
+
+    Attributes
+    ----------
+    name : str
+        The nbgrader assignment id, e.g. ``"lesson1"``.
+    notebook : str
+        The notebook's file name without suffix (also the lesson source's).
+    title : str
+    public_logs : tuple of (file name, scenario, seed)
+        Logs released with the notebook, under ``data/``.
+    heldout_logs : tuple of (scenario, seed)
+        Logs for the hidden accuracy checks (other seeds, instructor only).
+    grading : dict
+        Settings of the hidden filter check: particles, seeds, time limit per run.
+    """
+
+    name: str
+    notebook: str
+    title: str
+    public_logs: tuple[tuple[str, str, int], ...]
+    heldout_logs: tuple[tuple[str, int], ...]
+    grading: dict = field(default_factory=dict)
+
+    @property
+    def source(self) -> Path:
+        return LESSONS_DIR / f"{self.notebook}.py"
+
+
+LESSONS: dict[str, Lesson] = {
+    "lesson1": Lesson(
+        name="lesson1",
+        notebook="lesson1_basic_filter",
+        title="The basic filter (FastSLAM 1.0, known data association)",
+        public_logs=(("loop.npz", "loop", 1),),
+        heldout_logs=(("loop", 101), ("loop", 102)),
+        grading={"n_particles": 30, "seeds": [0], "seconds": 30.0},
+    ),
+}
+
+
+def get_lesson(name: str) -> Lesson:
+    """The lesson called ``name``; a clear error listing the known lessons otherwise."""
+    try:
+        return LESSONS[name]
+    except KeyError:
+        known = ", ".join(sorted(LESSONS))
+        raise ValueError(f"unknown lesson {name!r}; the course has: {known}") from None

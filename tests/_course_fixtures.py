@@ -1,0 +1,234 @@
+"""One built and graded course tree per test session (shared by pytest-xdist workers).
+
+``built_course()`` builds the course tree once; ``graded_course()`` adds a set
+of submissions (the instructor notebook, the unchanged release, realistic
+wrong submissions, and broken ones), collects, autogrades, writes feedback and
+exports, once, and records what happened in ``results.json``. Workers of a
+parallel run share the tree through a lock file next to pytest's base temp.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+
+LESSON = "lesson1"
+NOTEBOOK = "lesson1_basic_filter"
+CLI = [sys.executable, "-m", "autograder.cli"]
+#: Per-cell time limit used in the tests (the course default is 120 s).
+TEST_TIMEOUT = 30
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
+    return subprocess.run([*CLI, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _shared_dir(tmp_path_factory) -> Path:
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    d = base / "fastslam_course_shared"
+    d.mkdir(exist_ok=True)
+    return d
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    with open(path, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def built_course(tmp_path_factory) -> Path:
+    shared = _shared_dir(tmp_path_factory)
+    root = shared / "course"
+    with _locked(shared / "build.lock"):
+        done = shared / "built.json"
+        if not done.exists():
+            t0 = time.perf_counter()
+            proc = run_cli("build", "--out", str(root), "--timeout", str(TEST_TIMEOUT))
+            if proc.returncode != 0:
+                pytest.fail(f"fastslam-course build failed:\n{proc.stdout}\n{proc.stderr}")
+            done.write_text(json.dumps({"seconds": time.perf_counter() - t0, "stdout": proc.stdout}))
+    return root
+
+
+# ------------------------------------------------------------- submissions
+def _cell(nb, cell_id: str):
+    for c in nb.cells:
+        if c.metadata.get("nbgrader", {}).get("grade_id") == cell_id or c.get("id") == cell_id:
+            return c
+    raise KeyError(cell_id)
+
+
+def _replace(nb, cell_id: str, old: str, new: str):
+    c = _cell(nb, cell_id)
+    assert old in c.source, f"mutation of {cell_id}: {old!r} not in its source"
+    c.source = c.source.replace(old, new)
+
+
+#: Realistic wrong submissions: (name, [(solution cell, old, new), ...], test cells expected to lose their points).
+MUTANTS = {
+    "shared_noise": (
+        [("sample_motion", "rng.standard_normal(pose.shape)", "rng.standard_normal(3)")],
+        {"sample_motion_distribution", "sample_motion_independent"},
+    ),
+    "swapped_alpha": (
+        [("motion_std", "np.sqrt(a3 * t**2 + a4 * (r1**2 + r2**2))", "np.sqrt(a4 * t**2 + a3 * (r1**2 + r2**2))")],
+        {"motion_std_values"},
+    ),
+    "transposed_jacobian": (
+        [("measurement_jacobians", "H_m[..., 0, 1] = dy / r\n    H_m[..., 1, 0] = -dy / q",
+          "H_m[..., 0, 1] = -dy / q\n    H_m[..., 1, 0] = dy / r")],
+        {"jacobians_landmark", "jacobians_pose"},
+    ),
+    "init_cov_not_inverted": (
+        [("landmark_init", "H_inv, _ = inv2(H_m)", "H_inv = H_m")],
+        {"landmark_init_mean", "landmark_init_cov"},
+    ),
+    "unwrapped_bearing": (
+        [("ekf_update", "nu[..., 1] = wrap_angle(nu[..., 1])", "pass")],
+        {"ekf_update_mean", "ekf_update_wrap"},
+    ),
+    "non_symmetric_covariance": (
+        [("ekf_update", "Sigma_new = Sigma - K @ (S @ np.swapaxes(K, -1, -2))\n    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))",
+          "Sigma_new = Sigma - K @ (S @ K)")],
+        {"ekf_update_cov"},
+    ),
+    "first_sightings_weighted": (
+        [("update_landmarks", "np.where(exists, ll, 0.0).sum(axis=1)", "ll.sum(axis=1)")],
+        {"update_landmarks_new", "update_landmarks_weights"},
+    ),
+    "naive_normalisation": (
+        [("normalize_log_weights", "return log_w - (top + np.log(np.sum(np.exp(log_w - top))))",
+          "return log_w - np.log(np.sum(np.exp(log_w)))")],
+        {"normalize_weights"},
+    ),
+    "resampling_ignores_weights": (
+        [("low_variance_resample", 'return np.searchsorted(cumulative, pointers, side="right").astype(np.intp)',
+          "return np.sort(rng.integers(0, M, M))")],
+        {"resample_basic", "resample_follows_weights", "resample_low_variance"},
+    ),
+    "multinomial_resampling": (
+        [("low_variance_resample", "pointers = (rng.uniform(0.0, 1.0 / M) + np.arange(M) / M)",
+          "pointers = np.sort(rng.uniform(0.0, 1.0, M))")],
+        {"resample_basic", "resample_low_variance"},
+    ),
+    "weights_overwritten": (
+        [("fastslam_step", "log_w = log_w + log_lik", "log_w = log_lik")],
+        {"step_weights"},
+    ),
+    "map_not_resampled": (
+        [("fastslam_step", "pose, mu, Sigma, exists = pose[idx], mu[idx], Sigma[idx], exists[idx]", "pose = pose[idx]")],
+        {"step_resampling"},
+    ),
+}
+
+
+def _robust(nb_source):
+    """Broken submissions: (name, notebook or raw text)."""
+    out = {}
+    nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
+    _replace(nb, "low_variance_resample", "    w = np.exp(normalize_log_weights(log_w))", "    while True:\n        pass\n    w = np.exp(normalize_log_weights(log_w))")
+    out["endless_loop"] = nb
+    nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
+    c = _cell(nb, "update_landmarks")
+    c.source = 'raise RuntimeError("I broke this cell")\n' + c.source
+    out["raises"] = nb
+    nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
+    # Copy-paste of a solution cell and of a test cell, as JupyterLab does: same nbgrader metadata, new cell ids.
+    for gid in ("sample_motion", "motion_std_values"):
+        c = _cell(nb, gid)
+        dup = nbformat.from_dict(json.loads(json.dumps(c)))
+        dup["id"] = gid[:50] + "-copy"
+        nb.cells.insert(nb.cells.index(c) + 1, dup)
+    out["duplicated_cells"] = nb
+    nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
+    nb.cells.remove(_cell(nb, "ekf_update_wrap"))
+    out["deleted_test_cell"] = nb
+    nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
+    hang = nbformat.v4.new_code_cell("# a stray experiment that never ends\nwhile True:\n    pass")
+    hang["id"] = "stray-loop"
+    nb.cells.insert(nb.cells.index(_cell(nb, "resample_basic")), hang)
+    out["hanging_cell"] = nb
+    out["corrupt_file"] = '{"cells": [ this is not a notebook'
+    return out
+
+
+def make_submissions(root: Path, dest: Path) -> dict[str, str]:
+    """Write the test submissions, one folder per student; return what each is."""
+    source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+    release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+    kinds = {}
+
+    def put(student: str, nb, kind: str) -> None:
+        d = dest / student
+        d.mkdir(parents=True)
+        if isinstance(nb, str):
+            (d / f"{NOTEBOOK}.ipynb").write_text(nb)
+        else:
+            nbformat.write(nb, d / f"{NOTEBOOK}.ipynb")
+        kinds[student] = kind
+
+    # A good student's submission: the release with every solution cell filled in (the reference code).
+    good = solved_release(source, release)
+    put("instructor", source, "instructor notebook (solutions, hidden tests)")
+    put("release", release, "unchanged release")
+    put("good-student", good, "release with all solutions filled in")
+    for name, (edits, _) in MUTANTS.items():
+        nb = nbformat.from_dict(json.loads(json.dumps(good)))
+        for cell_id, old, new in edits:
+            _replace(nb, cell_id, old, new)
+        put(f"mut-{name}", nb, f"mutant {name}")
+    for name, nb in _robust(good).items():
+        put(f"bad-{name}", nb, name)
+    return kinds
+
+
+def solved_release(source, release):
+    """The released notebook with the instructor's code in every solution cell (as a good student hands it in)."""
+    good = nbformat.from_dict(json.loads(json.dumps(release)))
+    for c in good.cells:
+        meta = c.metadata.get("nbgrader", {})
+        if meta.get("solution"):
+            c.source = _cell(source, meta["grade_id"]).source
+    return good
+
+
+def graded_course(tmp_path_factory) -> tuple[Path, dict]:
+    root = built_course(tmp_path_factory)
+    shared = _shared_dir(tmp_path_factory)
+    with _locked(shared / "grade.lock"):
+        done = shared / "results.json"
+        if not done.exists():
+            subs = shared / "submissions"
+            kinds = make_submissions(root, subs)
+            res: dict = {"kinds": kinds}
+            proc = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
+            res["collect"] = [proc.returncode, proc.stdout, proc.stderr]
+            t0 = time.perf_counter()
+            proc = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", str(TEST_TIMEOUT), timeout=1800)
+            res["autograde"] = [proc.returncode, proc.stdout, proc.stderr]
+            res["autograde_seconds"] = time.perf_counter() - t0
+            proc = run_cli("feedback", LESSON, "--course", str(root))
+            res["feedback"] = [proc.returncode, proc.stdout, proc.stderr]
+            proc = run_cli("export", "--course", str(root))
+            res["export"] = [proc.returncode, proc.stdout, proc.stderr]
+            from autograder.course import cell_scores
+
+            res["cells"] = cell_scores(root, LESSON)
+            done.write_text(json.dumps(res, indent=1))
+    return root, json.loads((shared / "results.json").read_text())
