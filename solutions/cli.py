@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("-M", "--particles", type=_positive_int, default=100, help="number of particles (default: 100)")
     d.add_argument("--variant", choices=["1.0", "2.0"], default="1.0", help="FastSLAM 1.0 or 2.0 (default: 1.0)")
     d.add_argument("--map", dest="map_backend", choices=["dense", "tree"], default="dense", help="map storage: dense arrays or the shared tree of lesson 2 (default: dense)")
+    d.add_argument("--association", choices=["known", "ml"], default="known", help="known landmark ids, or per-particle maximum-likelihood data association (default: known)")
     d.add_argument("--seed", type=int, default=0, help="seed of the recording and of the filter (default: 0)")
     d.add_argument("--out", default="fastslam-demo", help="output folder (default: ./fastslam-demo)")
     d.add_argument("--force", action="store_true", help="write into an existing folder the demo did not make")

@@ -40,6 +40,7 @@ class DemoOptions:
     particles: int = 100
     variant: str = "1.0"
     map_backend: str = "dense"
+    association: str = "known"
     seed: int = 0
     out: str = "fastslam-demo"
     force: bool = False
@@ -83,10 +84,8 @@ def load_source(opts: DemoOptions, say=print) -> Log:
 
         kwargs = {"mrclam": dict(dataset=opts.mrclam_dataset, robot=opts.robot)}.get(opts.dataset, {})
         log = load_dataset(opts.dataset, opts.data_root, **kwargs)
-        if not np.any(log.obs_id >= 0):
-            raise DemoError(
-                f"the {opts.dataset} data set has no landmark ids; FastSLAM with unknown data association comes with lesson 3"
-            )
+        if opts.association == "known" and not np.any(log.obs_id >= 0):
+            raise DemoError(f"the {opts.dataset} data set has no landmark ids; run it with --association ml")
         return log
     from sim.record import record
     from sim.scenario import load_scenario
@@ -110,6 +109,7 @@ def run_demo(opts: DemoOptions, say=print) -> tuple[Log, FastSLAMResult, RunScor
         variant=opts.variant,
         gate=chi2_gate(0.999) if real else None,
         map_backend=opts.map_backend,
+        association=opts.association,
     )
     frames = []
     every = max(1, log.n_steps // max(opts.frames, 1)) if opts.animation else 0

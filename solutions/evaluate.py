@@ -29,7 +29,8 @@ class RunScore:
     heading_rmse : float, [rad]
         Heading RMSE of the best path.
     map_rmse : float, [m]
-        Landmark position RMSE of the final best particle's map (matched by id).
+        Landmark position RMSE of the final best particle's map (matched by
+        id; by assignment within 2 m under unknown association).
     n_mapped, n_true : int
     mean_nees : float
         Average 3-dof NEES of the weighted mean (about 3 if consistent).
@@ -81,9 +82,12 @@ def score_run(log: Log, result: FastSLAMResult) -> RunScore:
         )
     map_rmse = nan
     if len(log.landmark_id) and len(result.landmark_id):
-        known = np.isin(result.landmark_id, log.landmark_id)
-        if known.any():
-            map_rmse = map_error(result.landmark_mu[known], log.landmark_xy, result.landmark_id[known], log.landmark_id).rmse
+        if result.config.association == "ml":  # the filter's ids are its own: match by assignment
+            map_rmse = map_error(result.landmark_mu, log.landmark_xy, max_distance=2.0).rmse
+        else:
+            known = np.isin(result.landmark_id, log.landmark_id)
+            if known.any():
+                map_rmse = map_error(result.landmark_mu[known], log.landmark_xy, result.landmark_id[known], log.landmark_id).rmse
     return RunScore(
         **scores,
         map_rmse=map_rmse,
