@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import importlib
 import json
 import os
 import re
@@ -156,7 +157,8 @@ def build(
         raise CourseError(str(e)) from None
     out.mkdir(parents=True, exist_ok=True)
     _write_config(out, timeout)
-    from autograder.checks import lesson1 as _  # noqa: F401  (fail early if the checks do not import)
+    for lesson in lessons_:
+        _checks(lesson)  # fail early if a lesson's hidden checks do not import
 
     manifest = {"kit": "fastslam-kit", "built": _dt.datetime.now().isoformat(timespec="seconds"), "log_source": source, "lessons": {}}
     for lesson in lessons_:
@@ -167,8 +169,9 @@ def build(
         (src_dir / "data").mkdir(parents=True)
         nb = build_notebook(lesson.source, lesson.name)
         nbformat.write(nb, src_dir / f"{lesson.notebook}.ipynb")
-        for fname, scenario, seed in lesson.public_logs:
-            save_log(record_log(scenario, seed, source), src_dir / "data" / fname, overwrite=True)
+        for fname, scenario, seed, *duration in lesson.public_logs:
+            log = record_log(scenario, seed, source, duration=duration[0] if duration else None)
+            save_log(log, src_dir / "data" / fname, overwrite=True)
         _build_heldout(out, lesson, source, progress)
         proc = _nbgrader(out, "generate_assignment", lesson.name, "--force")
         _check_run(proc, f"nbgrader generate_assignment {lesson.name}")
@@ -178,10 +181,15 @@ def build(
     return out
 
 
-def _build_heldout(out: Path, lesson: Lesson, source: str, progress) -> None:
-    from autograder.checks import lesson1 as checks_lesson1
+def _checks(lesson: Lesson):
+    """The hidden checks module of a lesson, ``autograder.checks.<lesson name>``."""
+    return importlib.import_module(f"autograder.checks.{lesson.name}")
 
-    calibrate = {"lesson1": checks_lesson1.calibrate}[lesson.name]
+
+def _build_heldout(out: Path, lesson: Lesson, source: str, progress) -> None:
+    calibrate = getattr(_checks(lesson), "calibrate", None)
+    if lesson.heldout_logs and calibrate is None:
+        raise CourseError(f"{lesson.name} has held-out logs but autograder.checks.{lesson.name} has no calibrate()")
     folder = out / "autograder_data" / lesson.name
     if folder.exists():
         shutil.rmtree(folder)
@@ -581,12 +589,9 @@ def export(root: Path, out: Path, lessons: list[str] | None = None, *, force: bo
     out.parent.mkdir(parents=True, exist_ok=True)
     proc = _nbgrader(root, "export", f"--to={out}")
     _check_run(proc, "nbgrader export")
-    from autograder.checks.lesson1 import TASKS as TASKS1
-
-    tasks_of = {"lesson1": TASKS1}
     rows = []
     for lesson in lessons_:
-        tasks = tasks_of.get(lesson.name, {})
+        tasks = getattr(_checks(lesson), "TASKS", {})
         for student, cells in sorted(cell_scores(root, lesson.name).items()):
             row = {"student_id": student, "lesson": lesson.name}
             for task, ids in tasks.items():

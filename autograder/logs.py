@@ -56,8 +56,11 @@ def _silence_fd(fd: int):
         os.close(saved)
 
 
-def record_log(scenario: str, seed: int, source: str = "auto") -> Log:
-    """Record (or synthesise) one run of ``scenario`` with noise seed ``seed``."""
+def record_log(scenario: str, seed: int, source: str = "auto", *, duration: float | None = None) -> Log:
+    """Record (or synthesise) one run of ``scenario`` with noise seed ``seed``.
+
+    ``duration`` [s] shortens the PyBullet run (default: the scenario's own).
+    """
     source = resolve_source(source)
     if source == "pybullet":
         from sim.record import record
@@ -65,7 +68,7 @@ def record_log(scenario: str, seed: int, source: str = "auto") -> Log:
 
         sys.stdout.flush()
         with _silence_fd(1), contextlib.redirect_stdout(io.StringIO()):
-            return record(load_scenario(scenario), int(seed))
+            return record(load_scenario(scenario), int(seed), duration=duration)
     from sim.synthetic import SyntheticWorld, simulate
 
     # A stand-in of similar size: the synthetic world knows one layout.
