@@ -52,16 +52,32 @@ def accuracy(seeds: int = 10, scenario: str = "loop") -> None:
     print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
 
 
-def real(root: str | None = None) -> None:
+#: Calibration of the MR.CLAM Dataset 6 records (see :func:`sim.datasets.load_mrclam`): the commands
+#: lag the motion by 0.2 s and overstate it by about 5 %, the logged ranges are camera depths, 3.9 % long.
+MRCLAM_CALIBRATION = dict(command_delay=0.2, odometry_scale=(0.95, 0.95), range_is_depth=True, range_scale=1.039)
+
+
+def real(root: str | None = None, seeds: int = 4) -> None:
     from sim.datasets import load_dataset
 
-    print("\nMR.CLAM Dataset 6, known association, FastSLAM 1.0 (M=100) and 2.0 (M=20), outlier gate chi2(0.999)")
-    print(f"{'robot':>5}  {'steps':>6}  {'obs':>6}  {'DR RMSE':>8}  {'1.0 RMSE':>9}  {'2.0 RMSE':>9}  {'1.0 map':>8}  {'time 1.0':>8}")
+    print(f"\nMR.CLAM Dataset 6, known association, outlier gate chi2(0.999); mean +- std over {seeds} filter seeds")
+    print("  as logged: the records unchanged; calibrated: MRCLAM_CALIBRATION; Q x4: the estimated Q inflated 4x")
+    print(f"{'robot':>5}  {'loader':>10}  {'steps':>6}  {'obs':>5}  {'DR RMSE':>8}  {'1.0 M=100':>13}  {'1.0 M=100 Qx4':>13}  {'2.0 M=20 Qx4':>13}  {'map 1.0 Qx4':>11}")
     for robot in range(1, 6):
-        log = load_dataset("mrclam", root, dataset=6, robot=robot)
-        s1 = score_run(log, run_fastslam(log, FastSLAMConfig(100, "1.0", gate=chi2_gate(0.999), keep_history=False), rng=0))
-        s2 = score_run(log, run_fastslam(log, FastSLAMConfig(20, "2.0", gate=chi2_gate(0.999), keep_history=False), rng=0))
-        print(f"{robot:>5}  {log.n_steps:>6}  {log.n_observations:>6}  {s1.dr_rmse:>7.3f}m  {s1.path_rmse:>8.3f}m  {s2.path_rmse:>8.3f}m  {s1.map_rmse:>7.3f}m  {s1.seconds:>7.1f}s")
+        for name, kw in (("as logged", {}), ("calibrated", MRCLAM_CALIBRATION)):
+            log = load_dataset("mrclam", root, dataset=6, robot=robot, **kw)
+            cells, dr, maps = [], 0.0, []
+            for M, variant, q in ((100, "1.0", 1.0), (100, "1.0", 4.0), (20, "2.0", 4.0)):
+                rmse = []
+                for seed in range(seeds):
+                    cfg = FastSLAMConfig(M, variant, gate=chi2_gate(0.999), keep_history=False, Q=tuple(map(tuple, q * log.Q)))
+                    s = score_run(log, run_fastslam(log, cfg, rng=seed))
+                    rmse.append(s.path_rmse)
+                    if (variant, q) == ("1.0", 4.0):
+                        maps.append(s.map_rmse)
+                    dr = s.dr_rmse
+                cells.append(f"{np.mean(rmse):.3f}+-{np.std(rmse):.3f}")
+            print(f"{robot:>5}  {name:>10}  {log.n_steps:>6}  {log.n_observations:>5}  {dr:>7.3f}m  " + "  ".join(f"{c:>13}" for c in cells) + f"  {np.mean(maps):>10.3f}m")
     log = load_dataset("freiburg", root)
     print("\nFreiburg robot-mapping course data (no robot truth): map error against world.dat")
     for variant, M in (("1.0", 100), ("2.0", 20)):

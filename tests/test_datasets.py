@@ -235,6 +235,25 @@ def test_mrclam_command_delay_shifts_the_start(tmp_path):
     assert log.meta["dropped"]["outside_time_span"] == 2
 
 
+
+def test_mrclam_calibration_options(tmp_path):
+    plain = load_mrclam(mrclam_folder(tmp_path))
+    # odometry scale: each increment's translation and rotations shrink by the factors
+    scaled = load_mrclam(mrclam_folder(tmp_path / "a"), odometry_scale=(0.9, 0.8))
+    dth = 0.8 * W1 * 0.5
+    np.testing.assert_allclose(scaled.u[1], [dth / 2, 2 * 0.9 * V / (0.8 * W1) * np.sin(dth / 2), dth / 2], atol=1e-12)
+    assert scaled.meta["odometry_scale"] == [0.9, 0.8]
+    # depth to range: r = depth / cos(bearing), then divided by the scale
+    depth = load_mrclam(mrclam_folder(tmp_path / "b"), range_is_depth=True, range_scale=1.05)
+    np.testing.assert_allclose(depth.obs_z[:, 0], plain.obs_z[:, 0] / np.cos(plain.obs_z[:, 1]) / 1.05, rtol=1e-12)
+    np.testing.assert_array_equal(depth.obs_z[:, 1], plain.obs_z[:, 1])
+    for bad in ({"range_scale": 0.0}, {"range_scale": float("nan")}, {"odometry_scale": (1.0, -1.0)}):
+        with pytest.raises(ValueError, match="range_scale|odometry_scale"):
+            load_mrclam(mrclam_folder(tmp_path / "c"), **bad)
+    behind = HEADER + "100.5 63 2.0 1.8\n"
+    with pytest.raises(DatasetError, match=r"bearing beyond.*row 1"):
+        load_mrclam(mrclam_folder(tmp_path / "d", **{"Robot1_Measurement.dat": behind}), range_is_depth=True)
+
 def test_mrclam_estimates_noise_from_residuals(tmp_path):
     # 40 sightings with known noise: the estimated Q must be near it
     rng = np.random.default_rng(3)

@@ -125,6 +125,9 @@ def load_mrclam(
     merge_dt: float = 0.01,
     truth_max_gap: float = 0.5,
     command_delay: float = 0.0,
+    odometry_scale: tuple[float, float] = (1.0, 1.0),
+    range_is_depth: bool = False,
+    range_scale: float = 1.0,
     alpha: ArrayLike | None = None,
     Q: ArrayLike | None = None,
 ) -> Log:
@@ -154,6 +157,27 @@ def load_mrclam(
         with Vicon at about 0.2 s for all five robots (the RMS error of the
         rotation per 0.25 s step drops by 35-50%, e.g. Robot1 from 0.019 to
         0.012 rad), while the sightings agree best with Vicon at no time shift.
+    odometry_scale : (2,) float
+        Factors ``(k_v, k_omega)`` applied to the commanded forward speed and
+        turn rate. The default uses the records as logged. On Dataset6 the
+        robots drive and turn about 5-6 % less than commanded (robust fits
+        over 1-4 s windows, each of the five robots: ``k_v`` 0.92-0.97,
+        ``k_omega`` 0.92-0.97).
+    range_is_depth : bool
+        Read each logged range as the landmark's depth along the camera's
+        optical axis (what a camera that measures distance from the apparent
+        size of a barcode reports) and convert it to the range
+        ``depth / cos(bearing)``. The default uses the ranges as logged. On
+        Dataset6 the logged ranges are 3-5 % too long straight ahead and
+        8-10 % too short at the edges of the image (bearing +-0.5 rad), the
+        same pattern on all five robots, which ``cos(bearing)`` explains: with
+        the conversion and ``range_scale`` the relative range error drops from
+        3-5 % to about 1 % (robust standard deviation) and the sightings
+        beyond 8 % vanish.
+    range_scale : float
+        The logged ranges are divided by this factor (after the depth
+        conversion, if any). Dataset6: 1.039 (fitted on robots 2-5 with
+        ``range_is_depth``; the robots' own values are 1.02-1.06).
     alpha : (4,) array_like or None
         Motion noise; ``None`` estimates it against the Vicon truth.
     Q : (2, 2) array_like or None, [m^2, rad^2]
@@ -178,6 +202,11 @@ def load_mrclam(
         raise ValueError(f"step_dt must be positive, got {step_dt!r}")
     if not np.isfinite(command_delay):
         raise ValueError(f"command_delay must be finite, got {command_delay!r}")
+    if not (np.isfinite(range_scale) and range_scale > 0):
+        raise ValueError(f"range_scale must be positive, got {range_scale!r}")
+    k_v, k_omega = (float(k) for k in odometry_scale)
+    if not (np.isfinite(k_v) and np.isfinite(k_omega) and k_v > 0 and k_omega > 0):
+        raise ValueError(f"odometry_scale must be two positive factors, got {odometry_scale!r}")
     if not (max_gap > 0 and merge_dt >= 0 and truth_max_gap > 0):
         raise ValueError("max_gap and truth_max_gap must be positive and merge_dt non-negative")
 
@@ -206,6 +235,8 @@ def load_mrclam(
         raise DatasetError(f"{_WHAT}: {f_lm}: a landmark subject is listed twice")
 
     odo[:, 0] += command_delay
+    odo[:, 1] *= k_v
+    odo[:, 2] *= k_omega
     # time span where both odometry and truth exist
     t_start = max(odo[0, 0], gt[0, 0])
     t_end = min(odo[-1, 0], gt[-1, 0])
@@ -230,6 +261,13 @@ def load_mrclam(
     if np.any(obs_z[:, 0] < 0):
         i = int(np.flatnonzero(keep)[np.flatnonzero(obs_z[:, 0] < 0)[0]])
         raise DatasetError(f"{_WHAT}: {f_meas}: negative range on data row {i + 1}")
+    if range_is_depth:
+        behind = np.abs(obs_z[:, 1]) >= 0.5 * np.pi
+        if behind.any():
+            i = int(np.flatnonzero(keep)[np.flatnonzero(behind)[0]])
+            raise DatasetError(f"{_WHAT}: {f_meas}: bearing beyond +-pi/2 on data row {i + 1}; a depth needs the landmark in front of the camera")
+        obs_z[:, 0] /= np.cos(obs_z[:, 1])
+    obs_z[:, 0] /= range_scale
 
     # sensing steps
     if step_dt is None:
@@ -270,6 +308,9 @@ def load_mrclam(
         "merge_dt": merge_dt,
         "truth_max_gap": truth_max_gap,
         "command_delay": command_delay,
+        "odometry_scale": [k_v, k_omega],
+        "range_is_depth": bool(range_is_depth),
+        "range_scale": float(range_scale),
         "n_measurement_records": int(meas.shape[0]),
         "n_odometry_records": int(odo.shape[0]),
         "dropped": dropped,
