@@ -30,8 +30,9 @@ class Lesson:
     notebook : str
         The notebook's file name without suffix (also the lesson source's).
     title : str
-    public_logs : tuple of (file name, scenario, seed)
-        Logs released with the notebook, under ``data/``.
+    public_logs : tuple of (file name, scenario, seed) or (file name, scenario, seed, duration)
+        Logs released with the notebook, under ``data/``; ``duration`` [s]
+        shortens the recording (default: the scenario's own).
     heldout_logs : tuple of (scenario, seed)
         Logs for the hidden accuracy checks (other seeds, instructor only).
     grading : dict
@@ -41,7 +42,7 @@ class Lesson:
     name: str
     notebook: str
     title: str
-    public_logs: tuple[tuple[str, str, int], ...]
+    public_logs: tuple[tuple, ...]
     heldout_logs: tuple[tuple[str, int], ...]
     grading: dict = field(default_factory=dict)
 
@@ -58,6 +59,13 @@ LESSONS: dict[str, Lesson] = {
         public_logs=(("loop.npz", "loop", 1),),
         heldout_logs=(("loop", 101), ("loop", 102)),
         grading={"n_particles": 30, "seeds": [0], "seconds": 30.0},
+    ),
+    "lesson2": Lesson(
+        name="lesson2",
+        notebook="lesson2_tree_maps",
+        title="The efficient data structure (landmark maps as persistent shared trees)",
+        public_logs=(("park.npz", "park", 1, 100.0),),  # the first 100 s of the park: about 500 steps
+        heldout_logs=(),  # graded on random trees, no filter accuracy check
     ),
 }
 
