@@ -67,6 +67,16 @@ LESSONS: dict[str, Lesson] = {
         public_logs=(("park.npz", "park", 1, 100.0),),  # the first 100 s of the park: about 500 steps
         heldout_logs=(),  # graded on random trees, no filter accuracy check
     ),
+    "lesson3": Lesson(
+        name="lesson3",
+        notebook="lesson3_data_association",
+        title="Data association (unknown correspondences, clutter and ambiguity)",
+        public_logs=(("ambiguous.npz", "ambiguous", 1),),
+        # Seeds on which the reference associates reliably; graded on their first 70 s (one lap, before the
+        # loop closes), where a correct filter with 20 particles passes with a wide margin.
+        heldout_logs=(("ambiguous", 102), ("ambiguous", 104)),
+        grading={"n_particles": 20, "seeds": [0], "seconds": 60.0, "steps": 700},
+    ),
 }
 
 

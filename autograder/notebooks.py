@@ -18,6 +18,10 @@ Cells of the lesson source say what they are in their header, e.g.::
 - ``selfcheck``: a locked (read-only) cell running a public self-check.
 - ``answer``: a markdown answer graded by hand; its text is the model answer
   (the release shows "YOUR ANSWER HERE").
+- ``provided``: a locked code cell holding the complete source of reference
+  functions or classes (``source`` lists dotted names, separated by spaces)
+  after the cell's own text, e.g. an earlier lesson's pieces that a later
+  lesson builds on. Released as it is: the student sees and uses the code.
 
 Every other cell is copied as it is. Cell ids are deterministic.
 """
@@ -35,9 +39,9 @@ import jupytext
 import nbformat
 from nbformat import NotebookNode
 
-__all__ = ["build_notebook", "solution_source", "hidden_call", "BuildError"]
+__all__ = ["build_notebook", "solution_source", "provided_source", "hidden_call", "BuildError"]
 
-_KINDS = ("solution", "tests", "selfcheck", "answer")
+_KINDS = ("solution", "tests", "selfcheck", "answer", "provided")
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -76,6 +80,23 @@ def solution_source(dotted: str) -> str:
     rest = lines[start.lineno - 1 :]
     indent = re.match(r"\s*", rest[0]).group(0)
     return "\n".join(head + [f"{indent}### BEGIN SOLUTION", *rest, f"{indent}### END SOLUTION"])
+
+
+def provided_source(dotted_names: str) -> str:
+    """The complete sources of the space-separated reference functions or classes, one after another."""
+    parts = []
+    for dotted in dotted_names.split():
+        module, _, name = dotted.rpartition(".")
+        try:
+            obj = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as e:
+            raise BuildError(f"provided source {dotted!r} not found: {e}") from None
+        if not (inspect.isfunction(obj) or inspect.isclass(obj)):
+            raise BuildError(f"provided source {dotted!r} is not a function or class")
+        parts.append(textwrap.dedent(inspect.getsource(obj)).rstrip())
+    if not parts:
+        raise BuildError("a provided cell needs source=\"module.name ...\"")
+    return "\n\n\n".join(parts)
 
 
 def hidden_call(lesson: str, grade_id: str) -> str:
@@ -121,7 +142,7 @@ def build_notebook(source: Path, lesson: str) -> NotebookNode:
             seen.add(grade_id)
         if kind in ("tests", "answer") and not (isinstance(points, (int, float)) and points > 0):
             raise BuildError(f"{where}: a {kind} cell needs points > 0")
-        if kind in ("solution", "tests", "selfcheck") and cell.cell_type != "code":
+        if kind in ("solution", "tests", "selfcheck", "provided") and cell.cell_type != "code":
             raise BuildError(f"{where}: a {kind} cell must be a code cell")
         if kind == "answer" and cell.cell_type != "markdown":
             raise BuildError(f"{where}: an answer cell must be a markdown cell")
@@ -138,7 +159,12 @@ def build_notebook(source: Path, lesson: str) -> NotebookNode:
             meta["nbgrader"] = _nbgrader(grade_id, grade=False, solution=False, locked=True)
         elif kind == "answer":
             meta["nbgrader"] = _nbgrader(grade_id, grade=True, solution=True, locked=False, points=float(points))
-        if kind in ("tests", "selfcheck"):
+        elif kind == "provided":
+            if not dotted:
+                raise BuildError(f"{where}: a provided cell needs source=\"module.name ...\"")
+            text = text.rstrip() + "\n\n" + provided_source(dotted)
+            meta["nbgrader"] = _nbgrader(grade_id, grade=False, solution=False, locked=True)
+        if kind in ("tests", "selfcheck", "provided"):
             meta["deletable"] = False
             meta["editable"] = False
         if cell.cell_type == "code":

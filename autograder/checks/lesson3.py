@@ -1,0 +1,593 @@
+"""Hidden checks of lesson 3 (data association). Instructor side: never released.
+
+As in lesson 1: properties with tolerances on randomised (seeded) inputs, the
+public self-check of a function first, and every other graded or provided
+function swapped for the reference while one is tested
+(:func:`autograder.checks.isolated`), so that one mistake costs the points of
+its own task only. Where a check needs a reference function to call the
+student's (the filter step calling the student's existence update, the loop
+calling the student's step), the reference function's code is bound to the
+notebook's namespace (:func:`_bound`): it then looks its helpers up there.
+"""
+
+from __future__ import annotations
+
+import itertools
+import types
+from typing import Any
+
+import numpy as np
+
+from autograder.checks import course_data, isolated, make_grader, student_function
+from sim import association_checks as public
+from sim.checks import CheckFailed, call
+from sim.geometry import apply_motion, point_from_range_bearing, range_bearing
+from sim.log import load_log
+from sim.metrics import association_metrics, ate
+from solutions import association as ref_assoc
+from solutions import lesson3 as ref3
+from solutions import models as ref
+
+__all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
+
+#: The graded functions of the lesson, and the provided ones, with their reference implementations.
+REFERENCE = {
+    "motion_std": ref.motion_std,
+    "sample_motion": ref.sample_motion,
+    "measurement_jacobians": ref.measurement_jacobians,
+    "landmark_init": ref.landmark_init,
+    "ekf_update": ref.ekf_update,
+    "update_landmarks": ref.update_landmarks,
+    "normalize_log_weights": ref.normalize_log_weights,
+    "effective_sample_size": ref.effective_sample_size,
+    "low_variance_resample": ref.low_variance_resample,
+    "make_room": ref3.make_room,
+    "association_log_likelihoods": ref3.association_log_likelihoods,
+    "associate": ref_assoc.associate,
+    "update_existence": ref3.update_existence,
+    "fastslam_step": ref3.fastslam_step,
+}
+
+Q = np.diag([0.15**2, 0.035**2])
+
+
+def _fail(msg: str) -> None:
+    raise CheckFailed(msg)
+
+
+def _get(ns: dict, name: str, keep: set[str] | None = None):
+    fn = student_function(ns, name)
+    return fn, isolated(ns, REFERENCE, keep or {name})
+
+
+def _bound(fn: types.FunctionType, ns: dict) -> types.FunctionType:
+    """``fn``'s code with the notebook's namespace as its globals (its helpers are then the notebook's)."""
+    return types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+def _settings(ns: dict, **kw: Any):
+    cls = ns.get("AssociationSettings", ref3.AssociationSettings)
+    try:
+        return cls(**kw)
+    except TypeError:  # the provided class was changed: take the reference one
+        return ref3.AssociationSettings(**kw)
+
+
+# ------------------------------------------------------ likelihoods (4 points)
+def _random_maps(rng: np.random.Generator, M: int, N: int, K: int, behind: bool = False):
+    """Particles near the origin facing +x, landmarks and observations in front (or behind)."""
+    pose = np.column_stack([rng.normal(0, 0.3, (M, 2)), rng.normal(0, 0.1, M)])
+    if behind:
+        ang = np.pi + rng.uniform(-0.15, 0.15, N)
+    else:
+        ang = rng.uniform(-1.2, 1.2, N)
+    r = rng.uniform(2.0, 8.0, N)
+    lm = np.column_stack([r * np.cos(ang), r * np.sin(ang)])
+    mu = lm[None] + rng.normal(0, 0.3, (M, N, 2))
+    A = rng.normal(0, 0.25, (M, N, 2, 2))
+    Sigma = A @ np.swapaxes(A, -1, -2) + 0.005 * np.eye(2)
+    exists = rng.random((M, N)) < 0.8
+    exists[0] = True
+    pick = rng.integers(0, N, K)
+    z = range_bearing(np.zeros(3), lm[pick]) + rng.normal(0, [0.2, 0.05], (K, 2))
+    z[:, 1] = (z[:, 1] + np.pi) % (2 * np.pi) - np.pi
+    return pose, mu, Sigma, exists, z
+
+
+def _ll_out(f, case, gate):
+    pose, mu, Sigma, exists, z = case
+    copies = [a.copy() for a in case]
+    ll, d2 = public._ll(f, pose, mu, Sigma, exists, z, Q, gate)
+    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
+        _fail("association_log_likelihoods changed its input arrays")
+    return ll, d2
+
+
+def _same_ll(ll, want, d2=None, d2_want=None, exists=None) -> bool:
+    if not np.array_equal(np.isneginf(ll), np.isneginf(want)):
+        return False
+    fin = np.isfinite(want)
+    if not np.allclose(ll[fin], want[fin], rtol=1e-6, atol=1e-6):
+        return False
+    if d2 is not None:
+        mapped = np.broadcast_to(exists[:, None, :], d2.shape)
+        if not np.allclose(d2[mapped], d2_want[mapped], rtol=1e-6, atol=1e-6):
+            return False
+    return True
+
+
+def likelihood_values(ns: dict) -> None:
+    f, iso = _get(ns, "association_log_likelihoods")
+    with iso:
+        public.check_association_log_likelihoods(f)
+        rng = np.random.default_rng(301)
+        for _ in range(3):
+            case = _random_maps(rng, 6, 8, 5)
+            ll, d2 = _ll_out(f, case, 1e9)
+            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
+            mapped = np.broadcast_to(case[3][:, None, :], d2.shape)
+            if not np.allclose(d2[mapped], d2_want[mapped], rtol=1e-6, atol=1e-6):
+                _fail("association_log_likelihoods: the squared Mahalanobis distances are wrong for random maps "
+                      "(d2 = nu^T S^-1 nu with S = H Sigma H^T + Q, H at each particle's landmark)")
+            if not _same_ll(ll, want):
+                _fail("association_log_likelihoods: the log-likelihoods are wrong for random maps (a 2D Gaussian "
+                      "density of the innovation with covariance S, in logs)")
+
+
+def likelihood_mahalanobis(ns: dict) -> None:
+    f, iso = _get(ns, "association_log_likelihoods")
+    with iso:
+        rng = np.random.default_rng(302)
+        for _ in range(20):
+            # A well-known landmark A and an uncertain landmark B; the observation is nearer to A.
+            c = np.array([rng.uniform(4, 7), rng.uniform(-1, 1)])
+            sep = rng.uniform(0.8, 1.5)
+            A, B = c + [0, -sep / 2], c + [0, sep / 2]
+            zpt = c + [0, rng.uniform(-0.25 * sep, -0.05 * sep)]
+            mu = np.array([[A, B]])
+            Sigma = np.array([[np.eye(2) * 0.03**2, np.diag([0.2**2, 0.6**2])]])
+            z = range_bearing(np.zeros(3), zpt[None])
+            case = (np.zeros((1, 3)), mu, Sigma, np.ones((1, 2), bool), z)
+            ll, d2 = _ll_out(f, case, 1e9)
+            want, d2_want = ref3.association_log_likelihoods(*case, Q, 1e9)
+            if np.argmax(ll[0, 0]) != np.argmax(want[0, 0]) or not np.allclose(d2, d2_want, rtol=1e-6, atol=1e-6):
+                _fail("association_log_likelihoods: for an observation between a precisely known and an uncertain "
+                      "landmark, the preferred landmark (or the distance) is wrong: measure the distance with the "
+                      "innovation covariance S of each landmark, not in metres and radians")
+
+
+def likelihood_gate(ns: dict) -> None:
+    f, iso = _get(ns, "association_log_likelihoods")
+    with iso:
+        rng = np.random.default_rng(303)
+        for gate in (5.99, 13.8):
+            case = _random_maps(rng, 8, 6, 6)
+            ll, d2 = _ll_out(f, case, gate)
+            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, gate)
+            exists = case[3]
+            if not np.all(np.isneginf(ll[~np.broadcast_to(exists[:, None, :], ll.shape)])):
+                _fail("association_log_likelihoods: unmapped slots must have log_lik -inf")
+            if not np.all(np.isposinf(d2[~np.broadcast_to(exists[:, None, :], d2.shape)])):
+                _fail("association_log_likelihoods: unmapped slots must have d2 inf")
+            outside = np.isneginf(want) & np.broadcast_to(exists[:, None, :], want.shape)
+            if not np.all(np.isneginf(ll[outside])):
+                _fail(f"association_log_likelihoods: pairs with d2 beyond the gate ({gate:g}) must be impossible "
+                      "(log_lik -inf)")
+            if not np.all(np.isfinite(ll[np.isfinite(want)])):
+                _fail(f"association_log_likelihoods: pairs inside the gate ({gate:g}) must keep their finite "
+                      "log-likelihood")
+
+
+def likelihood_wrap(ns: dict) -> None:
+    f, iso = _get(ns, "association_log_likelihoods")
+    with iso:
+        rng = np.random.default_rng(304)
+        for _ in range(3):
+            case = _random_maps(rng, 5, 6, 4, behind=True)
+            ll, d2 = _ll_out(f, case, 1e9)
+            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
+            if not _same_ll(ll, want, d2, d2_want, case[3]):
+                _fail("association_log_likelihoods is wrong for landmarks behind the robot, where the measured and "
+                      "the predicted bearing lie on both sides of +-pi")
+
+
+# ------------------------------------------------------ decisions (3 points)
+def _random_ll(rng: np.random.Generator, M: int, K: int, N: int, p_inf: float = 0.3):
+    ll = rng.normal(-6.0, 3.0, (M, K, N))
+    ll[rng.random((M, K, N)) < p_inf] = -np.inf
+    return ll
+
+
+def _choice(f, ll, lp0, me):
+    return public._choice(f, ll, lp0, me)
+
+
+def associate_threshold(ns: dict) -> None:
+    f, iso = _get(ns, "associate")
+    with iso:
+        public.check_associate(f)
+        rng = np.random.default_rng(311)
+        for lp0 in (-9.0, -5.0, -2.0):
+            ll = _random_ll(rng, 30, 4, 6)
+            out = _choice(f, ll, lp0, False)
+            want = ref_assoc.associate(ll, lp0, False)
+            if not np.array_equal(out, want):
+                wrong_new = np.sum((out == -1) != (want == -1))
+                _fail(f"associate (mutual_exclusion=False) made {wrong_new} wrong new-landmark decisions and "
+                      f"{np.sum((out != want) & (want >= 0) & (out >= 0))} wrong landmark choices on random likelihoods "
+                      f"with log p0 = {lp0:g}: take the most likely landmark if its log-likelihood is above log p0")
+        # Without conflicts, mutual exclusion changes nothing.
+        ll = np.full((10, 3, 5), -np.inf)
+        for m in range(10):
+            cols = rng.permutation(5)[:3]
+            ll[m, np.arange(3), cols] = rng.uniform(-6, -1, 3)
+        if not np.array_equal(_choice(f, ll, -8.0, True), ref_assoc.associate(ll, -8.0, True)):
+            _fail("associate with mutual exclusion: when every observation wants a different landmark, each should "
+                  "simply get its most likely one")
+
+
+def _check_exclusive(out: np.ndarray, ll: np.ndarray, lp0: float) -> None:
+    for m in range(len(out)):
+        used = out[m][out[m] >= 0]
+        if len(np.unique(used)) != len(used):
+            _fail("associate with mutual_exclusion=True gave one landmark two observations of the same scan")
+        for k, n in enumerate(out[m]):
+            if n >= 0 and not ll[m, k, n] > lp0:
+                _fail("associate gave an observation a landmark that is outside the gate or less likely than a new "
+                      "landmark (log p0)")
+
+
+def associate_exclusion(ns: dict) -> None:
+    f, iso = _get(ns, "associate")
+    with iso:
+        rng = np.random.default_rng(312)
+        for _ in range(5):
+            ll = _random_ll(rng, 40, 5, 3, p_inf=0.2)  # more observations than landmarks: conflicts
+            out = _choice(f, ll, -9.0, True)
+            _check_exclusive(out, ll, -9.0)
+        # Particles without conflict keep their independent choice.
+        ind = ref_assoc.associate(ll, -9.0, False)
+        for m in range(len(ll)):
+            used = ind[m][ind[m] >= 0]
+            if len(np.unique(used)) == len(used) and not np.array_equal(out[m], ind[m]):
+                _fail("associate with mutual exclusion changed the choice of a particle whose observations did not "
+                      "compete for a landmark")
+
+
+def _best_total(ll: np.ndarray, lp0: float) -> float:
+    K, N = ll.shape
+    best = -np.inf
+    for pick in itertools.product(range(-1, N), repeat=K):
+        used = [n for n in pick if n >= 0]
+        if len(set(used)) != len(used):
+            continue
+        total = sum(lp0 if n < 0 else ll[k, n] for k, n in enumerate(pick))
+        best = max(best, total)
+    return best
+
+
+def associate_joint(ns: dict) -> None:
+    f, iso = _get(ns, "associate")
+    with iso:
+        rng = np.random.default_rng(313)
+        lp0 = -7.0
+        for K, N in ((3, 3), (4, 2), (2, 4)):
+            ll = _random_ll(rng, 50, K, N, p_inf=0.15)
+            ll -= rng.uniform(0, 2, (50, K, 1))
+            out = _choice(f, ll, lp0, True)
+            _check_exclusive(out, ll, lp0)
+            for m in range(len(ll)):
+                total = sum(lp0 if n < 0 else ll[m, k, n] for k, n in enumerate(out[m]))
+                if total < _best_total(ll[m], lp0) - 1e-9:
+                    _fail("associate with mutual exclusion: some scans got a joint association whose product of "
+                          "likelihoods (new landmarks counting p0) is not the largest possible; deciding one "
+                          "observation after the other is not enough (an assignment problem)")
+
+
+# ------------------------------------------------------ existence (3 points)
+def _existence_case(rng: np.random.Generator, M: int, N: int, spread: float):
+    pose = np.column_stack([rng.normal(0, 1, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
+    ang = pose[:, 2:3] + rng.uniform(-spread, spread, (M, N))
+    r = rng.uniform(0.5, 14.0, (M, N))
+    mu = pose[:, None, :2] + np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
+    exists = rng.random((M, N)) < 0.8
+    log_odds = np.where(exists, rng.uniform(-0.2, 6.0, (M, N)), 0.0)
+    observed = exists & (rng.random((M, N)) < 0.4)
+    return pose, mu, exists, log_odds, observed
+
+
+def _ex_out(f, case, *args):
+    copies = [a.copy() for a in case]
+    out = public._tuple(call(f, *case, *args), 2, "update_existence")
+    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
+        _fail("update_existence changed its input arrays; return new arrays")
+    M, N = case[2].shape
+    odds = public._array(out[0], "update_existence's log_odds", (M, N)).astype(float)
+    ex = public._array(out[1], "update_existence's exists", (M, N))
+    return odds, ex.astype(bool)
+
+
+def existence_hit_miss(ns: dict) -> None:
+    f, iso = _get(ns, "update_existence")
+    with iso:
+        public.check_update_existence(f)
+        rng = np.random.default_rng(321)
+        for hit, miss, cap in ((1.0, -0.25, 6.0), (0.7, -0.4, 3.0)):
+            case = _existence_case(rng, 20, 10, 1.2)  # all within the field of view
+            args = (20.0, np.pi, hit, miss, 0.0, cap)  # and within range
+            odds, ex = _ex_out(f, case, *args)
+            w_odds, w_ex = ref3.update_existence(*case, *args)
+            if not np.allclose(np.where(w_ex, odds, 0.0), w_odds, atol=1e-9):
+                _fail(f"update_existence: wrong log-odds for landmarks in view (hit {hit:g}, miss {miss:g}, cap {cap:g})")
+            if not np.array_equal(ex, w_ex):
+                _fail("update_existence: the wrong landmarks were removed (remove those whose log-odds fall below "
+                      "remove_below)")
+
+
+def existence_in_view(ns: dict) -> None:
+    f, iso = _get(ns, "update_existence")
+    with iso:
+        rng = np.random.default_rng(322)
+        for view_range, fov in ((9.0, np.pi), (6.0, 2 * np.pi / 3), (12.0, 2 * np.pi)):
+            case = _existence_case(rng, 20, 12, np.pi)
+            args = (view_range, fov, 1.0, -0.25, 0.0, 6.0)
+            odds, ex = _ex_out(f, case, *args)
+            w_odds, w_ex = ref3.update_existence(*case, *args)
+            if not (np.allclose(np.where(w_ex, odds, 0.0), w_odds, atol=1e-9) and np.array_equal(ex, w_ex)):
+                _fail(f"update_existence: wrong log-odds for landmarks all around the robot (view range {view_range:g} m, "
+                      f"field of view {np.degrees(fov):.0f} deg): only a landmark within range and field of view "
+                      "(from each particle's own pose and heading) can be missed")
+
+
+def existence_clutter_removed(ns: dict) -> None:
+    f, iso = _get(ns, "update_existence")
+    with iso:
+        step = _bound(ref3.fastslam_step, ns)  # the reference step, with the student's update_existence
+        rng = np.random.default_rng(323)
+        M = 5
+        real = np.array([[3.0, 2.0], [5.0, -1.5], [7.0, 1.0], [4.0, -3.5], [6.5, 4.0], [2.5, -0.5]])
+        settings = _settings(ns, view_range=9.0, fov=np.pi)
+        pose = np.zeros((M, 3))
+        log_w = np.full(M, -np.log(M))
+        mu, Sigma = np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2))
+        exists, log_odds = np.zeros((M, 0), bool), np.zeros((M, 0))
+        n_scans, recent = 40, 0
+        for k in range(n_scans):
+            seen = real[rng.random(len(real)) < 0.85]
+            n_c = int(rng.integers(1, 3)) if k < n_scans - 6 else 0
+            clutter = []
+            while len(clutter) < n_c:
+                r, b = rng.uniform(2, 8), rng.uniform(-1.3, 1.3)
+                c = np.array([r * np.cos(b), r * np.sin(b)])
+                if np.min(np.linalg.norm(real - c, axis=1)) > 1.5:
+                    clutter.append(c)
+            pts = np.vstack([seen, *clutter]) if clutter else seen
+            z = range_bearing(np.zeros(3), pts) + rng.normal(0, [0.05, 0.01], (len(pts), 2))
+            try:
+                with np.errstate(all="ignore"):
+                    pose, log_w, mu, Sigma, exists, log_odds, _ = step(
+                        pose, log_w, mu, Sigma, exists, log_odds, np.zeros(3), z, np.zeros(4), Q, rng, settings)
+            except CheckFailed:
+                raise
+            except Exception as e:
+                _fail(f"the filter step failed with your update_existence: {type(e).__name__}: {e}")
+        for m in range(M):
+            lm = mu[m][exists[m]]
+            near = np.array([np.min(np.linalg.norm(lm - r, axis=1)) if len(lm) else np.inf for r in real])
+            if np.any(near > 0.3):
+                _fail("update_existence: after 40 scans of a static scene, real landmarks (detected 85 % of the time) "
+                      "were removed")
+            if len(lm) > len(real):
+                _fail(f"update_existence: after 40 scans of a static scene with clutter (none in the last 6 scans), "
+                      f"a particle still has {len(lm) - len(real)} landmarks created by clutter: they were in view "
+                      "and never seen again")
+
+
+# ------------------------------------------------------ the filter (4 points)
+def _step_case(seed: int, M: int = 8):
+    """Particles with three common landmarks, a fourth mapped by half of them, two free slots; a scan of four."""
+    rng = np.random.default_rng(seed)
+    lm = np.array([[4.0, 1.0], [3.0, -2.0], [6.0, 0.5], [5.0, 3.0]])
+    N = 6
+    pose = np.column_stack([rng.normal(0, 0.1, (M, 2)), rng.normal(0, 0.02, M)])
+    mu = np.zeros((M, N, 2))
+    mu[:, :4] = lm[None] + rng.normal(0, 0.1, (M, 4, 2))
+    Sigma = np.zeros((M, N, 2, 2))
+    Sigma[:, :4] = np.eye(2) * 0.02
+    exists = np.zeros((M, N), bool)
+    exists[:, :3] = True
+    exists[: M // 2, 3] = True
+    log_odds = np.where(exists, 2.0, 0.0)
+    log_w = np.log(rng.dirichlet(np.ones(M) * 3))
+    u = np.array([0.02, 0.2, -0.01])
+    truth = apply_motion(np.zeros(3), u)
+    # Landmarks 0 and 2 (mapped by all), 3 (mapped by half: new for the others), and one far from everything.
+    pts = np.array([lm[0], lm[2], lm[3], [2.0, -6.0]])
+    z = range_bearing(truth, pts) + rng.normal(0, [0.03, 0.005], (4, 2))
+    return pose, log_w, mu, Sigma, exists, log_odds, u, z, np.zeros(4), Q
+
+
+def _step_out(f, case, settings):
+    copies = [np.array(a, copy=True) for a in case]
+    out = call(f, *case, np.random.default_rng(0), settings)
+    if not isinstance(out, tuple) or len(out) != 7:
+        _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, log_odds, slots)")
+    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
+        _fail("fastslam_step changed its input arrays; return new arrays")
+    M, K = len(case[0]), len(case[7])
+    res = [np.asarray(o) for o in out]
+    N = res[4].shape[1] if res[4].ndim == 2 else -1
+    for o, n, s in zip(res, ["pose", "log_w", "mu", "Sigma", "exists", "log_odds", "slots"],
+                       [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N), (M, N), (M, K)]):
+        if o.shape != s:
+            _fail(f"fastslam_step's {n} should have shape {s}, got {o.shape}")
+    if N < case[4].shape[1]:
+        _fail("fastslam_step lost map slots: the maps may only grow")
+    if res[6].dtype.kind not in "iu" or res[6].min() < 0 or res[6].max() >= N:
+        _fail("fastslam_step's slots should be the (integer) map slot of every observation in every particle")
+    # Without motion noise the step is deterministic: the reference's result is the oracle.
+    want = ref3.fastslam_step(*case, np.random.default_rng(0), settings)
+    return res, [np.asarray(o) for o in want]
+
+
+def step_update(ns: dict) -> None:
+    f, iso = _get(ns, "fastslam_step")
+    with iso:
+        public.check_fastslam_step(f, _settings(ns))
+        case = _step_case(331)
+        pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
+        settings = _settings(ns, view_range=9.0, fov=np.pi)
+        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, lw_w, mu_w, S_w, _, _, slots_w) = _step_out(f, case, settings)
+        if not np.allclose(p1, apply_motion(pose, u), atol=1e-9):
+            _fail("fastslam_step: without motion noise each particle should just move by u")
+        M, N = exists.shape
+        rows = np.arange(M)[:, None]
+        matched = np.take_along_axis(np.pad(exists, ((0, 0), (0, slots_w.max() + 1))), slots_w, axis=1)
+        if not np.array_equal(np.where(matched, slots, -1), np.where(matched, slots_w, -1)):
+            _fail("fastslam_step: observations made right at mapped landmarks should be associated with them, in "
+                  "each particle's own map")
+        if not (np.allclose(np.where(matched[..., None], mu1[rows, slots], 0), np.where(matched[..., None], mu_w[rows, slots_w], 0), atol=1e-8)
+                and np.allclose(np.where(matched[..., None, None], S1[rows, slots], 0),
+                                np.where(matched[..., None, None], S_w[rows, slots_w], 0), atol=1e-10)):
+            _fail("fastslam_step: matched landmarks should be EKF-updated from each particle's new pose")
+        if not np.allclose(mu1[:, 1], mu[:, 1]):
+            _fail("fastslam_step: landmarks that were not observed must not change")
+        if not np.allclose(lw1, lw_w, atol=1e-8):
+            n_new = (~matched).sum(axis=1)
+            if np.allclose(lw1, ref.normalize_log_weights(lw_w - n_new * settings.log_p0), atol=1e-8):
+                _fail("fastslam_step's weights ignore the new landmarks: an unexplained observation has likelihood p0")
+            _fail("fastslam_step's log-weights are wrong: add the log-likelihoods of the matched observations and "
+                  "log p0 for every new landmark to log_w, then normalise")
+
+
+def step_new_landmarks(ns: dict) -> None:
+    f, iso = _get(ns, "fastslam_step")
+    with iso:
+        case = _step_case(332)
+        pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
+        settings = _settings(ns, view_range=9.0, fov=np.pi)
+        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, _, _, _, _, _, slots_w) = _step_out(f, case, settings)
+        M, N = exists.shape
+        moved = apply_motion(pose, u)
+        was_free = np.concatenate([~exists, np.ones((M, ex1.shape[1] - N), bool)], axis=1)
+        new_w = np.take_along_axis(np.pad(~exists, ((0, 0), (0, slots_w.max() + 1)), constant_values=True), slots_w, axis=1)
+        for m in range(M):
+            s_new = slots[m][new_w[m]]
+            if len(np.unique(slots[m])) != len(slots[m]):
+                _fail("fastslam_step: two observations of one scan got the same slot in one particle")
+            if not np.all(was_free[m, s_new]):
+                _fail("fastslam_step: a new landmark must go to a free slot (exists False), not overwrite a mapped "
+                      "landmark")
+            if not np.all(ex1[m, s_new]):
+                _fail("fastslam_step: a new landmark should exist after the step")
+            mu0, S0 = ref.landmark_init(moved[m], z[new_w[m]], Q_)
+            if not (np.allclose(mu1[m, s_new], mu0, atol=1e-8) and np.allclose(S1[m, s_new], S0, rtol=1e-6, atol=1e-12)):
+                _fail("fastslam_step: a new landmark should be initialised from its observation and the particle's "
+                      "new pose")
+            if not np.allclose(lo1[m, s_new], settings.hit):
+                _fail("fastslam_step: a new landmark's existence log-odds should start at 0 and get the hit of its "
+                      "first sighting")
+        if not (np.allclose(lo1[:, 0], np.minimum(2.0 + settings.hit, settings.max_odds))
+                and np.allclose(lo1[:, 1], 2.0 + settings.miss)):
+            _fail("fastslam_step: the existence log-odds should be updated after the association (observed landmarks "
+                  "gain, landmarks in view that were not observed lose)")
+        half = M // 2  # only these particles had mapped slot 3 (and observed it)
+        if not (np.all(ex1[:half, 3]) and np.allclose(lo1[:half, 3], min(2.0 + settings.hit, settings.max_odds))):
+            _fail("fastslam_step: a landmark mapped by only some particles must stay in exactly those particles' maps")
+
+
+def _run(ns: dict, log, item: dict):
+    run = _bound(ns.get("run_filter") if isinstance(ns.get("run_filter"), types.FunctionType) else ref3.run_filter, ns)
+    settings = _settings(ns, view_range=0.9 * log.max_range, fov=log.fov)
+    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), settings,
+                seconds=item["seconds"], name="run_filter (with your fastslam_step)")
+
+
+def filter_accuracy(ns: dict) -> None:
+    student_function(ns, "fastslam_step")
+    folder, info = course_data("lesson3")
+    with isolated(ns, REFERENCE, {"fastslam_step"}):
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
+            out = _run(ns, log, item)
+            if not isinstance(out, tuple) or len(out) != 4:
+                _fail("run_filter should return (estimate, n_eff, final, assoc)")
+            est = np.asarray(out[0], dtype=float)
+            assoc = np.asarray(out[3])
+            lw = np.asarray(out[2][1], dtype=float)
+            if est.shape != (log.n_steps, 3) or assoc.shape[1] != log.n_observations or not np.isfinite(est).all():
+                _fail("run_filter with your fastslam_step gave estimates of the wrong shape or with nan")
+            am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
+            err = ate(est, log.truth).rmse_xy
+            if not am.correct >= item["min_correct"]:
+                _fail(f"your filter associates too few observations correctly on a held-out log: {am.correct:.0%} "
+                      f"(needs at least {item['min_correct']:.0%}; wrong {am.wrong:.0%}, duplicates {am.false_new:.0%})")
+            if not err <= item["max_ate"]:
+                _fail(f"your filter is not accurate enough on a held-out log: trajectory error {err:.2f} m (needs at "
+                      f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
+
+
+#: Grading check of every test cell (grade id -> check).
+GRADERS = {
+    "likelihood_values": likelihood_values,
+    "likelihood_mahalanobis": likelihood_mahalanobis,
+    "likelihood_gate": likelihood_gate,
+    "likelihood_wrap": likelihood_wrap,
+    "associate_threshold": associate_threshold,
+    "associate_exclusion": associate_exclusion,
+    "associate_joint": associate_joint,
+    "existence_hit_miss": existence_hit_miss,
+    "existence_in_view": existence_in_view,
+    "existence_clutter_removed": existence_clutter_removed,
+    "step_update": step_update,
+    "step_new_landmarks": step_new_landmarks,
+    "filter_accuracy": filter_accuracy,
+}
+
+#: The lesson's tasks and their test cells (for reports and the mutation tests).
+TASKS = {
+    "likelihood": ["likelihood_values", "likelihood_mahalanobis", "likelihood_gate", "likelihood_wrap"],
+    "associate": ["associate_threshold", "associate_exclusion", "associate_joint"],
+    "existence": ["existence_hit_miss", "existence_in_view", "existence_clutter_removed"],
+    "filter": ["step_update", "step_new_landmarks", "filter_accuracy"],
+}
+
+grade = make_grader(GRADERS)
+
+
+def calibrate(log, n_particles: int = 20, seeds: tuple[int, ...] = (0, 1, 2)) -> dict[str, float]:
+    """Bounds of the filter check for one held-out log, from the reference (generous, far from dead reckoning).
+
+    The filter check runs on the first ``grading["steps"]`` steps of the log
+    (see :data:`autograder.lessons.LESSONS`); so does the calibration.
+    """
+    from autograder.lessons import get_lesson
+
+    steps = int(get_lesson("lesson3").grading.get("steps", log.n_steps))
+    log = log.head(min(steps, log.n_steps))
+    settings = ref3.AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
+    correct, ates = [], []
+    for seed in seeds:
+        est, _, final, assoc = ref3.run_filter(log, n_particles, np.random.default_rng(seed), settings)
+        correct.append(association_metrics(log.obs_id, assoc[int(np.argmax(final[1]))]).correct)
+        ates.append(ate(est, log.truth).rmse_xy)
+    dr = float(ate(log.dead_reckoning(), log.truth).rmse_xy)
+    # Association is what this lesson grades: a correct filter passes with a wide margin, one that maps
+    # every observation anew (or merges everything) does not. The trajectory bound only catches a
+    # filter that does not correct its pose at all.
+    min_correct = min(min(correct) - 0.1, 0.8)
+    max_ate = max(2.0 * max(ates), float(np.mean(ates)) + 0.5)
+    if max_ate > 0.8 * dr or min_correct < 0.5:
+        raise ValueError(f"held-out log unsuitable: reference ATE up to {max(ates):.2f} m (dead reckoning {dr:.2f} m), "
+                         f"correct associations down to {min(correct):.0%}")
+    return {
+        "steps": int(log.n_steps),
+        "reference_correct": float(np.mean(correct)),
+        "reference_correct_min": float(min(correct)),
+        "min_correct": float(min_correct),
+        "reference_ate": float(np.mean(ates)),
+        "reference_ate_max": float(max(ates)),
+        "dead_reckoning_ate": dr,
+        "max_ate": float(max_ate),
+    }

@@ -1,0 +1,485 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Lesson 3: Data association (unknown correspondences, clutter and ambiguity)
+#
+# In lesson 1 every measurement came with the id of the landmark it belonged to. Real sensors do not
+# say which landmark they saw: a laser sees *a* tree, a camera *a* corner. Worse, some detections are
+# **clutter** (a pedestrian, a reflection, a bush), some real landmarks are **missed**, and some
+# landmarks stand so close together that a measurement could belong to either.
+#
+# The filter must then decide, for every observation, which landmark it came from, or whether it is
+# a new one: **data association**. One wrong decision corrupts the map and, through the map, the pose.
+#
+# FastSLAM has an elegant answer (Montemerlo et al. 2002; Nieto, Guivant, Nebot 2003): **every particle
+# decides for itself**, given its own pose and its own map. A particle that makes a wrong decision
+# explains the following measurements badly, loses weight and dies out at the next resampling;
+# the particles that decided right survive. The filter thus keeps several association hypotheses at
+# once, for free.
+#
+# You implement, one function at a time:
+# 1. the **likelihood** of every observation against every landmark of every particle, with the
+#    **Mahalanobis distance** and a **gate**;
+# 2. the **decision**: the most likely landmark, or a **new landmark** when none is likely enough,
+#    each landmark used at most once per scan (**mutual exclusion**);
+# 3. the **existence estimate** that removes landmarks created by clutter;
+# 4. the **filter step** with unknown association, on top of lesson 1's pieces;
+#
+# and then run your filter in the ambiguous PyBullet world and look at *which particle believed what*.
+#
+# The notebook works like lesson 1: a task, a self-check (`[ok]`), a picture, graded cells.
+#
+# ### Notation (as in lesson 1, plus)
+# | symbol | meaning | array |
+# |---|---|---|
+# | $\nu = z - \hat z$ | innovation (bearing wrapped) | `nu (..., 2)` |
+# | $S = H \Sigma H^T + Q$ | innovation covariance | `S (..., 2, 2)` |
+# | $d^2 = \nu^T S^{-1} \nu$ | squared Mahalanobis distance | `d2 (M, K, N)` |
+# | $\gamma$ | gate on $d^2$ | `gate` |
+# | $p_0$ | new-landmark likelihood (threshold) | `log_p0` |
+# | $\ell$ | a landmark's existence log-odds | `log_odds (M, N)` |
+# | | the slot each particle gave each observation | `slots (M, K)` |
+#
+# With unknown association the map slots are **each particle's own**: slot 3 of particle 0 and slot 3
+# of particle 1 may hold different landmarks.
+
+# %%
+import numpy as np
+import matplotlib.pyplot as plt
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from sim import association_checks as checks3
+from sim import checks
+from sim.association_plots import plot_association_history, plot_association_map, plot_confusion
+from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
+from sim.linalg import inv2
+from sim.log import Log, load_log
+from sim.metrics import association_metrics, ate, map_error, particle_mean_cov
+from sim.notebook import demo, grading
+from sim.plotting import new_figure, plot_estimate, plot_landmarks, plot_trajectory, plot_world
+
+NEW = -1  # the association of an observation that starts a new landmark
+
+log = load_log("data/ambiguous.npz")
+print(f"{log.source}: {log.n_steps} steps, {log.n_observations} observations, "
+      f"{np.mean(log.obs_id < 0):.0%} of them clutter, {len(log.landmark_id)} landmarks")
+print(f"sensor: range {log.max_range:g} m, field of view {np.degrees(log.fov):.0f} deg, Q = diag", np.diag(log.Q))
+
+# %% [markdown]
+# **The ambiguous world.** Posts stand in close pairs (0.6 to 1.5 m apart) along the robot's two laps.
+# The sensor misses a post 15 % of the time and reports about 1.5 false detections per scan. Left: every
+# observation placed where it was made from the *true* pose, coloured by what it really was; this
+# is information the filter does **not** get (the recorded ids are for grading and plots only).
+# Right: a close-up of one scan.
+
+# %%
+fig, axes = new_figure(1, 2, figsize=(12, 5))
+xy = point_from_range_bearing(log.truth[log.obs_step()], log.obs_z)
+clutter = log.obs_id < 0
+plot_world(axes[0], log)
+axes[0].scatter(*xy[~clutter].T, s=2, color="#56B4E9", label="observations of landmarks")
+axes[0].scatter(*xy[clutter].T, s=2, color="#D55E00", label="clutter")
+plot_trajectory(axes[0], log.truth, label="truth", color="k")
+axes[0].legend(loc="upper right", fontsize="small")
+k = int(np.argmax(np.diff(log.obs_index)))  # the busiest scan
+z_k, id_k = log.observations(k)
+plot_world(axes[1], log)
+p = log.truth[k]
+for zz, i in zip(z_k, id_k):
+    q = point_from_range_bearing(p, zz)
+    axes[1].plot([p[0], q[0]], [p[1], q[1]], color="#D55E00" if i < 0 else "#56B4E9", lw=1)
+axes[1].plot(*p[:2], "k^", ms=8)
+axes[1].set_xlim(p[0] - 11, p[0] + 11)
+axes[1].set_ylim(p[1] - 11, p[1] + 11)
+axes[1].set_title(f"scan {k}: {len(z_k)} detections, {np.sum(id_k < 0)} of them clutter")
+plt.show()
+
+# %% [markdown]
+# ### Lesson 1's pieces, provided
+#
+# The filter step at the end of this lesson is lesson 1's, with association added. The cell below
+# holds lesson 1's reference functions (motion sampling, landmark EKF, weights, resampling), so that
+# everything works even if your lesson 1 had a bug. Read it, run it, do not change it.
+
+# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
+# Lesson 1's reference functions (provided).
+
+# %% [markdown]
+# ## Step 1: How likely is an observation to come from a landmark?
+#
+# A particle with pose $x$ has mapped landmark $n$ with mean $\mu_n$ and covariance $\Sigma_n$. If an
+# observation $z$ came from that landmark, it would be distributed like the EKF's *predicted
+# measurement* (lesson 1, step 4):
+#
+# $$ z \sim \mathcal N\big(\hat z_n,\ S_n\big), \qquad \hat z_n = h(x, \mu_n), \qquad
+#    S_n = H_n \Sigma_n H_n^T + Q, \qquad H_n = \frac{\partial h}{\partial \mu}(x, \mu_n) . $$
+#
+# So the likelihood of the pairing is the Gaussian density
+#
+# $$ \log p(z \mid n) = -\tfrac12 d_n^2 - \tfrac12 \log\det S_n - \log 2\pi , \qquad
+#    d_n^2 = \nu_n^T S_n^{-1} \nu_n, \quad \nu_n = z - \hat z_n \ \text{(bearing wrapped)} . $$
+#
+# $d_n^2$ is the **squared Mahalanobis distance**: the distance measured in standard deviations of
+# $S_n$. It matters: a bearing error of 0.05 rad is small, a range error of 0.05 rad-worth of metres
+# may be huge; an uncertain landmark may be farther away and still be the more likely one. Plain
+# Euclidean distance mixes metres and radians and ignores the uncertainties.
+#
+# **Gating.** If $z$ really came from landmark $n$, $d_n^2$ is $\chi^2$-distributed with 2 degrees of
+# freedom: $d^2 > 13.8$ happens in only 0.1 % of the cases. Pairs beyond such a **gate** $\gamma$ are
+# treated as impossible: their log-likelihood is $-\infty$. This saves work and protects against
+# absurd pairings.
+#
+# **Task 1.** Implement `association_log_likelihoods`: for every particle $m$, observation $k$ and
+# map slot $n$ return $\log p(z_k \mid n)$ and $d^2$, shape `(M, K, N)`. Unmapped slots
+# (`exists` False) hold garbage: they get $-\infty$ and $d^2 = \infty$, without warnings or NaN (replace
+# their mean by any harmless point first). Broadcasting does the loops: `pose[:, None, None, :]` is
+# `(M, 1, 1, 3)`, `mu[:, None, :, :]` is `(M, 1, N, 2)`, `z[None, :, None, :]` is `(1, K, 1, 2)`.
+# `np.einsum("...i,...ij,...j->...", nu, S_inv, nu)` computes $\nu^T S^{-1} \nu$ for stacks.
+
+# %% kind="solution" grade_id="association_log_likelihoods" source="solutions.lesson3.association_log_likelihoods"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods)
+
+# %% [markdown]
+# **Mahalanobis against Euclidean.** Two mapped landmarks 1.2 m apart: a well-known one (small
+# ellipse) and an uncertain one (large ellipse). Every point of the plane is coloured by the landmark
+# that *your* likelihood prefers for an observation there (white: outside both gates). The boundary
+# is not the perpendicular bisector of the two landmarks: the uncertain landmark claims more space.
+
+# %%
+with demo("association_log_likelihoods", association_log_likelihoods):
+    Q_demo = np.diag([0.1**2, 0.02**2])
+    lm = np.array([[[5.0, -0.6], [5.0, 0.6]]])
+    Sig = np.array([[np.eye(2) * 0.02**2, np.diag([0.3**2, 0.5**2])]])
+    gx, gy = np.meshgrid(np.linspace(3.5, 6.5, 121), np.linspace(-1.8, 2.2, 161))
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    z_grid = range_bearing(np.zeros(3), pts)
+    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, 13.8)
+    pick = np.where(np.isfinite(ll_grid[0]).any(axis=1), np.argmax(ll_grid[0], axis=1), -1).reshape(gx.shape)
+    fig, ax = new_figure(figsize=(6, 5))
+    ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["white", "#56B4E9", "#E69F00"], alpha=0.6)
+    plot_landmarks(ax, lm[0], Sig[0], label="landmarks (2 sigma)")
+    ax.plot([3.5, 6.5], [0, 0], "k:", lw=0.8, label="Euclidean boundary")
+    ax.set_aspect("equal")
+    ax.legend(loc="lower left", fontsize="small")
+    ax.set_title("blue: the well-known landmark, orange: the uncertain one")
+    plt.show()
+
+# %% kind="tests" grade_id="likelihood_values" points=1
+# Graded: log-likelihoods and Mahalanobis distances for random particles, maps and scans (1 point).
+
+# %% kind="tests" grade_id="likelihood_mahalanobis" points=1
+# Graded: a measurement between two landmarks of different uncertainty goes where the likelihood says (1 point).
+
+# %% kind="tests" grade_id="likelihood_gate" points=1
+# Graded: pairs outside the gate and unmapped slots are impossible, the others are not (1 point).
+
+# %% kind="tests" grade_id="likelihood_wrap" points=1
+# Graded: landmarks behind the robot, where bearings cross +-pi (1 point).
+
+# %% [markdown]
+# ## Step 2: The decision: a known landmark, or a new one?
+#
+# Each particle now picks, for each observation, the landmark with the largest likelihood
+# (**maximum likelihood** association). Two more rules make this work:
+#
+# * **The new-landmark threshold.** An observation far from every mapped landmark (all $-\infty$ after
+#   the gate), or whose best likelihood is below a threshold $p_0$, starts a **new landmark**. The
+#   particle's weight is multiplied by $p_0$ for it: "an unexplained observation is as likely as $p_0$".
+#   With $p_0$ too small the filter merges distinct landmarks; with $p_0$ too large it maps one landmark
+#   many times.
+# * **Mutual exclusion.** One landmark produces at most one detection per scan. When two observations
+#   of a scan want the same landmark, deciding one by one is wrong; the best **joint** decision
+#   maximises the product of the likelihoods (each new landmark counting $p_0$):
+#
+# $$ \max_{\text{assignments}} \ \prod_k p(z_k \mid n_k), \qquad n_k \ne n_j \text{ for } k \ne j \text{ (except "new")} . $$
+#
+# This is an **assignment problem**: with a cost matrix of $-\log p$ (rows: observations; columns:
+# the landmarks plus one "new landmark" column per observation, cost $-\log p_0$ on its own row and
+# impossible elsewhere), `scipy.optimize.linear_sum_assignment(cost)` finds the optimum. Use a large
+# finite cost (e.g. `1e6`) for impossible pairs; the solver cannot handle infinities.
+#
+# **Task 2.** Implement `associate(log_lik, new_log_likelihood, mutual_exclusion=True)`: for every
+# particle and observation, the chosen slot or `NEW` (-1), shape `(M, K)`. A Python loop over the
+# particles is fine here (the likelihoods are already computed for all of them at once); the fast
+# reference solves the assignment only for particles where two observations want the same landmark.
+
+# %% kind="solution" grade_id="associate" source="solutions.association.associate"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks3.check_associate, associate)
+
+# %% [markdown]
+# **Your decisions around a pair of landmarks.** One observation somewhere near two mapped posts 1 m
+# apart: which landmark does your `associate` choose, for three thresholds $p_0$? Grey: a new landmark.
+# A larger $p_0$ shrinks the region in which the particle trusts its map.
+
+# %%
+with demo("association_log_likelihoods and associate", association_log_likelihoods, associate):
+    lm = np.array([[[6.0, -0.5], [6.0, 0.5]]])
+    Sig = np.tile(np.eye(2) * 0.1**2, (1, 2, 1, 1))
+    gx, gy = np.meshgrid(np.linspace(4.5, 7.5, 121), np.linspace(-1.6, 1.6, 129))
+    z_grid = range_bearing(np.zeros(3), np.column_stack([gx.ravel(), gy.ravel()]))
+    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, 13.8)
+    fig, axes = new_figure(1, 3, figsize=(12, 4))
+    for ax, lp0 in zip(axes, (-12.0, -4.0, 0.0)):
+        # every grid point on its own: one "scan" of one observation each
+        pick = associate(ll_grid.reshape(-1, 1, 2), lp0)[:, 0].reshape(gx.shape)
+        ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["0.85", "#56B4E9", "#E69F00"])
+        ax.plot(*lm[0].T, "k+", ms=10)
+        ax.set_aspect("equal")
+        ax.set_title(f"log p0 = {lp0:g}")
+    plt.show()
+
+# %% kind="tests" grade_id="associate_threshold" points=1
+# Graded: the most likely landmark, or a new one below the threshold, on random likelihoods (1 point).
+
+# %% kind="tests" grade_id="associate_exclusion" points=1
+# Graded: no landmark is used twice in a scan; observations without conflict keep their choice (1 point).
+
+# %% kind="tests" grade_id="associate_joint" points=1
+# Graded: the joint decision maximises the product of likelihoods, checked against all possibilities (1 point).
+
+# %% [markdown]
+# ## Step 3: Clutter and the existence estimate
+#
+# Every clutter detection that is far from the map starts a new landmark: after a few minutes a
+# particle's map is full of phantoms. They cost time, and worse, later observations may associate
+# with them. But a phantom is seen once, while a real landmark is seen again and again whenever the
+# robot passes. So each particle keeps, for each of its landmarks, the **log-odds** that it exists:
+#
+# $$ \ell \leftarrow \ell + \begin{cases} \ell_{hit} > 0 & \text{observed in this scan} \\
+#    \ell_{miss} < 0 & \text{in view (within range and field of view) but not observed} \\
+#    0 & \text{out of view: no evidence either way} \end{cases} $$
+#
+# A new landmark starts at $\ell = 0$ and gets its first hit at once. The log-odds are capped at
+# $\ell_{max}$ (a landmark that really disappears is then forgotten in bounded time), and a landmark
+# whose log-odds fall below `remove_below` is **removed** from the particle's map. With
+# $\ell_{hit} = 1$, $\ell_{miss} = -0.25$: a phantom seen once is gone after five scans in view; a
+# real post detected with probability $0.85$ gains $0.85 \cdot 1 - 0.15 \cdot 0.25 \approx 0.8$ per scan.
+#
+# "In view" means: the landmark's predicted range is at most `view_range` and its predicted bearing
+# within $\pm$ `fov`/2. We pass a view range a bit below the sensor's maximum range: near the
+# limit, a real landmark that the particle places slightly too close would count as missed.
+#
+# **Task 3.** Implement `update_existence`. Return new arrays: the updated log-odds, and `exists`
+# without the removed landmarks (their log-odds reset to 0).
+
+# %% kind="solution" grade_id="update_existence" source="solutions.lesson3.update_existence"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks3.check_update_existence, update_existence)
+
+# %% [markdown]
+# **Your existence estimate at work.** A robot stands still in front of a real post (detected in
+# 85 % of the scans) and of a phantom seen in a single scan. Both start at $\ell = 0$ with a hit.
+
+# %%
+with demo("update_existence", update_existence):
+    rng = np.random.default_rng(7)
+    mu_e = np.array([[[5.0, 1.0], [4.0, -1.5]]])
+    ex_e, lo_e = np.array([[True, True]]), np.zeros((1, 2))
+    history = []
+    for k in range(40):
+        seen = np.array([[rng.random() < 0.85, k == 0]])
+        lo_e, ex_e = update_existence(np.zeros((1, 3)), mu_e, ex_e, lo_e, seen & ex_e, 9.0, np.pi)
+        history.append(np.where(ex_e[0], lo_e[0], np.nan))
+    history = np.array(history)
+    fig, ax = new_figure(figsize=(6, 3.5))
+    ax.plot(history[:, 0], "o-", ms=3, label="real post (p = 0.85)")
+    ax.plot(history[:, 1], "s-", ms=3, label="phantom (seen once)")
+    ax.axhline(0.0, color="k", lw=0.8, ls="--", label="removed below")
+    ax.set_xlabel("scan")
+    ax.set_ylabel("existence log-odds")
+    ax.legend(fontsize="small")
+    plt.show()
+
+# %% kind="tests" grade_id="existence_hit_miss" points=1
+# Graded: hits, misses and the cap on random maps (1 point).
+
+# %% kind="tests" grade_id="existence_in_view" points=1
+# Graded: only landmarks in range and field of view can be missed (1 point).
+
+# %% kind="tests" grade_id="existence_clutter_removed" points=1
+# Graded: over a sequence of scans, landmarks created by clutter are removed while real ones stay (1 point).
+
+# %% [markdown]
+# ## Step 4: The filter step with unknown association
+#
+# One step of FastSLAM 1.0 with unknown association, for the scan `z (K, 2)`:
+# 1. sample every particle's new pose (`sample_motion`);
+# 2. make sure every particle has at least $K$ free slots (`make_room`, provided below);
+# 3. `association_log_likelihoods` against each particle's own map, then `associate`;
+# 4. observations that start a new landmark get the particle's **free slots** (`exists` False), in
+#    order: `np.argsort(exists, axis=1, kind="stable")` lists each particle's free slots first;
+# 5. gather each particle's chosen slots (`mu[rows, slots]` with `rows = np.arange(M)[:, None]`),
+#    `update_landmarks` (lesson 1: initialises the new ones, EKF-updates the others), write them back;
+#    the new landmarks exist now, with log-odds 0;
+# 6. the weight factor: the matches' log-likelihoods (from `update_landmarks`) plus $\log p_0$ for
+#    every new landmark; add it to `log_w` and normalise;
+# 7. `update_existence` with the slots observed in this scan.
+#
+# Return the new particle set and `slots (M, K)`, the slot each particle gave each observation.
+# Resampling stays in the loop (`run_filter`, provided): it gathers every particle's map, its
+# existence log-odds *and its association history*.
+
+# %% kind="provided" grade_id="provided_lesson3" source="solutions.lesson3.AssociationSettings solutions.lesson3.make_room"
+# The settings of the filter, and the growth of the map arrays (provided).
+
+# %% kind="solution" grade_id="fastslam_step" source="solutions.lesson3.fastslam_step"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks3.check_fastslam_step, fastslam_step, settings=AssociationSettings())
+
+# %% [markdown]
+# The loop over the log is given: it is lesson 1's `run_filter` with the existence log-odds and each
+# particle's association history `assoc (M, K_total)` carried along (and resampled).
+
+# %% kind="provided" grade_id="provided_run_filter" source="solutions.lesson3.run_filter"
+# The filter loop (provided).
+
+# %% kind="tests" grade_id="step_update" points=1
+# Graded: fastslam_step's motion, landmark updates and weights, with matches and new landmarks (1 point).
+
+# %% kind="tests" grade_id="step_new_landmarks" points=1
+# Graded: new landmarks in free slots, initialised where they were seen, existence kept per particle (1 point).
+
+# %% [markdown]
+# ## Your filter in the ambiguous world
+#
+# 30 particles, the ids of the log ignored. We compare with lesson 1's situation, the same filter with
+# known association (the kit's reference), and score every association decision of the best particle
+# against the truth: **correct**, **wrong** (another landmark's slot), or a **duplicate** new landmark
+# (see `sim.metrics.association_metrics`). The reported map holds the landmarks the particle is
+# confident about ($\ell \ge 3$).
+
+# %%
+settings = AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
+result = None
+with demo("fastslam_step (and everything it uses)", fastslam_step, association_log_likelihoods, associate,
+          update_existence, seconds=60):
+    result = run_filter(log, 30, np.random.default_rng(0), settings)
+    estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = result
+    best = int(np.argmax(log_w_T))
+    confident = exists_T[best] & (odds_T[best] >= 3.0)
+    am = association_metrics(log.obs_id, assoc[best])
+    err, err_dr = ate(estimate, log.truth).rmse_xy, ate(log.dead_reckoning(), log.truth).rmse_xy
+    seen = np.unique(log.obs_id[log.obs_id >= 0])
+    merr = map_error(mu_T[best][confident], log.landmark_xy[np.isin(log.landmark_id, seen)], max_distance=1.0)
+    print(f"trajectory error (ATE RMSE): your filter {err:.3f} m, dead reckoning {err_dr:.3f} m")
+    print(f"associations of the best particle: {am.correct:.1%} correct, {am.wrong:.1%} wrong, "
+          f"{am.false_new:.1%} duplicates; {am.clutter_absorbed:.1%} of the clutter merged into landmarks")
+    print(f"map: {confident.sum()} confident landmarks for {len(seen)} real ones seen "
+          f"({merr.n_matched} matched within 1 m, error {merr.rmse:.3f} m); "
+          f"{exists_T[best].sum() - confident.sum()} tentative ones")
+    fig, axes = new_figure(1, 2, figsize=(12, 5))
+    plot_estimate(axes[0], log, estimate, mu_T[best][confident], Sigma_T[best][confident],
+                  dead_reckoning=log.dead_reckoning(), title="FastSLAM, unknown association (your code)")
+    plot_association_map(axes[1], log, assoc[best], clutter=False)
+    axes[1].legend(loc="upper right", fontsize="x-small", markerscale=2)
+    axes[1].set_title("the best particle's decisions, where they were made")
+    plt.show()
+
+# %% [markdown]
+# **Which particle believed what.** Each row is one particle's association history (its own decisions
+# and those of its ancestors), each column an observation of a real landmark, coloured against that
+# particle's own map. Rows agree where the particles descend from the same ancestor; the wrong
+# decisions of particles that died out have disappeared, because resampling copies whole histories.
+# Below: the best particle's observations of each true landmark (rows) by the slot it gave them
+# (columns). A perfect association is a diagonal; two entries in a row are a duplicated landmark,
+# two in a column a merge.
+
+# %%
+if result is not None:
+    fig, axes = new_figure(2, 1, figsize=(12, 7), height_ratios=[1.2, 1])
+    arts = plot_association_history(axes[0], log, assoc, log_w_T)
+    axes[0].legend(handles=arts[1:], loc="upper center", bbox_to_anchor=(0.5, 1.15), ncol=3, fontsize="small")
+    plot_confusion(axes[1], log, assoc[best])
+    plt.show()
+
+# %% kind="tests" grade_id="filter_accuracy" points=2
+# Graded: your fastslam_step in run_filter on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
+
+# %% [markdown]
+# ## Closing experiment: the threshold, mutual exclusion and the existence estimate
+#
+# The same filter (20 particles, the first 90 s) with one rule changed at a time. Watch the share of
+# correct associations, the duplicates, and the number of landmarks in the particle's map. (Skipped
+# while grading.)
+
+# %%
+if result is not None and not grading():
+    short = log.head(min(900, log.n_steps))
+    variants = {
+        "as above": settings,
+        "log p0 = -20": replace(settings, log_p0=-20.0),
+        "log p0 = 0": replace(settings, log_p0=0.0),
+        "no mutual exclusion": replace(settings, mutual_exclusion=False),
+        "no existence (miss = 0)": replace(settings, miss=0.0),
+    }
+    rows = []
+    for name, s in variants.items():
+        est_v, _, final_v, assoc_v = run_filter(short, 20, np.random.default_rng(1), s)
+        b = int(np.argmax(final_v[1]))
+        m = association_metrics(short.obs_id, assoc_v[b])
+        rows.append((name, m.correct, m.wrong, m.false_new, int(final_v[4][b].sum()), ate(est_v, short.truth).rmse_xy))
+    print(f"{'variant':<26}{'correct':>9}{'wrong':>8}{'dupl.':>8}{'landmarks':>11}{'ATE [m]':>9}")
+    for name, c, w, f, n, e in rows:
+        print(f"{name:<26}{c:>9.1%}{w:>8.1%}{f:>8.1%}{n:>11d}{e:>9.3f}")
+    print(f"(true landmarks seen in this part: {len(np.unique(short.obs_id[short.obs_id >= 0]))})")
+
+# %% [markdown]
+# ## Questions (graded by hand)
+#
+# Answer briefly (two to four sentences each) in the cells below.
+#
+# **Q1.** Why does FastSLAM make the association decision *per particle* rather than once for the
+# whole filter (as EKF-SLAM must)? What happens to a particle that makes a wrong decision?
+
+# %% [markdown] kind="answer" grade_id="q1_per_particle" points=1
+# Each particle has its own pose and map, so the most likely association differs between particles;
+# deciding per particle keeps many association hypotheses at once (a mixture), instead of committing
+# the whole filter to one decision that can never be undone. A particle that associates wrongly
+# corrupts its own map only; its later measurements fit badly, its weight drops and it is removed at
+# resampling, while particles that decided right survive. (Enough particles must have decided right.)
+
+# %% [markdown]
+# **Q2.** What goes wrong when the new-landmark threshold $p_0$ is much too small, and when it is much
+# too large? Use your closing experiment.
+
+# %% [markdown] kind="answer" grade_id="q2_threshold" points=1
+# With $p_0$ too small, even poor matches beat "new landmark": observations of a neighbouring post
+# or clutter are merged into an existing landmark, which pulls it off and produces wrong
+# associations (and a too small map). With $p_0$ too large, correct but slightly unlikely matches
+# are rejected and the same post is mapped several times (duplicates, a too large map); the
+# duplicates then compete for later observations, and the pose is corrected less.
+
+# %% [markdown]
+# **Q3.** Why must the existence estimate count a *miss* only for landmarks that are in view, and why
+# is a new landmark not removed right after one missed scan?
+
+# %% [markdown] kind="answer" grade_id="q3_existence" points=1
+# A landmark outside the sensor's range or field of view cannot be detected, so not seeing it says
+# nothing about whether it exists; counting it as missed would delete the real map behind the robot.
+# Real landmarks are missed too (detection probability 0.85, occlusions), so one missed scan is weak
+# evidence: the log-odds accumulate evidence over several scans, so that phantoms seen once disappear
+# after a few scans while real landmarks, seen most of the time, grow more certain.
