@@ -36,6 +36,7 @@ from solutions.tree import TreeMap
 from solutions.models import (
     LOG_2PI,
     effective_sample_size,
+    gated_log_likelihood,
     innovation,
     inv2,
     landmark_init,
@@ -105,6 +106,15 @@ class FastSLAMConfig:
         Squared Mahalanobis distance beyond which a particle treats an
         observation as an outlier (see :func:`solutions.models.ekf_update_gated`);
         ``None`` accepts everything. ``chi2_gate(0.999)`` suits real data.
+    gate_tail : "huber" or "flat"
+        The weight of an observation beyond the gate
+        (:func:`solutions.models.gated_log_likelihood`): ``"huber"`` keeps
+        telling the particles apart (log-likelihood linear in the
+        Mahalanobis distance), ``"flat"`` gives every particle beyond the
+        gate the same weight. With ``"flat"`` a filter whose whole cloud has
+        drifted beyond the gate of correct sightings ignores them and stays
+        lost (MR.CLAM Dataset6 Robot3: 3.6 m trajectory RMSE against 0.24 m
+        with ``"huber"``).
     keep_history : bool
         Keep every step's particle poses and resampling ancestry, needed for
         the best particle's path and animations (``T M`` poses of memory).
@@ -131,6 +141,7 @@ class FastSLAMConfig:
     alpha: tuple[float, float, float, float] | None = None
     Q: tuple[tuple[float, float], tuple[float, float]] | None = None
     gate: float | None = None
+    gate_tail: Literal["huber", "flat"] = "huber"
     keep_history: bool = True
     map_backend: Literal["dense", "tree"] = "dense"
     association: Literal["known", "ml"] = "known"
@@ -152,6 +163,8 @@ class FastSLAMConfig:
             raise ValueError("FastSLAM 2.0 runs with known data association only in this version; use variant='1.0' with association='ml'")
         if self.gate is not None and not self.gate > 0:
             raise ValueError(f"gate must be positive, got {self.gate}")
+        if self.gate_tail not in ("huber", "flat"):
+            raise ValueError(f"gate_tail must be 'huber' or 'flat', got {self.gate_tail!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,7 +330,7 @@ class FastSLAM:
             if self.config.gate is None:
                 mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q)
             else:
-                mu, Sigma, ll = update_landmarks_gated(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate)
+                mu, Sigma, ll = update_landmarks_gated(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate, self.config.gate_tail)
             log_lik += ll
             self.map.scatter(s, mu, Sigma)
         return log_lik
@@ -410,8 +423,11 @@ class FastSLAM:
             new_P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ Z @ np.swapaxes(K, -1, -2)
             mean = np.where(ok[:, None], new_mean, mean)
             P = np.where(ok[:, None, None], 0.5 * (new_P + np.swapaxes(new_P, -1, -2)), P)
-            d2c = d2 if self.config.gate is None else np.minimum(d2, self.config.gate)
-            log_w += np.where(exists, -0.5 * d2c - 0.5 * np.log(det) - LOG_2PI, 0.0)
+            if self.config.gate is None:
+                ll = -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
+            else:
+                ll = gated_log_likelihood(d2, det, self.config.gate, self.config.gate_tail)
+            log_w += np.where(exists, ll, 0.0)
         pose = mean + np.einsum("mij,mj->mi", _chol_psd(P), self.rng.standard_normal(mean.shape))
         pose[:, 2] = wrap_angle(pose[:, 2])
         return pose, log_w

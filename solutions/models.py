@@ -27,6 +27,7 @@ __all__ = [
     "innovation",
     "ekf_update",
     "ekf_update_gated",
+    "gated_log_likelihood",
     "update_landmarks",
     "update_landmarks_gated",
     "gaussian_log_likelihood",
@@ -291,13 +292,18 @@ def ekf_update_gated(
     z: NDArray[np.float64],
     Q: ArrayLike,
     gate: float,
+    tail: str = "flat",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`ekf_update` that rejects outliers by their Mahalanobis distance.
 
-    An observation whose squared Mahalanobis distance ``nu^T S^-1 nu``
-    exceeds ``gate`` leaves its landmark unchanged and contributes the
-    likelihood at the gate's boundary, so one outlier neither drags the
-    landmark away nor wipes out the particles.
+    An observation whose squared Mahalanobis distance ``d2 = nu^T S^-1 nu``
+    exceeds ``gate`` leaves its landmark unchanged, so one outlier does not
+    drag the landmark away. Its likelihood (see :func:`gated_log_likelihood`)
+    is either the value at the gate's boundary (``tail="flat"``) or a Huber
+    tail that keeps falling, more slowly than the Gaussian
+    (``tail="huber"``), so that it bounds an outlier's influence without
+    wiping out the particles, yet still favours the particles that explain
+    the observation better.
 
     Returns
     -------
@@ -307,13 +313,52 @@ def ekf_update_gated(
     mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
     d2 = _mahalanobis2(nu, S_inv)
     ok = d2 <= gate
-    log_lik = -0.5 * np.minimum(d2, gate) - 0.5 * np.log(det) - LOG_2PI
+    log_lik = gated_log_likelihood(d2, det, gate, tail)
     return (
         np.where(ok[..., None], mu_new, mu),
         np.where(ok[..., None, None], Sigma_new, Sigma),
         log_lik,
         ok,
     )
+
+
+def gated_log_likelihood(d2: NDArray[np.float64], det_S: NDArray[np.float64], gate: float, tail: str = "flat") -> NDArray[np.float64]:
+    """Log-likelihood of 2D innovations with an outlier tail beyond the gate.
+
+    Inside the gate (``d2 <= gate``) it is the Gaussian ``-d2/2 - log(det S)/2 - log(2 pi)``.
+    Beyond it, ``tail`` chooses the squared distance used in its place:
+
+    - ``"flat"``: ``gate``, the value at the boundary. Every particle farther
+      than the gate gets the same factor, so the observation no longer tells
+      the particles apart. When the whole cloud has drifted beyond the gate of
+      a correct observation (after a long stretch without landmarks, at a
+      loop closure) the filter ignores exactly the sightings that would bring
+      it back, and stays lost.
+    - ``"huber"``: ``2 sqrt(gate d2) - gate``, the Huber loss in the
+      Mahalanobis distance ``d = sqrt(d2)``: continuous with the Gaussian in
+      value and slope at the gate, then linear in ``d`` instead of quadratic
+      (the log-likelihood of a Laplace-like heavy tail). An outlier costs
+      every particle about the same, while a cloud that has drifted is still
+      pulled back towards the poses that explain the sighting.
+
+    Parameters
+    ----------
+    d2 : (...) ndarray, squared Mahalanobis distances ``nu^T S^-1 nu``
+    det_S : (...) ndarray, ``det S``
+    gate : float, positive
+    tail : "flat" or "huber"
+
+    Returns
+    -------
+    (...) ndarray
+    """
+    if tail == "flat":
+        q = np.minimum(d2, gate)
+    elif tail == "huber":
+        q = np.where(d2 <= gate, d2, 2.0 * np.sqrt(gate * np.maximum(d2, gate)) - gate)
+    else:
+        raise ValueError(f"tail must be 'flat' or 'huber', got {tail!r}")
+    return -0.5 * q - 0.5 * np.log(det_S) - LOG_2PI
 
 
 def _mahalanobis2(nu, S_inv):
@@ -380,12 +425,14 @@ def update_landmarks_gated(
     z: NDArray[np.float64],
     Q: ArrayLike,
     gate: float,
+    tail: str = "flat",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """:func:`update_landmarks` with outlier gating (see :func:`ekf_update_gated`).
 
     An observation farther than ``gate`` (squared Mahalanobis distance) from a
-    mapped landmark leaves it unchanged and contributes the likelihood at the
-    gate's boundary. Parameters and returns as :func:`update_landmarks`.
+    mapped landmark leaves it unchanged and contributes the likelihood of
+    :func:`gated_log_likelihood` with ``tail``. Parameters and returns as
+    :func:`update_landmarks`.
     """
     pose = np.asarray(pose, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -394,7 +441,7 @@ def update_landmarks_gated(
         mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
         mu, Sigma = mu.copy(), Sigma.copy()
         mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
-    mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate)
+    mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate, tail)
     if len(new_m):
         mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
     return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
