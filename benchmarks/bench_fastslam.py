@@ -60,24 +60,34 @@ MRCLAM_CALIBRATION = dict(command_delay=0.2, odometry_scale=(0.95, 0.95), range_
 def real(root: str | None = None, seeds: int = 4) -> None:
     from sim.datasets import load_dataset
 
+    #: (label, M, variant, Q factor, gate tail); the last is the configuration the issue reports.
+    runs = (
+        ("1.0 M=100 flat", 100, "1.0", 1.0, "flat"),
+        ("1.0 M=100", 100, "1.0", 1.0, "huber"),
+        ("1.0 M=100 Qx4", 100, "1.0", 4.0, "huber"),
+        ("2.0 M=20 Qx4", 20, "2.0", 4.0, "huber"),
+    )
     print(f"\nMR.CLAM Dataset 6, known association, outlier gate chi2(0.999); mean +- std over {seeds} filter seeds")
-    print("  as logged: the records unchanged; calibrated: MRCLAM_CALIBRATION; Q x4: the estimated Q inflated 4x")
-    print(f"{'robot':>5}  {'loader':>10}  {'steps':>6}  {'obs':>5}  {'DR RMSE':>8}  {'1.0 M=100':>13}  {'1.0 M=100 Qx4':>13}  {'2.0 M=20 Qx4':>13}  {'map 1.0 Qx4':>11}")
+    print("  as logged: the records unchanged; calibrated: MRCLAM_CALIBRATION; Qx4: the estimated Q inflated 4x")
+    print("  flat: the old gate (every particle beyond the gate gets the same weight); the others: Huber tail (gate_tail='huber', the default)")
+    print("  map: landmark RMSE of the last configuration")
+    head = "".join(f"  {r[0]:>14}" for r in runs)
+    print(f"{'robot':>5}  {'loader':>10}  {'steps':>6}  {'obs':>5}  {'DR RMSE':>8}{head}  {'map':>7}")
     for robot in range(1, 6):
         for name, kw in (("as logged", {}), ("calibrated", MRCLAM_CALIBRATION)):
             log = load_dataset("mrclam", root, dataset=6, robot=robot, **kw)
             cells, dr, maps = [], 0.0, []
-            for M, variant, q in ((100, "1.0", 1.0), (100, "1.0", 4.0), (20, "2.0", 4.0)):
-                rmse = []
+            for _, M, variant, q, tail in runs:
+                rmse, mp = [], []
                 for seed in range(seeds):
-                    cfg = FastSLAMConfig(M, variant, gate=chi2_gate(0.999), keep_history=False, Q=tuple(map(tuple, q * log.Q)))
+                    cfg = FastSLAMConfig(M, variant, gate=chi2_gate(0.999), gate_tail=tail, keep_history=False, Q=tuple(map(tuple, q * log.Q)))
                     s = score_run(log, run_fastslam(log, cfg, rng=seed))
                     rmse.append(s.path_rmse)
-                    if (variant, q) == ("1.0", 4.0):
-                        maps.append(s.map_rmse)
+                    mp.append(s.map_rmse)
                     dr = s.dr_rmse
                 cells.append(f"{np.mean(rmse):.3f}+-{np.std(rmse):.3f}")
-            print(f"{robot:>5}  {name:>10}  {log.n_steps:>6}  {log.n_observations:>5}  {dr:>7.3f}m  " + "  ".join(f"{c:>13}" for c in cells) + f"  {np.mean(maps):>10.3f}m")
+                maps.append(float(np.mean(mp)))
+            print(f"{robot:>5}  {name:>10}  {log.n_steps:>6}  {log.n_observations:>5}  {dr:>7.3f}m" + "".join(f"  {c:>14}" for c in cells) + f"  {maps[-1]:>6.3f}m")
     log = load_dataset("freiburg", root)
     print("\nFreiburg robot-mapping course data (no robot truth): map error against world.dat")
     for variant, M in (("1.0", 100), ("2.0", 20)):

@@ -158,3 +158,91 @@ def test_config_validation():
         FastSLAMConfig(variant="3.0")
     with pytest.raises(ValueError, match="n_particles"):
         FastSLAMConfig(n_particles=0)
+
+
+# ------------------------------------------------------------ the gate's tail
+def test_gated_log_likelihood_tails():
+    gate, det = chi2_gate(0.999), np.full(5, 0.3)
+    d2 = np.array([0.0, 1.0, gate, gate + 1.0, 4 * gate])
+    gauss = -0.5 * d2 - 0.5 * np.log(det) - m.LOG_2PI
+    for tail in ("flat", "huber"):
+        ll = m.gated_log_likelihood(d2, det, gate, tail)
+        np.testing.assert_allclose(ll[:3], gauss[:3])  # the Gaussian inside the gate
+        assert np.all(ll[3:] > gauss[3:])  # a heavier tail beyond it
+    flat = m.gated_log_likelihood(d2, det, gate, "flat")
+    np.testing.assert_allclose(flat[3:], flat[2])
+    huber = m.gated_log_likelihood(d2, det, gate, "huber")
+    assert np.all(np.diff(huber) < 0)  # keeps falling beyond the gate
+    # continuous in value and slope (in the Mahalanobis distance d) at the gate
+    d = np.sqrt(gate) + np.array([-1e-6, 1e-6])
+    ll = m.gated_log_likelihood(d**2, det[:2], gate, "huber")
+    np.testing.assert_allclose(np.diff(ll) / 2e-6, -np.sqrt(gate), rtol=1e-4)
+    np.testing.assert_allclose(huber[4], -0.5 * (2 * np.sqrt(gate * 4 * gate) - gate) - 0.5 * np.log(0.3) - m.LOG_2PI)
+    with pytest.raises(ValueError, match="tail"):
+        m.gated_log_likelihood(d2, det, gate, "cauchy")
+    with pytest.raises(ValueError, match="gate_tail"):
+        FastSLAMConfig(gate_tail="cauchy")
+
+
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_huber_tail_pulls_a_drifted_cloud_back_where_the_flat_tail_ignores_it(variant):
+    """All particles beyond the gate of a correct sighting: only the Huber tail still tells them apart."""
+    weights = {}
+    for tail in ("flat", "huber"):
+        f = make_filter(M=3, variant=variant, gate=chi2_gate(0.999), gate_tail=tail)
+        f.alpha = np.zeros(4)
+        f.update([0, 0, 0], [[3.0, 0.0]], [1])  # landmark at (3, 0)
+        _, mu0, _ = f.landmarks(0)
+        f.pose = np.array([[0.0, 1.0, 0.0], [0.0, 2.0, 0.0], [0.0, 3.0, 0.0]])  # drifted 1, 2, 3 m
+        f.alpha = np.full(4, 1e-12)
+        f.update([0, 0, 0], [[3.0, 0.0]], [1])  # seen again from the true pose (0, 0, 0)
+        _, mu1, _ = f.landmarks(0)
+        if variant == "1.0":
+            np.testing.assert_allclose(mu0, mu1)  # the gated sighting leaves the landmark alone
+        weights[tail] = np.exp(f.log_w)
+    # flat: only det S differs, which even favours the particle farthest away
+    np.testing.assert_allclose(weights["flat"], 1 / 3, rtol=0.1)
+    assert weights["flat"][0] <= weights["flat"][2]
+    assert weights["huber"][0] > weights["huber"][1] > weights["huber"][2]
+    assert weights["huber"][0] > 10 * weights["huber"][2]
+
+
+# ------------------------------------------------------------ real data (skips without it)
+def _mrclam_log(robot, **kw):
+    from sim.datasets import find_data_root, load_mrclam
+
+    try:
+        folder = find_data_root() / "mrclam" / "MRCLAM_Dataset6"
+    except FileNotFoundError as e:
+        pytest.skip(f"public data sets not available: {e}")
+    if not folder.is_dir():
+        pytest.skip(f"data set folder {folder} is missing")
+    return load_mrclam(folder, robot, **kw)
+
+
+#: The calibration of benchmarks/bench_fastslam.py (MRCLAM_CALIBRATION).
+_MRCLAM_CALIBRATION = dict(command_delay=0.2, odometry_scale=(0.95, 0.95), range_is_depth=True, range_scale=1.039)
+
+
+@pytest.mark.data
+def test_real_mrclam_robot3_the_flat_gate_locks_in_the_huber_tail_recovers():
+    from solutions.evaluate import score_run
+
+    log = _mrclam_log(3, **_MRCLAM_CALIBRATION)
+    rmse = {}
+    for tail in ("flat", "huber"):
+        cfg = FastSLAMConfig(100, "1.0", gate=chi2_gate(0.999), gate_tail=tail, keep_history=False)
+        rmse[tail] = score_run(log, run_fastslam(log, cfg, rng=0)).path_rmse
+    assert rmse["flat"] > 2.0  # measured 3.6 m (dead reckoning 3.8 m)
+    assert rmse["huber"] < 0.6  # measured 0.28 m (seed 0)
+
+
+@pytest.mark.data
+def test_real_mrclam_robot1_fastslam2_under_0_3_m():
+    from solutions.evaluate import score_run
+
+    log = _mrclam_log(1, **_MRCLAM_CALIBRATION)
+    cfg = FastSLAMConfig(20, "2.0", gate=chi2_gate(0.999), keep_history=False, Q=tuple(map(tuple, 4 * log.Q)))
+    s = score_run(log, run_fastslam(log, cfg, rng=0))
+    assert s.path_rmse < 0.27  # measured 0.19 m over seeds 0-1 (dead reckoning 1.9 m)
+    assert s.path_rmse < 0.2 * s.dr_rmse
