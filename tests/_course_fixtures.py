@@ -1,10 +1,15 @@
 """One built and graded course tree per test session (shared by pytest-xdist workers).
 
-``built_course()`` builds the course tree once; ``graded_course()`` adds a set
-of submissions (the instructor notebook, the unchanged release, realistic
-wrong submissions, and broken ones), collects, autogrades, writes feedback and
-exports, once, and records what happened in ``results.json``. Workers of a
-parallel run share the tree through a lock file next to pytest's base temp.
+``built_course()`` builds the course tree once (every lesson of
+``autograder.lessons.LESSONS``); ``graded_course(tmp_path_factory, lesson)``
+adds a set of submissions of one lesson (the instructor notebook, the
+unchanged release, realistic wrong submissions, and broken ones), collects,
+autogrades and writes feedback, once per lesson, and records what happened in
+``results.json`` (lesson 1, which also exports the grades) or
+``results_<lesson>.json``. A lesson registers its wrong submissions with
+:func:`register_lesson` (lesson 1's are :data:`MUTANTS` below). Workers of a
+parallel run share the tree through lock files next to pytest's base temp;
+lessons are graded one after another (they share nbgrader's gradebook).
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
@@ -138,6 +145,28 @@ MUTANTS = {
 }
 
 
+@dataclass(frozen=True)
+class LessonSubmissions:
+    """What a lesson's grading fixture submits: its notebook, its mutants and its broken submissions."""
+
+    notebook: str
+    #: name -> ([(solution cell, old, new), ...], test cells expected to lose their points)
+    mutants: dict
+    #: notebook -> {name: notebook or raw text}, or None
+    broken: Callable | None = None
+    #: prefix of the student ids (keeps the students of different lessons apart in the grade CSVs)
+    prefix: str = ""
+
+
+#: The lessons whose grading the tests know; lesson 1's is registered below, others in their test modules.
+SUBMISSIONS: dict[str, LessonSubmissions] = {}
+
+
+def register_lesson(lesson: str, notebook: str, mutants: dict, broken: Callable | None = None, prefix: str = "") -> None:
+    """Make ``graded_course(..., lesson)`` submit these mutants (and broken submissions)."""
+    SUBMISSIONS[lesson] = LessonSubmissions(notebook, mutants, broken, prefix)
+
+
 def _robust(nb_source):
     """Broken submissions: (name, notebook or raw text)."""
     out = {}
@@ -168,19 +197,21 @@ def _robust(nb_source):
     return out
 
 
-def make_submissions(root: Path, dest: Path) -> dict[str, str]:
-    """Write the test submissions, one folder per student; return what each is."""
-    source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
-    release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+def make_submissions(root: Path, dest: Path, lesson: str = LESSON) -> dict[str, str]:
+    """Write the test submissions of ``lesson``, one folder per student; return what each is."""
+    sub = SUBMISSIONS[lesson]
+    source = nbformat.read(root / "source" / lesson / f"{sub.notebook}.ipynb", as_version=4)
+    release = nbformat.read(root / "release" / lesson / f"{sub.notebook}.ipynb", as_version=4)
     kinds = {}
 
     def put(student: str, nb, kind: str) -> None:
+        student = sub.prefix + student
         d = dest / student
         d.mkdir(parents=True)
         if isinstance(nb, str):
-            (d / f"{NOTEBOOK}.ipynb").write_text(nb)
+            (d / f"{sub.notebook}.ipynb").write_text(nb)
         else:
-            nbformat.write(nb, d / f"{NOTEBOOK}.ipynb")
+            nbformat.write(nb, d / f"{sub.notebook}.ipynb")
         kinds[student] = kind
 
     # A good student's submission: the release with every solution cell filled in (the reference code).
@@ -188,12 +219,12 @@ def make_submissions(root: Path, dest: Path) -> dict[str, str]:
     put("instructor", source, "instructor notebook (solutions, hidden tests)")
     put("release", release, "unchanged release")
     put("good-student", good, "release with all solutions filled in")
-    for name, (edits, _) in MUTANTS.items():
+    for name, (edits, _) in sub.mutants.items():
         nb = nbformat.from_dict(json.loads(json.dumps(good)))
         for cell_id, old, new in edits:
             _replace(nb, cell_id, old, new)
         put(f"mut-{name}", nb, f"mutant {name}")
-    for name, nb in _robust(good).items():
+    for name, nb in (sub.broken(good) if sub.broken is not None else {}).items():
         put(f"bad-{name}", nb, name)
     return kinds
 
@@ -208,27 +239,31 @@ def solved_release(source, release):
     return good
 
 
-def graded_course(tmp_path_factory) -> tuple[Path, dict]:
+def graded_course(tmp_path_factory, lesson: str = LESSON) -> tuple[Path, dict]:
     root = built_course(tmp_path_factory)
     shared = _shared_dir(tmp_path_factory)
+    done = shared / ("results.json" if lesson == LESSON else f"results_{lesson}.json")
     with _locked(shared / "grade.lock"):
-        done = shared / "results.json"
         if not done.exists():
-            subs = shared / "submissions"
-            kinds = make_submissions(root, subs)
+            subs = shared / ("submissions" if lesson == LESSON else f"submissions_{lesson}")
+            kinds = make_submissions(root, subs, lesson)
             res: dict = {"kinds": kinds}
-            proc = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
+            proc = run_cli("collect", str(subs), "--lesson", lesson, "--course", str(root))
             res["collect"] = [proc.returncode, proc.stdout, proc.stderr]
             t0 = time.perf_counter()
-            proc = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", str(TEST_TIMEOUT), timeout=1800)
+            proc = run_cli("autograde", lesson, "--course", str(root), "--jobs", "2", "--timeout", str(TEST_TIMEOUT), timeout=1800)
             res["autograde"] = [proc.returncode, proc.stdout, proc.stderr]
             res["autograde_seconds"] = time.perf_counter() - t0
-            proc = run_cli("feedback", LESSON, "--course", str(root))
+            proc = run_cli("feedback", lesson, "--course", str(root))
             res["feedback"] = [proc.returncode, proc.stdout, proc.stderr]
-            proc = run_cli("export", "--course", str(root))
-            res["export"] = [proc.returncode, proc.stdout, proc.stderr]
+            if lesson == LESSON:
+                proc = run_cli("export", "--course", str(root))
+                res["export"] = [proc.returncode, proc.stdout, proc.stderr]
             from autograder.course import cell_scores
 
-            res["cells"] = cell_scores(root, LESSON)
+            res["cells"] = {s: c for s, c in cell_scores(root, lesson).items() if s in kinds}
             done.write_text(json.dumps(res, indent=1))
-    return root, json.loads((shared / "results.json").read_text())
+    return root, json.loads(done.read_text())
+
+
+register_lesson(LESSON, NOTEBOOK, MUTANTS, _robust)
