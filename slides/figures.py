@@ -585,3 +585,7 @@ def fig_run_over_time(ctx: FigureContext) -> Figure:
     )
     bx.set_xlabel("step (the whole run)")
     return fig
+
+
+# Session 2's figures register themselves in FIGURES (they use the helpers above).
+from slides import figures_tree as _figures_tree  # noqa: E402,F401

@@ -74,7 +74,7 @@ class _Refs(HTMLParser):
 
 def test_decks_exist() -> None:
     names = [d.stem for d in DECKS]
-    assert "00-introduction" in names and "01-basic-filter" in names
+    assert "00-introduction" in names and "01-basic-filter" in names and "02-tree-maps" in names
 
 
 def test_build_has_every_slide(built: tuple[Path, dict]) -> None:
