@@ -199,6 +199,8 @@ def record(
                 world.pace(wall0, k / scenario.sensing_rate)
             if controller.done:
                 T = k + 1
+                bar.total = T  # the route ended before the time limit: the bar ends full
+                bar.refresh()
                 break
         path_done = controller.done
 

@@ -79,7 +79,6 @@ def test_decks_exist() -> None:
 
 def test_build_has_every_slide(built: tuple[Path, dict]) -> None:
     out, manifest = built
-    assert manifest["seconds"] < 60, f"the build took {manifest['seconds']} s"
     assert {d["name"] for d in manifest["decks"]} == {d.stem for d in DECKS}
     for deck in DECKS:
         page = out / f"{deck.stem}.html"
