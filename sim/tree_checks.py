@@ -46,6 +46,11 @@ def _fail(msg: str) -> None:
     raise CheckFailed(msg)
 
 
+def _count(out: Any) -> int:
+    """How many values a function returned as a tuple (-1: not a tuple)."""
+    return len(out) if isinstance(out, tuple) else -1
+
+
 def _slots(child: np.ndarray, roots: np.ndarray, depth: int) -> np.ndarray:
     """Every slot of every tree, by a walk that is known to be right (the kit's own)."""
     node = np.repeat(np.asarray(roots, np.int64)[:, None], 2**depth, axis=1)
@@ -133,7 +138,7 @@ def check_tree_insert(tree_insert: Callable) -> None:
     else:
         _fail("tree_insert into slot 0, which already holds leaf 1, should raise ValueError")
     out = call(tree_insert, child, np.array([root]), 2, np.array([7]), depth, len(child))
-    if not isinstance(out, tuple) or len(out) != 3:
+    if _count(out) != 3:
         _fail("tree_insert should return (new_roots, new_rows, new_depth)")
     new_roots, rows = _new_version(out, 1, "tree_insert", len(child))
     if int(out[2]) != depth:
@@ -170,7 +175,7 @@ def check_compact(compact: Callable) -> None:
     mu[0], Sigma[0] = 0.0, 0.0
     roots = np.array([4, 1, 4])
     out = call(compact, child, mu, Sigma, roots, depth)
-    if not isinstance(out, tuple) or len(out) != 4:
+    if _count(out) != 4:
         _fail("compact should return (child, leaf_mu, leaf_Sigma, roots)")
     c, m, S, r = (np.asarray(a) for a in out)
     r = _ints(r, (3,), "compact's roots")
@@ -217,7 +222,7 @@ def check_persistence_and_sharing(tree_lookup: Callable, path_copy: Callable, tr
             n_leaves += M
             if dense[0, s] == 0:
                 out = call(tree_insert, child, roots, s, leaves, depth, len(child))
-                if not isinstance(out, tuple) or len(out) != 3:
+                if _count(out) != 3:
                     _fail("tree_insert should return (new_roots, new_rows, new_depth)")
                 new_depth = int(out[2])
                 roots, rows = _new_version(out, M, "tree_insert", len(child))

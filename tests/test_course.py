@@ -141,7 +141,7 @@ def test_feedback_pages_and_grade_csvs_appear_without_hidden_code(graded):
     mutant = (root / "feedback" / "mut-unwrapped_bearing" / LESSON / f"{NOTEBOOK}.html").read_text()
     assert "wrapped to [-pi, pi)" in mutant  # the message says what went wrong
     with open(root / "reports" / "grades.csv") as f:
-        rows = {r["student_id"]: r for r in csv.DictReader(f)}
+        rows = {r["student_id"]: r for r in csv.DictReader(f) if r["assignment"] == LESSON}  # one row per student and lesson
     assert float(rows["instructor"]["score"]) == 23 and float(rows["release"]["score"]) == 0
     with open(root / "reports" / "grades_by_task.csv") as f:
         tasks = {r["student_id"]: r for r in csv.DictReader(f)}

@@ -92,7 +92,8 @@ def _walk(child: np.ndarray, roots: np.ndarray, depth: int, width: int | None = 
     for level in range(depth):
         if node.size and (node.min() < 0 or node.max() >= len(child)):
             _fail("a tree points to a node that does not exist")
-        node = child[node, (slots >> (depth - 1 - level)) & 1]
+        bits = (slots >> (depth - 1 - level)) & 1
+        node = child[node, bits]
     return node
 
 
@@ -114,8 +115,8 @@ def _path(child: np.ndarray, root: int, slot: int, depth: int) -> set[int]:
 
 
 def _update_out(out: Any, M: int, name: str, n_old: int, n: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    if not isinstance(out, tuple) or len(out) != n:
-        _fail(f"{name} should return a tuple of {n} values")
+    if not (isinstance(out, tuple) and len(out) == n):
+        _fail(f"{name} should return {n} values (a tuple)")
     roots = np.asarray(out[0])
     rows = np.asarray(out[1])
     if roots.shape != (M,) or roots.dtype.kind not in "iu":
@@ -276,14 +277,14 @@ def insert_occupied(ns: dict) -> None:
                 continue
             except NotImplementedError:
                 _fail("tree_insert is not implemented yet")
-            except Exception as e:  # noqa: BLE001 (report what the student's code raised)
+            except Exception as e:  # noqa: BLE001 (the student's error becomes the message)
                 _fail(f"tree_insert into an occupied slot should raise ValueError, it raised {type(e).__name__}")
             _fail(f"tree_insert into a slot that already holds a landmark in {what} of the trees should raise ValueError")
         empty = [i for i in range(h.width()) if h.dense[0, i] == 0]
         for s in empty[:3] + [2**h.depth + 3]:
             out = call(f, h.child, h.roots, int(s), h.new_leaves(), h.depth, len(h.child))
-            if not isinstance(out, tuple) or len(out) != 3:
-                _fail("tree_insert should return (new_roots, new_rows, new_depth)")
+            if not (isinstance(out, tuple) and len(out) == 3):
+                _fail("tree_insert should return three values: new_roots, new_rows and new_depth")
         out = call(f, np.zeros((1, 2), np.int64), np.zeros(3, np.int64), 0, np.array([1, 2, 3]), 1, 1)
         roots, rows = _update_out(out, 3, "tree_insert", 1, n=3)
         if int(out[2]) != 1 or not np.array_equal(_walk(np.concatenate([np.zeros((1, 2), np.int64), rows]), roots, 1)[:, 0], [1, 2, 3]):
@@ -303,7 +304,7 @@ def resample(ns: dict) -> None:
             out = call(f, roots, idx)
             got = np.asarray(out)
             if not np.array_equal(roots, before):
-                _fail("resample_roots changed its input `roots`: the old particle set must stay valid")
+                _fail("resample_roots modified the `roots` it was given: the particle set before resampling must stay valid")
             if got.shape != (M,) or not np.array_equal(got, before[idx]):
                 _fail("resample_roots does not give particle i the root of particle idx[i]")
             if isinstance(out, np.ndarray) and np.shares_memory(out, roots):
@@ -328,11 +329,11 @@ def _compact_case(seed: int, M: int = 6, n_slots: int = 60):
 def _compact_out(f, h, mu, Sigma, roots):
     args = (h.child.copy(), mu.copy(), Sigma.copy(), roots.copy(), h.depth)
     out = call(f, *args)
-    if not isinstance(out, tuple) or len(out) != 4:
-        _fail("compact should return (child, leaf_mu, leaf_Sigma, roots)")
-    c, m, S, r = (np.asarray(a) for a in out)
+    if not (isinstance(out, tuple) and len(out) == 4):
+        _fail("compact should return four arrays: child, leaf_mu, leaf_Sigma and roots")
+    c, m, S, r = map(np.asarray, out)
     if c.ndim != 2 or c.shape[1:] != (2,) or c.dtype.kind not in "iu" or m.shape[1:] != (2,) or S.shape[1:] != (2, 2) or r.shape != roots.shape:
-        _fail("compact should return child (P, 2) int, leaf_mu (L, 2), leaf_Sigma (L, 2, 2) and roots (M,)")
+        _fail("compact's results should be child (P, 2) integers, leaf_mu (L, 2), leaf_Sigma (L, 2, 2) and roots of the input's shape")
     if not (np.array_equal(args[0], h.child) and np.array_equal(args[3], roots)):
         _fail("compact changed its input arrays")
     return c.astype(np.int64), m, S, r.astype(np.int64)
