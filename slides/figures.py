@@ -589,3 +589,5 @@ def fig_run_over_time(ctx: FigureContext) -> Figure:
 
 # Session 2's figures register themselves in FIGURES (they use the helpers above).
 from slides import figures_tree as _figures_tree  # noqa: E402,F401
+# Session 3's figures, likewise.
+from slides import figures_association as _figures_association  # noqa: E402,F401

@@ -165,9 +165,22 @@ def _module_lines() -> list[str]:
     return lines
 
 
+def _provided_text() -> str:
+    """The reference code that lesson sources hand out on purpose (``kind="provided"`` cells), as bundle lines."""
+    from autograder.lessons import LESSONS_DIR
+    from autograder.notebooks import provided_source
+
+    names = [n for p in sorted(LESSONS_DIR.glob("*.py"))
+             for m in re.finditer(r'kind="provided"[^\n]*?source="([^"]+)"', p.read_text()) for n in m.group(1).split()]
+    code = "\n".join(provided_source(n) for n in names)
+    return "\n".join(l.strip() for l in code.splitlines() if len(l.strip()) > 25)
+
+
 def _solution_bodies() -> list[str]:
+    """The start of every reference function's body, except code that a lesson provides on purpose."""
     import solutions
 
+    provided = _provided_text()
     bodies = []
     for p in Path(solutions.__file__).parent.glob("*.py"):
         tree = ast.parse(p.read_text())
@@ -177,7 +190,7 @@ def _solution_bodies() -> list[str]:
                 body = node.body[1:] if isinstance(node.body[0], ast.Expr) and len(node.body) > 1 else node.body
                 text = textwrap.dedent("\n".join(src[body[0].lineno - 1 : node.end_lineno]))
                 lines = [l.strip() for l in text.splitlines() if len(l.strip()) > 25]
-                if len(lines) >= 2:
+                if len(lines) >= 2 and "\n".join(lines[:3]) not in provided:
                     bodies.append("\n".join(lines[:3]))
     return bodies
 

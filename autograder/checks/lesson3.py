@@ -99,7 +99,7 @@ def _ll_out(f, case, gate):
     copies = [a.copy() for a in case]
     ll, d2 = public._ll(f, pose, mu, Sigma, exists, z, Q, gate)
     if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("association_log_likelihoods changed its input arrays")
+        _fail("association_log_likelihoods modified the arrays it was given (pose, mu, Sigma, exists or z)")
     return ll, d2
 
 
@@ -300,7 +300,7 @@ def _ex_out(f, case, *args):
     copies = [a.copy() for a in case]
     out = public._tuple(call(f, *case, *args), 2, "update_existence")
     if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("update_existence changed its input arrays; return new arrays")
+        _fail("update_existence modified the arrays it was given: compute new ones instead")
     M, N = case[2].shape
     odds = public._array(out[0], "update_existence's log_odds", (M, N)).astype(float)
     ex = public._array(out[1], "update_existence's exists", (M, N))
@@ -349,9 +349,9 @@ def existence_clutter_removed(ns: dict) -> None:
         settings = _settings(ns, view_range=9.0, fov=np.pi)
         pose = np.zeros((M, 3))
         log_w = np.full(M, -np.log(M))
-        mu, Sigma = np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2))
-        exists, log_odds = np.zeros((M, 0), bool), np.zeros((M, 0))
-        n_scans, recent = 40, 0
+        mu, Sigma, exists, log_odds = (np.zeros((M, 0) + tail, dtype) for tail, dtype in
+                                       (((2,), float), ((2, 2), float), ((), bool), ((), float)))
+        n_scans = 40
         for k in range(n_scans):
             seen = real[rng.random(len(real)) < 0.85]
             n_c = int(rng.integers(1, 3)) if k < n_scans - 6 else 0
