@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import signal
-import sys
 import threading
 import traceback
 import warnings

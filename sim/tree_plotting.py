@@ -8,7 +8,6 @@ that points to it, and coloured by how many particles' maps contain it. Like
 
 from __future__ import annotations
 
-from typing import Any
 
 import numpy as np
 from matplotlib import colormaps

@@ -340,7 +340,7 @@ class FastSLAM:
 
         Returns the log weight factor of each particle, ``(M,)``.
         """
-        M, K, da = self.n_particles, len(z), self.config.da
+        M, da = self.n_particles, self.config.da
         reach = self.max_range + da.search_margin if np.isfinite(self.max_range) else np.inf
         mu_all, exists_all = self.map.all_landmarks()
         cand = candidate_landmarks(self.pose, mu_all, exists_all, reach)  # (M, C), -1 padded

@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import ast
-import inspect
-import textwrap
-import time
 from pathlib import Path
 
 import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
+from _notebooks import execute_notebook, function_body, notebook_problems
 from _course_fixtures import LESSON, NOTEBOOK, built_course
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
@@ -26,34 +22,6 @@ def course(tmp_path_factory) -> Path:
     return built_course(tmp_path_factory)
 
 
-def _body(fn) -> str:
-    """A function's source without its signature and docstring."""
-    src = textwrap.dedent(inspect.getsource(fn))
-    node = ast.parse(src).body[0]
-    start = node.body[1] if isinstance(node.body[0], ast.Expr) else node.body[0]
-    return "\n".join(src.splitlines()[start.lineno - 1 :])
-
-
-def _execute(path: Path, timeout: int = 120) -> tuple[nbformat.NotebookNode, float]:
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(path.parent)}})
-    t0 = time.perf_counter()
-    client.execute()
-    return nb, time.perf_counter() - t0
-
-
-def _problems(nb) -> list[str]:
-    out = []
-    for cell in nb.cells:
-        if cell.cell_type != "code":
-            continue
-        for o in cell.outputs:
-            if o.output_type == "error":
-                out.append(f"{cell.get('id')}: {o.ename}: {o.evalue}")
-            elif o.output_type == "stream" and o.name == "stderr":
-                out.append(f"{cell.get('id')}: stderr: {o.text[:200]}")
-    return out
 
 
 # ----------------------------------------------------------- the reference
@@ -93,7 +61,7 @@ def test_solution_cells_are_the_reference_functions():
             "fastslam_step": lesson1.fastslam_step, "run_filter": lesson1.run_filter}
     for name, fn in refs.items():
         src = cells[name].source
-        assert _body(fn) in src, name
+        assert function_body(fn) in src, name
         assert src.index("### BEGIN SOLUTION") > src.index('"""', src.index('"""') + 3), f"{name}: docstring must stay outside the solution"
     tests = [c for c in cells.values() if c.metadata["nbgrader"]["grade"] and c.cell_type == "code"]
     assert len(tests) >= 20
@@ -108,7 +76,7 @@ def test_release_has_stubs_and_no_solution_or_hidden_test(course):
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
     for fn in (models.sample_motion, models.ekf_update, models.low_variance_resample, lesson1.fastslam_step, lesson1.run_filter):
-        assert _body(fn) not in text
+        assert function_body(fn) not in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == 11 and all("raise NotImplementedError()" in c.source for c in stubs)
     assert (course / "release" / LESSON / "data" / "loop.npz").is_file()
@@ -116,8 +84,8 @@ def test_release_has_stubs_and_no_solution_or_hidden_test(course):
 
 
 def test_instructor_notebook_runs_top_to_bottom(course):
-    nb, seconds = _execute(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, seconds = execute_notebook(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs
                        if o.output_type == "stream" and o.name == "stdout")
     assert stdout.count("[ok]") == 11 and "[not yet]" not in stdout
@@ -129,8 +97,8 @@ def test_instructor_notebook_runs_top_to_bottom(course):
 
 
 def test_released_notebook_runs_without_any_error(course):
-    nb, _ = _execute(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, _ = execute_notebook(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "stream")
     assert stdout.count("[not yet]") >= 11
 

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import ast
-import inspect
 import re
-import textwrap
-import time
 from pathlib import Path
 
 import matplotlib
@@ -17,8 +13,8 @@ import nbformat
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
-from nbclient import NotebookClient
 
+from _notebooks import execute_notebook, function_body, notebook_problems
 from _course_fixtures import built_course, graded_course, register_lesson
 from autograder.checks.lesson2 import REFERENCE, TASKS
 from autograder.lessons import get_lesson
@@ -185,33 +181,6 @@ def test_load_functions_takes_only_imports_and_definitions(tmp_path):
 
 
 # ------------------------------------------------- the built notebooks
-def _body(fn) -> str:
-    src = textwrap.dedent(inspect.getsource(fn))
-    node = ast.parse(src).body[0]
-    start = node.body[1] if isinstance(node.body[0], ast.Expr) else node.body[0]
-    return "\n".join(src.splitlines()[start.lineno - 1 :])
-
-
-def _execute(path: Path, timeout: int = 120) -> tuple[nbformat.NotebookNode, float]:
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(path.parent)}})
-    t0 = time.perf_counter()
-    client.execute()
-    return nb, time.perf_counter() - t0
-
-
-def _problems(nb) -> list[str]:
-    out = []
-    for cell in nb.cells:
-        if cell.cell_type != "code":
-            continue
-        for o in cell.outputs:
-            if o.output_type == "error":
-                out.append(f"{cell.get('id')}: {o.ename}: {o.evalue}")
-            elif o.output_type == "stream" and o.name == "stderr":
-                out.append(f"{cell.get('id')}: stderr: {o.text[:200]}")
-    return out
 
 
 def _stdout(nb) -> str:
@@ -223,7 +192,7 @@ def test_solution_cells_are_the_reference_functions():
     nb = build_notebook(get_lesson(LESSON2).source, LESSON2)
     cells = {c.metadata["nbgrader"]["grade_id"]: c for c in nb.cells if "nbgrader" in c.metadata}
     for name, fn in REFERENCE.items():
-        assert _body(fn) in cells[name].source, name
+        assert function_body(fn) in cells[name].source, name
     tests = {gid for gid, c in cells.items() if c.metadata["nbgrader"]["grade"] and c.cell_type == "code"}
     assert tests == AUTO
     assert sum(cells[g].metadata["nbgrader"]["points"] for g in AUTO) == 10
@@ -235,15 +204,15 @@ def test_release_has_stubs_data_and_no_solution(course):
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
     for fn in REFERENCE.values():
-        assert _body(fn) not in text
+        assert function_body(fn) not in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == 5 and all("raise NotImplementedError()" in c.source for c in stubs)
     assert (course / "release" / LESSON2 / "data" / "park.npz").is_file()
 
 
 def test_instructor_notebook_runs_top_to_bottom(course):
-    nb, seconds = _execute(course / "source" / LESSON2 / f"{NOTEBOOK2}.ipynb")
-    assert _problems(nb) == []
+    nb, seconds = execute_notebook(course / "source" / LESSON2 / f"{NOTEBOOK2}.ipynb")
+    assert notebook_problems(nb) == []
     out = _stdout(nb)
     assert out.count("[ok]") == 7 and "[not yet]" not in out, out  # 6 self-checks and the lesson 1 functions
     # The tree-backed filter gives exactly the dense filter's estimate (same seed, same draws).
@@ -258,8 +227,8 @@ def test_instructor_notebook_runs_top_to_bottom(course):
 
 
 def test_released_notebook_runs_without_any_error(course):
-    nb, _ = _execute(course / "release" / LESSON2 / f"{NOTEBOOK2}.ipynb")
-    assert _problems(nb) == []
+    nb, _ = execute_notebook(course / "release" / LESSON2 / f"{NOTEBOOK2}.ipynb")
+    assert notebook_problems(nb) == []
     assert _stdout(nb).count("[not yet]") >= 6
 
 
