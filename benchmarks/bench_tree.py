@@ -92,8 +92,10 @@ def main() -> None:
         (td, fd), (tt, ft), (tda, _), (tta, _) = out
         rows.append((N, td, tt, tda, tta))
         print(f"{N:>6}  {1e3 * td:>8.3f}  {1e3 * tt:>8.3f}  {tt / td:>10.2f}  {1e3 * tda:>23.3f}  {1e3 * tta:>22.3f}  {fd:.0%}")
-    n0 = rows[0]
-    print(f"growth from N = {n0[0]} to N = {rows[-1][0]}: dense x{rows[-1][1] / n0[1]:.1f}, tree x{rows[-1][2] / n0[2]:.2f}")
+    last = rows[-1]
+    for n0 in [r for r in rows[:2] if r[0] < last[0]]:
+        print(f"growth from N = {n0[0]} to N = {last[0]}: dense x{last[1] / n0[1]:.1f}, tree x{last[2] / n0[2]:.2f}"
+              f" (resampling always: dense x{last[3] / n0[3]:.1f}, tree x{last[4] / n0[4]:.2f})")
 
     M, N = a.memory_particles, a.memory_landmarks
     print(f"\nmap memory at M = {M}, N = {N} after {a.steps} steps")
