@@ -363,7 +363,7 @@ def test_victoria_steps_observations_and_increments(tmp_path):
     np.testing.assert_allclose(log.u[1], [0.0, SPEED * 0.2, 0.0], atol=1e-9)
     np.testing.assert_allclose(log.u[1:], relative_motion(expected[:-1], expected[1:]), atol=1e-9)
     np.testing.assert_array_equal(log.initial_pose, np.zeros(3))
-    assert log.fov == pytest.approx(np.pi) and log.max_range == 80.0
+    assert log.fov == pytest.approx(np.pi) and log.max_range == 40.0 and log.meta["dropped"]["beyond_max_range"] == 0
 
 
 def test_victoria_gps_truth_and_alignment(tmp_path):
@@ -508,6 +508,25 @@ def test_real_victoria_park():
     err = np.hypot(*(dr[:, :2] - log.truth[:, :2]).T)
     assert np.nanmax(err[has & (log.t < 40)]) < 5.0
     assert np.nanmax(err[has]) > 20.0
+    assert log.max_range == 40.0 and 0 < log.meta["dropped"]["beyond_max_range"] < 0.2 * log.n_observations
+
+
+@pytest.mark.data
+def test_real_victoria_park_fastslam_prefix_follows_gps():
+    """FastSLAM with unknown association on the first 1500 steps (about 320 s of driving) stays near the GPS.
+
+    With the loader's former noise model (Q of 0.1 m, 0.5 degrees; 80 m range)
+    the whole run ended 118 m RMSE from the GPS. Measured with the current
+    defaults, M=50: 2.1 m (seed 0), 4.7 m (seed 1); dead reckoning 102 m.
+    """
+    from solutions.evaluate import score_run
+    from solutions.fastslam import FastSLAMConfig, chi2_gate, run_fastslam
+
+    log = load_victoria_park(real_folder("victoria_park")).head(1500)
+    result = run_fastslam(log, FastSLAMConfig(n_particles=50, gate=chi2_gate(0.999), association="ml"), rng=0)
+    score = score_run(log, result)
+    assert score.dr_rmse > 50.0
+    assert score.path_rmse < 8.0
 
 
 @pytest.mark.data

@@ -64,17 +64,39 @@ Truth
 Observations
     Unknown data association: ``obs_id`` all ``-1``, no landmark truth. The
     tree diameters [m] are kept in ``obs_extra["diameter"]``.
+Range cut-off
+    Detections farther than ``max_range`` (40 m by default; the laser itself
+    reaches 80 m) are dropped and counted in ``meta["dropped"]``, and the
+    log's ``max_range`` is this cut-off. 10 % of the detections lie beyond
+    38.6 m (median 24 m). The log's ``max_range`` is where a filter's
+    existence estimate expects to see a landmark: with the laser's 80 m a
+    tree 60 m away that the detector (occlusion by other trunks, few beams
+    on a far trunk) did not report counted as missed in every scan, so
+    mapped trees were removed and mapped again as new ones, and the map
+    never closed a loop (FastSLAM 1.0, M=100, ML association, whole run:
+    138 landmarks, path RMSE 118 m against the GPS). Measured on the first
+    2000 steps (430 s, seed 0) with ``Q`` below: 80 m gives 4.9 m, 40 m
+    2.7 m (seed 1: 2.6 m), 30 m 3.6 m path RMSE against the GPS. Whole
+    run (M=100, demo settings) with both defaults: 7.8 m (seed 0; 4.2 m
+    after rigid alignment, 199 landmarks), 6.0 m (seed 1); a 30 m cut-off
+    gives 10.7 m; the detections cut at 40 m but a ``max_range`` of 50 m
+    given to the filter 51 m, so the existence range matters most.
 Noise
     No ground truth for the trees or the heading, so:
     ``Q``: trees were tracked from scan to scan (nearest neighbour, 1 m
     gate) and each track's first 2 s were averaged, in the world frame of
     the dead reckoning, to a tree position; the detections' range and
     bearing residuals against it have standard deviations of 0.09 m and
-    0.0088 rad (robust: 0.06 m and 0.005 rad). ``Q = diag(0.1^2, 0.009^2)``,
-    i.e. 0.1 m and 0.5 degrees (the laser's beam spacing). These are
-    short-term errors: what stays constant while a tree is passed (the
-    estimated centre of an irregular trunk) is not in them, so a filter
-    may need a larger ``Q``.
+    0.0088 rad (robust: 0.06 m and 0.005 rad). These are short-term
+    errors: what stays constant while a tree is passed (the estimated
+    centre of an irregular trunk, which side of it the laser sees, the
+    detector's fit) is not in them, nor the error of the odometry between
+    scans. A filter with that ``Q`` (0.1 m, 0.5 degrees) is overconfident:
+    on the first 2000 steps (80 m range) its path RMSE against the GPS is
+    16.7 m, against 4.9 m with ``Q_STD = (0.5, 0.03)`` (0.5 m, 1.7
+    degrees; 0.3 m and 0.02 rad: 10.7 m, 1 m and 0.05 rad: 9.0 m), in the
+    range of the values used in the FastSLAM literature for this data set
+    (0.5-1 m, 1-3 degrees). ``Q = diag(0.5^2, 0.03^2)``.
     ``alpha``: calibrated against the GPS. Over 60 windows of 30 s, the dead
     reckoning was rigidly aligned to the GPS on the window's first 5 s; its
     distance from the GPS at the end of the window has a median of 4.5 m
@@ -84,7 +106,8 @@ Noise
     (90 %: 11 m). Most of the drift comes from ``a2``, the heading noise
     per metre driven (0.017 rad/m): the steering angle is slightly biased,
     so the dead reckoning's heading drifts by about 0.01 rad/s. Over the
-    whole run the dead reckoning ends about 200 m from the GPS.
+    whole run the dead reckoning ends about 200 m from the GPS. Doubling
+    ``alpha`` did not help on the first 2000 steps (8.2 m against 4.9 m).
 """
 
 from __future__ import annotations
@@ -111,7 +134,7 @@ from sim.datasets._common import (
 from sim.geometry import to_world, wrap_angle
 from sim.log import UNKNOWN_ID, Log, make_log
 
-__all__ = ["load_victoria_park", "CarGeometry", "car_poses", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE"]
+__all__ = ["load_victoria_park", "CarGeometry", "car_poses", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE", "LASER_RANGE"]
 
 CITATION = (
     "J. Guivant, E. Nebot, 'Optimization of the simultaneous localization and map-building algorithm "
@@ -124,9 +147,11 @@ _WHAT = "Victoria Park"
 #: Motion noise ``(a1, a2, a3, a4)``, calibrated against the GPS (see the module docstring).
 ALPHA = (0.001, 0.0003, 0.0005, 0.0)
 #: Standard deviations of range [m] and bearing [rad] (see the module docstring).
-Q_STD = (0.1, 0.009)
-#: The laser's maximum range [m] (``info.txt``: ranges above 80 m mean no reflection).
-MAX_RANGE = 80.0
+Q_STD = (0.5, 0.03)
+#: The laser's own maximum range [m] (``info.txt``: ranges above 80 m mean no reflection).
+LASER_RANGE = 80.0
+#: Default range cut-off of the detections [m] and the log's ``max_range`` (see the module docstring).
+MAX_RANGE = 40.0
 
 
 @dataclass(frozen=True)
@@ -232,6 +257,7 @@ def load_victoria_park(
     gps_max_gap: float = 0.5,
     align_to_gps: bool = True,
     gps_align_time: float = 30.0,
+    max_range: float = MAX_RANGE,
     car: CarGeometry = CarGeometry(),
 ) -> Log:
     """Load the Victoria Park ASCII export (``measurements.dat``, ``inputs.dat``, ``gps.dat``).
@@ -249,6 +275,9 @@ def load_victoria_park(
         Start in the GPS frame (``True``) or at the origin.
     gps_align_time : float, [s]
         Length of the initial stretch fitted to the GPS for the start pose.
+    max_range : float, [m]
+        Detections farther away are dropped; the log's ``max_range``. At most
+        ``LASER_RANGE`` (80 m).
     car : CarGeometry
 
     Returns
@@ -265,6 +294,8 @@ def load_victoria_park(
     folder = require_folder(folder, _WHAT)
     if not (max_gap > 0 and gps_max_gap > 0 and gps_align_time > 0):
         raise ValueError("max_gap, gps_max_gap and gps_align_time must be positive")
+    if not 0 < max_range <= LASER_RANGE:
+        raise ValueError(f"max_range must be in (0, {LASER_RANGE}] m, got {max_range}")
     f_meas = require_file(folder, "measurements.dat", _WHAT)
     f_inp = require_file(folder, "inputs.dat", _WHAT)
     f_gps = require_file(folder, "gps.dat", _WHAT)
@@ -282,6 +313,8 @@ def load_victoria_park(
     in_span = (meas[:, 0] >= t_start) & (meas[:, 0] <= t_end)
     m = meas[in_span]
     t = step_times(t_start, t_end, np.unique(m[:, 0]), merge_dt=0.0, max_gap=max_gap)
+    near = m[:, 1] <= max_range  # steps come from every scan, observations only from near detections
+    m = m[near]
     obs_step = np.searchsorted(t, m[:, 0], side="right") - 1
     obs_z = np.column_stack([m[:, 1], wrap_angle(m[:, 2] - np.pi / 2.0)])
 
@@ -303,7 +336,7 @@ def load_victoria_park(
         "n_measurement_records": int(meas.shape[0]),
         "n_input_records": int(inp.shape[0]),
         "n_gps_fixes": int(gps.shape[0]),
-        "dropped": {"outside_time_span": int((~in_span).sum())},
+        "dropped": {"outside_time_span": int((~in_span).sum()), "beyond_max_range": int((~near).sum())},
         "noise": "Q from scan-to-scan tree tracks, alpha calibrated against GPS; see sim.datasets.victoria",
     }
     initial_pose = np.zeros(3)
@@ -322,7 +355,7 @@ def load_victoria_park(
         alpha=np.array(ALPHA),
         Q=np.diag(np.square(Q_STD)),
         truth=truth,
-        max_range=MAX_RANGE,
+        max_range=float(max_range),
         fov=np.pi,
         world={"name": "Victoria Park, Sydney"},
         meta=meta,
