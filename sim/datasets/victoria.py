@@ -34,6 +34,13 @@ Car model (``info.txt``)
     is slower). The rear-axle centre moves as a unicycle with speed ``v_c``
     and turn rate ``v_c tan(steering) / L``; each 40 Hz input record is held
     until the next and integrated exactly as an arc.
+    Checked with FastSLAM (M=100, first 2000 steps, path RMSE against the
+    GPS): the documented geometry gives 2.7 m; the laser to the right
+    (``b = -0.5``) 9.1 m, the encoder on the right wheel (``H = -0.76``)
+    38.6 m, the laser at the rear axle plus ``L - a`` (``a = -0.95``) 58.2 m.
+    The speed needs no scale: over 77 nearly straight 5 s stretches the GPS
+    chord over the dead-reckoned one has a median of 1.003 (quartiles 0.984,
+    1.010).
 Pose
     The log's pose is the LASER pose: position of the laser, heading of the
     car. Observations are then plain range-bearing from the pose:
