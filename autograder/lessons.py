@@ -77,6 +77,15 @@ LESSONS: dict[str, Lesson] = {
         heldout_logs=(("ambiguous", 102), ("ambiguous", 104)),
         grading={"n_particles": 20, "seeds": [0], "seconds": 60.0, "steps": 700},
     ),
+    "lesson4": Lesson(
+        name="lesson4",
+        notebook="lesson4_landmark_detection",
+        title="Landmark detection (from raw lidar scans to landmarks, and SLAM from raw data)",
+        public_logs=(("lidar.npz", "lidar", 1, 60.0),),  # one minute of the lidar world: 600 scans
+        # Graded on the detector's precision, recall and centre error over the first 300 scans of a held-out drive.
+        heldout_logs=(("lidar", 104),),
+        grading={"n_particles": 0, "seeds": [0], "seconds": 60.0, "steps": 300},
+    ),
 }
 
 

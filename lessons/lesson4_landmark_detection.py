@@ -1,0 +1,506 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Lesson 4: Landmark detection (from raw lidar scans to landmarks, and SLAM from raw data)
+#
+# Until now the landmarks arrived as clean range-bearing measurements from an idealised sensor. A real
+# robot sees a **lidar scan**: 360 ranges, one per degree, of whatever the beams hit: walls, boxes,
+# posts, with noise. This lesson closes the loop. You write a **detector** that turns every scan into
+# landmark observations with a noise estimate, and then run FastSLAM with unknown data association
+# (lesson 3) on your own detections.
+#
+# The detector is a chain of small functions:
+# 1. **segmentation**: cut the scan where the range jumps (`find_breaks`, `segment_scan`);
+# 2. **circle fitting**: an algebraic fit (`fit_circle_algebraic`), refined geometrically (`refine_circle`);
+# 3. **rejection**: walls, box corners, pieces that are too small or too large are no posts (`classify_segment`);
+# 4. **the measurement**: the centre as range and bearing, with its covariance (`circle_measurement`);
+# 5. **the detector** over a whole scan (`detect`).
+#
+# Then you measure it (precision and recall against the ground truth, as a function of range) and
+# drive SLAM with it.
+#
+# ### Notation (as in lessons 1 and 3, plus)
+# | symbol | meaning | array |
+# |---|---|---|
+# | $r_i$, $\phi_i$ | range and angle of beam $i$ | `ranges (B,)`, `angles (B,)` |
+# | $p_i = r_i (\cos\phi_i, \sin\phi_i)$ | the beam's end point, robot frame | `points (B, 2)` |
+# | $\sigma$ | range noise of the lidar (2 cm) | `sigma` |
+# | $[s, e)$ | a segment: beams $s, \dots, e-1$ (modulo $B$) | `segments (K, 2)` |
+# | $c$, $R$ | a circle's centre and radius | `centre (2,)`, `radius` |
+# | $z = (r, b)$, $Q$ | a detection's range, bearing and covariance | `z (K, 2)`, `Q (K, 2, 2)` |
+
+# %%
+import numpy as np
+import matplotlib.pyplot as plt
+from dataclasses import asdict, dataclass, replace
+from typing import Callable
+
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from sim import checks
+from sim import detection_checks as checks4
+from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
+from sim.linalg import inv2
+from sim.log import UNKNOWN_ID, Log, load_log, make_log
+from sim.metrics import ate, detection_metrics, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
+from sim.notebook import demo, grading
+from sim.plotting import PALETTE, new_figure, plot_estimate, plot_scan, plot_trajectory, plot_world
+
+NEW = -1  # the association of an observation that starts a new landmark
+
+log = load_log("data/lidar.npz")
+scans = log.scans
+print(f"{log.source}: {log.n_steps} steps, {scans.ranges.shape[0]} scans of {scans.angles.size} beams, "
+      f"range noise {100 * scans.sigma:g} cm, {len(log.landmark_id)} posts")
+
+# %% [markdown]
+# ## What a scan looks like
+#
+# The lidar world is a walled yard with inner walls, boxes, and posts of radius 0.1, 0.2 and 0.3 m.
+# The recording knows what every beam hit (`scans.hit_id`: a post's id, `-2` for a wall or box, `-3`
+# for nothing); the detector does **not** get this, we use it to draw and to score. Left: one scan
+# placed with the true pose, coloured by what each beam hit. Right: the same scan in the robot frame
+# as the detector sees it, range against beam angle; posts are the short dips.
+
+# %%
+k = 120
+pose_k = log.truth[scans.step[k]]
+fig, axes = new_figure(1, 2, figsize=(13, 5))
+plot_world(axes[0], log)
+plot_scan(axes[0], pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], s=6)
+axes[0].plot(*pose_k[:2], "k^", ms=8)
+axes[0].legend(loc="upper right", fontsize="small", markerscale=2)
+axes[0].set_title(f"scan {k}, coloured by what each beam hit")
+post = scans.hit_id[k] >= 0
+axes[1].plot(np.degrees(scans.angles), scans.ranges[k], ".", color="0.6", ms=3, label="walls, boxes")
+axes[1].plot(np.degrees(scans.angles[post]), scans.ranges[k][post], ".", color=PALETTE.scan_landmark, ms=5, label="posts")
+axes[1].set_xlabel("beam angle [deg]")
+axes[1].set_ylabel("range [m]")
+axes[1].legend(fontsize="small")
+plt.show()
+
+# %% [markdown]
+# ### The detector's settings, and two helpers (provided)
+#
+# `DetectorConfig` holds every threshold of the detector; read its docstring, the defaults suit this
+# world. `scan_points` turns ranges into points, `is_full_turn` tells whether the scan is a ring.
+
+# %% kind="provided" grade_id="provided_config" source="solutions.detection._check_prior solutions.detection.DetectorConfig solutions.detection.scan_points solutions.detection.is_full_turn"
+# The detector's configuration and helpers (provided).
+
+# %%
+config = DetectorConfig()
+sigma = float(scans.sigma)
+print(config)
+
+# %% [markdown]
+# ## Step 1: Segmentation at range jumps
+#
+# Neighbouring beams that hit the same object have similar ranges; between a post and the wall behind
+# it the range **jumps**. So we cut the scan between beams $i$ and $i+1$ when
+#
+# $$ |r_{i+1} - r_i| > j_{abs} + j_{rel} \min(r_i, r_{i+1}) , $$
+#
+# and wherever a beam has no return ($r = \infty$). The threshold grows with range because the gap
+# between neighbouring beams does: one degree is 1.7 cm at 1 m and 17 cm at 10 m, so a curved or
+# slanted surface makes larger steps far away.
+#
+# **A full turn is a ring.** This lidar covers 360 degrees: beam $B-1$ neighbours beam 0. A post right
+# behind the robot is hit by the last and the first beams: its segment runs **across the seam**,
+# written $[s, e)$ with $e > B$ (beams $s, \dots, e-1$ modulo $B$).
+#
+# **Task 1a.** Implement `find_breaks`: a bool array whose element $i$ says whether beams $i$ and
+# $i+1$ (modulo $B$) are in different segments. For a scan that is not a ring the last element is
+# always `True`. It should work for one scan `(B,)` and a stack `(S, B)` (use `axis=-1`).
+#
+# **Task 1b.** Implement `segment_scan`: the segments `[start, stop)` of one scan, sorted by start,
+# `0 <= start < B`, no segment for a beam without a return. Hint: walk the ring starting right after
+# a break, then every segment ends at a break; `np.flatnonzero` finds them.
+
+# %% kind="solution" grade_id="find_breaks" source="solutions.detection.find_breaks"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_find_breaks, find_breaks, config=config)
+
+# %% kind="solution" grade_id="segment_scan" source="solutions.lesson4.segment_scan"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_segment_scan, segment_scan, config=config)
+
+# %% [markdown]
+# **Your segments.** The scan from above in the robot frame, every segment in its own colour; grey
+# crosses are beams in segments of fewer than 3 points.
+
+# %%
+with demo("segment_scan", segment_scan, find_breaks):
+    pts = scan_points(scans.angles, scans.ranges[k])
+    segs = segment_scan(scans.ranges[k], config, circular=True)
+    fig, ax = new_figure(figsize=(7, 6))
+    for j, (s0, s1) in enumerate(segs):
+        p = pts[np.arange(s0, s1) % len(pts)]
+        if len(p) < 3:
+            ax.plot(*p.T, "x", color="0.6", ms=3)
+        else:
+            ax.plot(*p.T, ".-", ms=3, lw=0.8, color=plt.cm.tab10(j % 10))
+    ax.plot(0, 0, "k^", ms=8)
+    ax.set_aspect("equal")
+    ax.set_xlim(-11, 11)
+    ax.set_ylim(-11, 11)
+    ax.set_title(f"{len(segs)} segments, robot frame (x ahead)")
+    plt.show()
+
+# %% kind="tests" grade_id="segments_breaks" points=1
+# Graded: breaks at jumps that grow with range and at missing returns, on random scans (1 point).
+
+# %% kind="tests" grade_id="segments_ring" points=1
+# Graded: segments of full turns, posts across the seam, and of scans that are not a ring (1 point).
+
+# %% [markdown]
+# ## Step 2: Fitting a circle
+#
+# A post's segment is an arc: a few points of a circle with unknown centre $c = (a, b)$ and radius
+# $R$. The **geometric** fit minimises the distances of the points from the circle,
+# $\sum_i (\lVert p_i - c\rVert - R)^2$: nonlinear, so it needs iterations and a start.
+#
+# **The algebraic fit (Kasa).** Expand the circle equation $(x-a)^2 + (y-b)^2 = R^2$:
+#
+# $$ x^2 + y^2 = 2a\,x + 2b\,y + k, \qquad k = R^2 - a^2 - b^2 . $$
+#
+# This is **linear** in the unknowns $(2a, 2b, k)$: one row $[x_i, y_i, 1]$ per point, right-hand
+# side $x_i^2 + y_i^2$, solved by linear least squares. Then $c = (a, b)$ and $R = \sqrt{k + a^2 + b^2}$.
+# For points exactly on a circle it is exact. Subtract the points' centroid first (and add it back to
+# the centre): the numbers stay small and the system well conditioned.
+#
+# **Where it fails.** Least squares on the circle equation does not minimise the geometric distance:
+# the algebraic residual $x^2 + y^2 - 2ax - 2by - k$ of a point at distance $d$ from the circle is
+# about $2Rd$, so the fit prefers **small** circles, and on a short arc with noise (a far post, hit by
+# a few beams) it underestimates the radius and pulls the centre towards the points. It is a very good
+# **start** for the geometric fit.
+#
+# **Task 2.** Implement `fit_circle_algebraic` for one arc `(n, 2)` or a stack of arcs `(..., n, 2)`.
+# `np.linalg.pinv(A) @ rhs[..., None]` solves stacked least squares problems.
+
+# %% kind="solution" grade_id="fit_circle_algebraic" source="solutions.lesson4.fit_circle_algebraic"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_fit_circle_algebraic, fit_circle_algebraic)
+
+# %% kind="tests" grade_id="kasa_exact" points=1
+# Graded: exact circles from noise-free arcs of random circles, alone and stacked (1 point).
+
+# %% kind="tests" grade_id="kasa_noisy" points=1
+# Graded: noisy arcs: the centre within a bound of the truth (1 point).
+
+# %% [markdown]
+# **Task 3: the geometric refinement.** Gauss-Newton on $\theta = (c_x, c_y, R)$. The residuals
+# $d_i = \lVert p_i - c\rVert - R$ have the Jacobian rows $J_i = [-(p_i - c)^T/\lVert p_i - c\rVert,\ -1]$;
+# each step solves $A\,\delta = -g$ with
+#
+# $$ A = \frac{J^T J}{\sigma^2} + P, \qquad g = \frac{J^T d}{\sigma^2} + P\,(\theta - \theta_0) , $$
+#
+# where the **prior** $P$ on the radius has the single entry $1/s_R^2$ for $R$ (mean $R_0$): a post
+# hit by three beams barely shows its curvature, and without the prior its radius, and with it the
+# centre, can be anything. At the solution, $A^{-1}$ is the covariance of $\theta$; its upper left
+# $2 \times 2$ block is the centre's. Return also the sum of the squared residuals (without the prior).
+
+# %% kind="solution" grade_id="refine_circle" source="solutions.lesson4.refine_circle"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_refine_circle, refine_circle)
+
+# %% [markdown]
+# **Kasa against the geometric fit.** 300 noisy arcs of a post of radius 0.2 m at 6 m, seen by 5 beams
+# (2 cm noise): the algebraic fit's radius is biased low and its centre scatters; the geometric fit
+# with the prior is centred on the truth.
+
+# %%
+with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine_circle):
+    rng = np.random.default_rng(3)
+    true_c, true_R = np.array([6.0, 0.0]), 0.2
+    r_exact, _ = checks4.cast_scan([(*true_c, true_R)])
+    on = np.flatnonzero(np.isfinite(r_exact))
+    fits = []
+    for _ in range(300):
+        rr = r_exact[on] + sigma * rng.standard_normal(on.size)
+        p = scan_points(scans.angles[on], rr)
+        c0, R0 = fit_circle_algebraic(p)
+        c1, R1, _, _ = fit_segment(p, config, sigma)
+        fits.append((*c0, R0, *c1, R1))
+    fits = np.array(fits)
+    fig, axes = new_figure(1, 2, figsize=(11, 4))
+    axes[0].plot(fits[:, 0], fits[:, 1], ".", ms=3, label="Kasa")
+    axes[0].plot(fits[:, 3], fits[:, 4], ".", ms=3, label="geometric, with prior")
+    axes[0].plot(*true_c, "k+", ms=14, label="true centre")
+    axes[0].set_aspect("equal")
+    axes[0].legend(fontsize="small")
+    axes[0].set_title(f"centres ({on.size} beams)")
+    axes[1].hist(fits[:, 2], bins=30, range=(0, 0.5), alpha=0.6, label="Kasa")
+    axes[1].hist(fits[:, 5], bins=30, range=(0, 0.5), alpha=0.6, label="geometric")
+    axes[1].axvline(true_R, color="k")
+    axes[1].set_xlabel("radius [m]")
+    axes[1].legend(fontsize="small")
+    plt.show()
+    print(f"median radius: Kasa {np.median(fits[:, 2]):.3f} m, geometric {np.median(fits[:, 5]):.3f} m (true {true_R} m)")
+
+# %% kind="tests" grade_id="refine_exact" points=1
+# Graded: converges onto exact circles from poor starts; lower geometric cost on noisy arcs (1 point).
+
+# %% kind="tests" grade_id="refine_prior" points=1
+# Graded: the radius prior and the centre's covariance (1 point).
+
+# %% [markdown]
+# ## Step 3: Rejecting walls and box corners
+#
+# Every segment gets a circle, but most segments are no posts. A segment is rejected when
+# * it has **too few points** (fewer than `min_points`: a circle has three parameters);
+# * it is **too large**: its end points are farther apart than `max_diameter` (a wall, a box face);
+# * it is **straight**: a line fits it about as well as the circle. With the residual sums of squares
+#   $S_{line}$ (total least squares line, `line_rss`) and $S_{circle}$, the circle must win by
+#   `straight_chi2` noise variances: reject if $S_{line} - S_{circle} < $ `straight_chi2` $\sigma^2$;
+# * it is a **corner**: two lines meeting at the point farthest from the chord fit much better
+#   (`corner_rss`; only where both pieces have at least 2 points): reject if
+#   $S_{circle} - S_{corner} > $ `corner_chi2` $\sigma^2$;
+# * the circle fits poorly ($S_{circle} > $ `max_fit_rms`$^2 \sigma^2 n$), its radius is outside
+#   [`min_radius`, `max_radius`], its centre is **in front** of the points (not farther from the
+#   sensor than their mean range: we see a post's near side), or it is beyond `max_range`.
+#
+# The line and corner fits, and `fit_segment` (your two fits chained, with a sane start for arcs too
+# short to show their curvature), are provided.
+
+# %% kind="provided" grade_id="provided_shapes" source="solutions.lesson4.line_rss solutions.lesson4.corner_rss solutions.lesson4.fit_segment"
+# Line and corner fits, and the circle of a segment from your two fits (provided).
+
+# %% [markdown]
+# **Task 4.** Implement `classify_segment`: `""` for a post, otherwise the name of the first rule
+# (in the order above) that rejects the segment: `"too_few_points"`, `"too_large"`, `"straight"`,
+# `"corner"`, `"poor_fit"`, `"radius"`, `"in_front"`, `"too_far"`. Segments without a fitted circle
+# (too few points, or too large) come with `nan` for the circle.
+
+# %% kind="solution" grade_id="classify_segment" source="solutions.lesson4.classify_segment"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_classify_segment, classify_segment, config=config,
+           fit=lambda p: fit_segment(p, config, checks4.SIGMA))
+
+# %% kind="tests" grade_id="reject_walls" points=1
+# Graded: walls seen at many distances and angles are rejected (1 point).
+
+# %% kind="tests" grade_id="reject_corners" points=1
+# Graded: box corners and small boxes are rejected (1 point).
+
+# %% kind="tests" grade_id="accept_posts" points=1
+# Graded: posts of every radius, near and far, also partly occluded, are accepted (1 point).
+
+# %% [markdown]
+# ## Step 4: The measurement and its noise
+#
+# FastSLAM wants range and bearing: $z = h(c) = (\lVert c\rVert,\ \operatorname{atan2}(c_y, c_x))$.
+# The centre's covariance $P$ (from `refine_circle`) becomes $Q = G P G^T$ with the Jacobian
+#
+# $$ G = \frac{\partial (r, b)}{\partial (x, y)} = \begin{pmatrix} x/r & y/r \\ -y/r^2 & x/r^2 \end{pmatrix} . $$
+#
+# **Task 5.** Implement `circle_measurement` for stacks of centres `(..., 2)` and covariances
+# `(..., 2, 2)`; wrap the bearing with `wrap_angle`.
+
+# %% kind="solution" grade_id="circle_measurement" source="solutions.detection.circle_measurement"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_circle_measurement, circle_measurement)
+
+# %% kind="tests" grade_id="measurement_values" points=1
+# Graded: range and bearing of random centres around the robot (1 point).
+
+# %% kind="tests" grade_id="measurement_cov" points=1
+# Graded: the covariance propagated with the Jacobian (1 point).
+
+# %% [markdown]
+# ## Step 5: The detector
+#
+# **Task 6.** Implement `detect`: segment the scan (`segment_scan`, `is_full_turn` for `circular`),
+# take every segment's points (`scan_points`; a segment across the seam takes beams modulo $B$), fit
+# its circle with `fit_segment` (only for segments with at least 3 points and not too large: no
+# need to fit a wall), `classify_segment` it, and turn every post into a measurement. Return
+# `z (K, 2)`, `Q (K, 2, 2)`, `radius (K,)`, `segments (K, 2)` (empty arrays of these shapes if there
+# is no post).
+
+# %% kind="solution" grade_id="detect" source="solutions.lesson4.detect"
+# filled in at build time
+
+# %% kind="selfcheck"
+checks.run(checks4.check_detect, detect, config=config)
+
+# %% [markdown]
+# **Your detections** in the scan from above (world frame, true pose): crosses at the detected centres,
+# circles of the fitted radius, with the true posts for comparison.
+
+# %%
+with demo("detect", detect):
+    z_k, Q_k, rad_k, seg_k = detect(scans.angles, scans.ranges[k], config, sigma=sigma)
+    fig, ax = new_figure(figsize=(8, 6))
+    plot_world(ax, log)
+    plot_scan(ax, pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], s=4)
+    xy = point_from_range_bearing(pose_k, z_k)
+    for (x, y), rr in zip(xy, rad_k):
+        ax.add_patch(plt.Circle((x, y), rr, fill=False, color="k", lw=1.2))
+    ax.plot(*xy.T, "k+", ms=8, label=f"{len(z_k)} detections")
+    ax.plot(*pose_k[:2], "k^", ms=8)
+    ax.set_xlim(pose_k[0] - 9, pose_k[0] + 9)
+    ax.set_ylim(pose_k[1] - 7, pose_k[1] + 7)
+    ax.legend(loc="upper right", fontsize="small", markerscale=1.5)
+    plt.show()
+
+# %% kind="tests" grade_id="detect_synthetic" points=1
+# Graded: posts among walls and boxes, across the seam and partly occluded, in synthetic scans (1 point).
+
+# %% [markdown]
+# ## How good is your detector?
+#
+# The provided `detections_log` runs a detector over every scan of the log and returns a log whose
+# observations are the detections (ids unknown). `sim.metrics.log_detection_metrics` scores them
+# against the ground truth: a detection is correct if most beams of its segment hit one post and its
+# centre is within 0.5 m of that post's true position; **precision** is the share of correct
+# detections, **recall** the share of the posts hit by at least 3 beams within 8 m that were found.
+# The **NEES** $\nu^T Q^{-1} \nu$ of the correct detections (against the true positions) tells whether
+# the covariances are honest: about 2 (two degrees of freedom) if they are.
+
+# %% kind="provided" grade_id="provided_log" source="solutions.lesson4.detections_log"
+# Your detector over a whole log (provided).
+
+# %%
+detected = None
+with demo("detect", detect, seconds=60):
+    detected = detections_log(log, detect, config)
+    m = log_detection_metrics(detected)
+    print(format_detection_table(m, title=f"your detector: {detected.n_observations} detections in {scans.ranges.shape[0]} scans"))
+    centres = 0.5 * (m.bins[:-1] + np.minimum(m.bins[1:], m.bins[:-1] + 2.0))
+    fig, axes = new_figure(1, 2, figsize=(11, 4))
+    axes[0].plot(centres, m.bin_precision, "o-", label="precision")
+    axes[0].plot(centres, m.bin_recall, "s-", label="recall")
+    axes[0].set_ylim(0, 1.05)
+    axes[0].set_xlabel("range [m]")
+    axes[0].legend(fontsize="small")
+    axes[0].set_title("precision and recall against range")
+    axes[1].hist(100 * m.errors, bins=40, range=(0, 15))
+    axes[1].set_xlabel("centre error [cm]")
+    axes[1].set_title(f"median {100 * m.median_error:.1f} cm")
+    plt.show()
+
+# %% [markdown]
+# **Estimating the noise.** Is $Q$ right? One post at 4 m, scanned 500 times with fresh range noise:
+# the spread of your detections against the $Q$ your detector reported (the ellipse holds 95 % if $Q$
+# is honest). The covariance of the geometric fit assumes every point is off the circle by the full
+# range noise; near the post's edges the beams graze it, and there a range error moves the point
+# mostly *along* the circle, so the true spread is smaller: the teaching detector is on the safe side.
+# (The kit's detector, `solutions.detection`, models that and reaches a NEES of about 2.)
+
+# %%
+if detected is not None:
+    rng = np.random.default_rng(11)
+    r_exact, _ = checks4.cast_scan([(4.0, 1.0, 0.2)])
+    zs, Qs = [], []
+    for _ in range(500):
+        rr = np.where(np.isfinite(r_exact), r_exact + sigma * rng.standard_normal(r_exact.shape), np.inf)
+        z_, Q_, _, _ = detect(scans.angles, rr, config, sigma=sigma)
+        if len(z_) == 1:
+            zs.append(z_[0])
+            Qs.append(Q_[0])
+    zs, Qs = np.array(zs), np.array(Qs)
+    emp = np.cov(zs.T)
+    print(f"{len(zs)} of 500 scans with one detection")
+    print(f"range std: measured {100 * np.sqrt(emp[0, 0]):.2f} cm, reported {100 * np.sqrt(np.mean(Qs[:, 0, 0])):.2f} cm")
+    print(f"bearing std: measured {np.degrees(np.sqrt(emp[1, 1])):.3f} deg, reported {np.degrees(np.sqrt(np.mean(Qs[:, 1, 1]))):.3f} deg")
+    nu = zs - range_bearing(np.zeros(3), np.array([4.0, 1.0]))
+    print(f"mean NEES against the true centre: {np.mean(np.einsum('ni,nij,nj->n', nu, np.linalg.inv(Qs), nu)):.2f} (2 if Q is exact)")
+
+# %% kind="tests" grade_id="detect_heldout" points=2
+# Graded: your detector on a held-out recording of the lidar world: precision, recall and centre error (2 points).
+
+# %% [markdown]
+# ## SLAM from raw sensor data
+#
+# Now the whole chain: your detections, without ids, into FastSLAM with unknown data association.
+# Lesson 3's filter is provided below (lesson 1's pieces, the association and the loop), so that
+# everything works even if lesson 3 had a bug. We compare two runs on the same drive:
+# * the **idealised landmark sensor** of lessons 1 to 3 (range and bearing of every post in view, 10 cm
+#   and 1 degree of noise), its ids ignored;
+# * **your detector** on the lidar scans, with the median of its covariances as $Q$.
+
+# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
+# Lesson 1's reference functions (provided).
+
+# %% kind="provided" grade_id="provided_lesson3" source="solutions.lesson3.AssociationSettings solutions.lesson3.make_room solutions.lesson3.association_log_likelihoods solutions.association.associate solutions.lesson3.update_existence solutions.lesson3.fastslam_step solutions.lesson3.run_filter"
+# Lesson 3's filter with unknown data association (provided).
+
+# %%
+runs = {}
+if detected is not None and not grading():
+    for name, L in (("idealised landmark sensor", log), ("your detector", detected)):
+        settings = AssociationSettings(view_range=0.9 * L.max_range, fov=L.fov)
+        est, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = run_filter(
+            L, 15, np.random.default_rng(0), settings)
+        best = int(np.argmax(log_w_T))
+        confident = exists_T[best] & (odds_T[best] >= 3.0)
+        me = map_error(mu_T[best][confident], log.landmark_xy, max_distance=1.0)
+        runs[name] = (est, mu_T[best][confident], Sigma_T[best][confident])
+        print(f"{name:<26} trajectory error {ate(est, log.truth).rmse_xy:.3f} m, map: {confident.sum()} landmarks, "
+              f"{me.n_matched} matched within 1 m, error {me.rmse:.3f} m")
+    print(f"{'dead reckoning':<26} trajectory error {ate(log.dead_reckoning(), log.truth).rmse_xy:.3f} m")
+    fig, axes = new_figure(1, 2, figsize=(13, 5))
+    for ax, (name, (est, mu_b, Sig_b)) in zip(axes, runs.items()):
+        plot_estimate(ax, log, est, mu_b, Sig_b, dead_reckoning=log.dead_reckoning(), title=name)
+    plt.show()
+
+# %% [markdown]
+# ## Questions (graded by hand)
+#
+# Answer briefly (two to four sentences each) in the cells below.
+#
+# **Q1.** Why does the algebraic (Kasa) fit work at all, and where does it fail? Why do we still use it?
+
+# %% [markdown] kind="answer" grade_id="q1_algebraic_fit" points=1
+# The circle equation is linear in $(2a, 2b, R^2 - a^2 - b^2)$, so the fit is one linear least squares
+# problem: no start and no iterations, and exact for points on a circle. But it minimises the algebraic
+# residual, about $2R$ times the geometric distance, which favours small circles: on short, noisy arcs
+# (far posts hit by few beams) the radius is biased low and the centre pulled towards the points, and
+# for nearly straight segments it is ill-conditioned (huge radius). It is a cheap, good start for the
+# geometric Gauss-Newton fit, which then needs only a few iterations.
+
+# %% [markdown]
+# **Q2.** Why does the segmentation threshold grow with range, and what goes wrong with a fixed
+# threshold that is too small or too large?
+
+# %% [markdown] kind="answer" grade_id="q2_threshold" points=1
+# Neighbouring beams are one degree apart, so their end points are farther apart far away: the range
+# step between neighbouring beams on a slanted wall or across a post grows with range. A fixed small
+# threshold cuts far walls and posts into pieces (which then look like small posts or are lost as too
+# small); a fixed large one merges a post with the wall or post behind it, so it is rejected as a
+# corner or too large, or fitted badly.
+
+# %% [markdown]
+# **Q3.** Compare SLAM on your detections with SLAM on the idealised sensor: trajectory, map, and the
+# number of landmarks. What does the detector do better, and what worse?
+
+# %% [markdown] kind="answer" grade_id="q3_raw_data" points=1
+# The detections are far more precise (centres within 2 to 3 cm, against 10 cm and 1 degree for the
+# idealised sensor), so the trajectory and the map are about as good or better. But the detector sees
+# fewer posts: only within its 10 m range, only when a post is hit by enough beams and not hidden, so
+# small far posts are missing from the map; and it makes a few false detections (box pieces) that the
+# association and the existence estimate must absorb. Its noise is not the same for every detection,
+# while the filter uses one Q.

@@ -1,0 +1,372 @@
+"""Lesson 4 (landmark detection): the teaching reference, the hidden checks, the built notebooks, and grading them.
+
+As for lesson 3, the hidden checks are tested twice: in this process against
+every realistic mistake (the checks get the notebook's functions in a
+namespace, as in a notebook), and through the real pipeline (nbgrader builds,
+releases and autogrades a few submissions, among them two that each combine
+mistakes of several tasks: each mistake costs exactly its own task's cells).
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import os
+import textwrap
+import time
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+from nbclient import NotebookClient
+
+from _course_fixtures import built_course, graded_course, register_lesson
+from autograder.checks import lesson4 as hidden
+from autograder.lessons import get_lesson
+from autograder.notebooks import build_notebook
+from sim import checks, detection_checks
+from sim.checks import CheckFailed
+from sim.log import load_log
+from sim.metrics import log_detection_metrics
+from solutions import detection, lesson4
+
+LESSON = "lesson4"
+NOTEBOOK = "lesson4_landmark_detection"
+CFG = lesson4.DetectorConfig()
+
+#: Realistic mistakes: (name, [(solution cell, old, new), ...], test cells expected to lose their points).
+MUTANTS = {
+    "fixed_jump_threshold": (
+        [("find_breaks", "config.jump_abs + config.jump_rel * np.fmin(r, nxt)", "config.jump_abs")],
+        {"segments_breaks"},
+    ),
+    "no_wrap_at_the_seam": (
+        [("segment_scan", "order = (first + np.arange(B)) % B", "order = np.arange(B)")],
+        {"segments_ring"},
+    ),
+    "fit_returns_the_centroid": (
+        [("fit_circle_algebraic", "centre = c[..., 0, :] + ab", "centre = c[..., 0, :]")],
+        {"kasa_exact", "kasa_noisy"},
+    ),
+    "radius_and_centre_swapped": (
+        [("fit_circle_algebraic", "return centre, radius", "return radius, centre")],
+        {"kasa_exact", "kasa_noisy"},
+    ),
+    "prior_ignored": (
+        [("refine_circle", "info = 0.0 if radius_prior is None else 1.0 / float(radius_prior[1]) ** 2", "info = 0.0")],
+        {"refine_prior"},
+    ),
+    "walls_not_rejected": (
+        [("classify_segment", 'return "straight"', "pass")],
+        {"reject_walls", "accept_posts"},  # other rules catch most wall pieces, but not as the first rule
+    ),
+    "bearing_off": (
+        [("circle_measurement", "wrap_angle(np.arctan2(y, x))", "wrap_angle(np.arctan2(x, y))")],
+        {"measurement_values"},
+    ),
+    "covariance_not_propagated": (
+        [("circle_measurement", "Q = G @ P @ np.swapaxes(G, -1, -2)", "Q = P")],
+        {"measurement_values", "measurement_cov"},  # the public self-check (run by both) tests Q too
+    ),
+    "segments_not_taken_modulo_b": (
+        [("detect", "p = points[np.arange(start, stop) % B]", "p = points[start:stop]")],
+        {"detect_synthetic"},
+    ),
+}
+
+#: Submissions graded through nbgrader: mistakes of different tasks combined (each loses only its own cells).
+COMBINED = {
+    "mix-a": ["no_wrap_at_the_seam", "fit_returns_the_centroid", "walls_not_rejected", "bearing_off"],
+    "mix-b": ["fixed_jump_threshold", "prior_ignored", "covariance_not_propagated"],
+}
+AUTO = {c for cells in hidden.TASKS.values() for c in cells}
+MANUAL = {"q1_algebraic_fit", "q2_threshold", "q3_raw_data"}
+SOLUTION_CELLS = ("provided_config", "find_breaks", "segment_scan", "fit_circle_algebraic", "refine_circle",
+                  "provided_shapes", "classify_segment", "circle_measurement", "detect", "provided_log")
+
+register_lesson(LESSON, NOTEBOOK, {name: ([e for m in ms for e in MUTANTS[m][0]], set().union(*(MUTANTS[m][1] for m in ms)))
+                                   for name, ms in COMBINED.items()}, prefix="l4-")
+
+
+@pytest.fixture(scope="session")
+def course(tmp_path_factory) -> Path:
+    return built_course(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def graded(tmp_path_factory):
+    return graded_course(tmp_path_factory, LESSON)
+
+
+# ----------------------------------------------------------- the reference
+def test_teaching_segments_equal_the_kits():
+    rng = np.random.default_rng(0)
+    for i in range(30):
+        r = rng.uniform(1.0, 9.0, 360)
+        r[rng.integers(0, 360, 5)] = rng.uniform(1, 9, 5) + 3.0  # jumps
+        if i % 3 == 0:
+            r[rng.integers(0, 360, 10)] = np.inf
+        if i % 5 == 0:
+            r = np.full(360, 4.0) + rng.normal(0, 0.01, 360)  # no break at all
+        for circular in (True, False):
+            assert np.array_equal(lesson4.segment_scan(r, CFG, circular=circular), detection.segment_scan(r, CFG, circular=circular))
+
+
+@pytest.mark.parametrize("centre, radius, half_span", [((3.0, 1.0), 0.2, 0.3), ((-5.0, 2.0), 0.1, 1.2), ((0.5, -7.0), 2.0, 0.6)])
+def test_kasa_fit_is_exact_without_noise_and_biased_low_on_short_noisy_arcs(centre, radius, half_span):
+    p = detection_checks.arc_points(centre, radius, half_span, 6)
+    c, R = lesson4.fit_circle_algebraic(p)
+    np.testing.assert_allclose(c, centre, atol=1e-9)
+    assert abs(R - radius) < 1e-9
+    rng = np.random.default_rng(1)
+    short = detection_checks.arc_points((6.0, 0.0), 0.2, 0.5, 5)
+    radii = [lesson4.fit_circle_algebraic(short + rng.normal(0, 0.02, short.shape))[1] for _ in range(300)]
+    assert np.median(radii) < 0.17  # Kasa prefers small circles on short noisy arcs
+
+
+def test_geometric_fit_with_prior_is_unbiased_where_kasa_is_not():
+    rng = np.random.default_rng(2)
+    r_exact, _ = detection_checks.cast_scan([(6.0, 0.0, 0.2)])
+    on = np.flatnonzero(np.isfinite(r_exact))
+    centres = []
+    for _ in range(200):
+        p = lesson4.scan_points(detection_checks.ANGLES[on], r_exact[on] + 0.02 * rng.standard_normal(on.size))
+        centres.append(lesson4.fit_segment(p, CFG, 0.02)[0])
+    err = np.hypot(*(np.array(centres) - [6.0, 0.0]).T)
+    assert np.median(err) < 0.05
+
+
+def test_refine_covariance_matches_the_scatter_of_isotropic_noise():
+    rng = np.random.default_rng(3)
+    truth = detection_checks.arc_points((4.0, 0.5), 0.3, 1.0, 12)
+    fits = []
+    for _ in range(400):
+        p = truth + rng.normal(0, 0.01, truth.shape)
+        c0, R0 = lesson4.fit_circle_algebraic(p)
+        fits.append(lesson4.refine_circle(p, c0, R0, sigma=0.01, iterations=6))
+    emp = np.cov(np.array([f[0] for f in fits]).T)
+    cov = np.mean([f[2] for f in fits], axis=0)
+    np.testing.assert_allclose(np.diag(emp), np.diag(cov), rtol=0.25)
+
+
+def test_teaching_detector_rejects_walls_and_corners_and_finds_occluded_posts():
+    walls = [detection_checks.wall_segment(d, a) for d, a in ((3.0, 0.2), (6.0, 2.0), (2.0, 4.0))]
+    r, _ = detection_checks.cast_scan((), walls)
+    assert len(lesson4.detect(detection_checks.ANGLES, r, CFG)[0]) == 0
+    r, _ = detection_checks.cast_scan((), detection_checks.box_sides(3.0, 1.0, 0.6, 0.6, 0.5)
+                                      + detection_checks.box_sides(-2.0, 3.0, 0.4, 0.8, 1.0))
+    assert len(lesson4.detect(detection_checks.ANGLES, r, CFG)[0]) == 0
+    # A post half hidden behind a nearer one: both found, not merged (the radius prior pulls the short arcs a little).
+    r, _ = detection_checks.cast_scan([(5.0, 0.0, 0.3), (3.0, 0.25, 0.1)], [detection_checks.wall_segment(9.0, 0.0, 30.0)])
+    z, Q, radius, seg = lesson4.detect(detection_checks.ANGLES, r, CFG)
+    xy = np.stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])], axis=-1)
+    assert len(z) == 2
+    assert np.min(np.hypot(*(xy - [5.0, 0.0]).T)) < 0.05 and np.min(np.hypot(*(xy - [3.0, 0.25]).T)) < 0.05
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+
+
+@pytest.fixture(scope="module")
+def lidar_log():
+    from sim.record import record
+    from sim.scenario import load_scenario
+
+    return record(load_scenario("lidar"), seed=3, duration=25.0)
+
+
+def test_teaching_detector_scores_like_the_kits_on_a_recorded_log(lidar_log):
+    mine = log_detection_metrics(lesson4.detections_log(lidar_log, lesson4.detect, CFG))
+    kit = log_detection_metrics(detection.detect_log(lidar_log, CFG))
+    print(f"teaching: P {mine.precision:.3f} R {mine.recall:.3f} median {100 * mine.median_error:.1f} cm; "
+          f"kit: P {kit.precision:.3f} R {kit.recall:.3f} median {100 * kit.median_error:.1f} cm")
+    assert mine.precision >= 0.95 and mine.recall >= 0.9 and mine.median_error < 0.05
+    assert abs(mine.precision - kit.precision) < 0.02 and abs(mine.recall - kit.recall) < 0.02
+
+
+# --------------------------------------- the hidden checks, in this process
+def _cells():
+    nb = build_notebook(get_lesson(LESSON).source, LESSON)
+    return {c.metadata["nbgrader"]["grade_id"]: c.source for c in nb.cells if "nbgrader" in c.metadata}, nb
+
+
+def _namespace(edits=()) -> dict:
+    """The notebook's namespace after its imports, provided cells and (possibly mistaken) solution cells."""
+    cells, nb = _cells()
+    setup = nb.cells[1].source
+    setup = setup[: setup.index("log = load_log")]
+    ns: dict = {}
+    exec(compile(setup, "<imports>", "exec"), ns)
+    for gid in SOLUTION_CELLS:
+        src = cells[gid]
+        for cell_id, old, new in edits:
+            if cell_id == gid:
+                assert old in src, f"mutation of {cell_id}: {old!r} not in its source"
+                src = src.replace(old, new)
+        exec(compile(src, f"<cell {gid}>", "exec"), ns)
+    return ns
+
+
+def _lost(ns: dict) -> dict[str, str]:
+    out = {}
+    for test_id, check in hidden.GRADERS.items():
+        if test_id == "detect_heldout":
+            continue  # needs the course tree: see below
+        try:
+            check(ns)
+        except CheckFailed as e:
+            out[test_id] = str(e)
+    return out
+
+
+def test_the_reference_passes_every_hidden_check():
+    t0 = time.perf_counter()
+    assert _lost(_namespace()) == {}
+    print(f"lesson 4 hidden checks (without the held-out log): {time.perf_counter() - t0:.1f} s")
+
+
+@pytest.mark.parametrize("mistake", sorted(MUTANTS))
+def test_each_mistake_loses_exactly_its_tasks_cells_with_a_message(mistake):
+    edits, expected = MUTANTS[mistake]
+    lost = _lost(_namespace(edits))
+    assert set(lost) == expected
+    task = next(t for t, ids in hidden.TASKS.items() if expected <= set(ids))
+    assert expected <= set(hidden.TASKS[task])
+    for msg in lost.values():
+        assert 30 < len(msg) < 400 and "Traceback" not in msg
+
+
+def test_heldout_check_passes_the_reference_and_fails_detectors_that_keep_walls_or_measure_the_centroid(course, monkeypatch):
+    monkeypatch.setenv("FASTSLAM_COURSE_ROOT", str(course))
+    hidden.detect_heldout(_namespace())
+    # classify_segment is swapped for the reference inside the check: the mistakes must be in detect itself.
+    walls = _namespace([("detect", 'if classify_segment(p, centre, radius, rss, config, sigma) == "":',
+                         'if len(p) >= 3 and np.isfinite(rss):')])
+    with pytest.raises(CheckFailed, match="precision"):
+        hidden.detect_heldout(walls)
+    centroid = _namespace([("detect", "z, Q = circle_measurement(centre, cov)",
+                            "z, Q = circle_measurement(p.mean(axis=0), cov)")])
+    with pytest.raises(CheckFailed, match="centre error"):
+        hidden.detect_heldout(centroid)
+
+
+# ------------------------------------------------- the built notebooks
+def _execute(path: Path, timeout: int = 120) -> tuple[nbformat.NotebookNode, float]:
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
+                            resources={"metadata": {"path": str(path.parent)}})
+    t0 = time.perf_counter()
+    client.execute()
+    return nb, time.perf_counter() - t0
+
+
+def _problems(nb) -> list[str]:
+    out = []
+    for cell in nb.cells:
+        for o in cell.get("outputs", []):
+            if o.output_type == "error":
+                out.append(f"{cell.get('id')}: {o.ename}: {o.evalue}")
+            elif o.output_type == "stream" and o.name == "stderr":
+                out.append(f"{cell.get('id')}: stderr: {o.text[:200]}")
+    return out
+
+
+def _body(fn) -> str:
+    src = textwrap.dedent(inspect.getsource(fn))
+    node = ast.parse(src).body[0]
+    start = node.body[1] if isinstance(node.body[0], ast.Expr) else node.body[0]
+    return "\n".join(src.splitlines()[start.lineno - 1 :])
+
+
+STUDENT = {"find_breaks": detection.find_breaks, "segment_scan": lesson4.segment_scan,
+           "fit_circle_algebraic": lesson4.fit_circle_algebraic, "refine_circle": lesson4.refine_circle,
+           "classify_segment": lesson4.classify_segment, "circle_measurement": detection.circle_measurement,
+           "detect": lesson4.detect}
+PROVIDED = ("provided_config", "provided_shapes", "provided_log", "provided_lesson1", "provided_lesson3")
+
+
+def test_solution_and_provided_cells_come_from_the_reference():
+    cells, nb = _cells()
+    for name, fn in STUDENT.items():
+        assert _body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
+    for fn in (lesson4.fit_segment, lesson4.detections_log, detection.DetectorConfig):
+        assert inspect.getsource(fn).strip() in "\n".join(cells[g] for g in PROVIDED)
+    meta = {c.metadata["nbgrader"]["grade_id"]: c.metadata["nbgrader"] for c in nb.cells if "nbgrader" in c.metadata}
+    assert all(meta[g]["locked"] and not meta[g]["solution"] and not meta[g]["grade"] for g in PROVIDED)
+    tests = {g for g, m in meta.items() if m["grade"] and g not in MANUAL}
+    assert tests == AUTO and sum(meta[g]["points"] for g in AUTO) == 14
+
+
+def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
+    nb = nbformat.read(course / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+    text = "\n".join(c.source for c in nb.cells)
+    assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
+    for fn in STUDENT.values():
+        assert _body(fn) not in text
+    assert "def fit_segment" in text and "def run_filter" in text and "class DetectorConfig" in text
+    stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
+    assert len(stubs) == len(STUDENT) and all("raise NotImplementedError()" in c.source for c in stubs)
+    assert (course / "release" / LESSON / "data" / "lidar.npz").is_file()
+    assert not list((course / "release" / LESSON).rglob("heldout*"))
+    heldout = course / "autograder_data" / LESSON / "heldout.json"
+    print(heldout.read_text())
+
+
+def test_instructor_notebook_runs_top_to_bottom_within_a_minute(course):
+    nb, seconds = _execute(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert _problems(nb) == []
+    stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs
+                       if o.output_type == "stream" and o.name == "stdout")
+    assert stdout.count("[ok]") == 7 and "[not yet]" not in stdout and "[stopped]" not in stdout
+    assert "your detector" in stdout and "idealised landmark sensor" in stdout
+    images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {}))
+    assert images >= 6
+    print(f"lesson 4 instructor notebook: {seconds:.1f} s")
+    print("\n".join(l for l in stdout.splitlines() if "trajectory error" in l))
+
+
+def test_released_notebook_runs_without_any_error(course):
+    nb, _ = _execute(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert _problems(nb) == []
+    stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "stream")
+    assert stdout.count("[not yet]") >= 7
+
+
+# ------------------------------------------------------------- grading
+def _lost_cells(cells: dict) -> set[str]:
+    return {k for k, v in cells.items() if k in AUTO and v["score"] < v["max_score"]}
+
+
+def test_reference_submissions_score_full_marks(graded):
+    _, res = graded
+    assert res["autograde"][0] == 0, res["autograde"][2][-2000:]
+    for student in ("l4-instructor", "l4-good-student"):
+        cells = res["cells"][student]
+        assert set(cells) == AUTO | MANUAL
+        assert _lost_cells(cells) == set(), student
+        assert sum(cells[c]["max_score"] for c in AUTO) == 14
+        assert all(cells[c]["needs_manual_grade"] for c in MANUAL)
+
+
+def test_unchanged_release_scores_zero_on_every_task(graded):
+    _, res = graded
+    cells = res["cells"]["l4-release"]
+    for task, ids in hidden.TASKS.items():
+        assert sum(cells[i]["score"] for i in ids) == 0, task
+
+
+@pytest.mark.parametrize("name", sorted(COMBINED))
+def test_combined_mistakes_lose_exactly_their_tasks_cells(graded, name):
+    _, res = graded
+    expected = set().union(*(MUTANTS[m][1] for m in COMBINED[name]))
+    assert _lost_cells(res["cells"][f"l4-mut-{name}"]) == expected
+
+
+def test_feedback_pages_hide_the_hidden_tests(graded):
+    root, res = graded
+    assert res["feedback"][0] == 0, res["feedback"][2][-2000:]
+    pages = sorted((root / "feedback").glob(f"l4-*/{LESSON}/*.html"))
+    assert pages
+    for page in pages:
+        html = page.read_text()
+        assert "autograder.checks" not in html and "HIDDEN TESTS" not in html
+    print(f"lesson 4 autograding: {res['autograde_seconds']:.1f} s for {len(res['kinds'])} submissions (2 jobs)")
