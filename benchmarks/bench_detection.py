@@ -6,6 +6,7 @@ Run::
     python benchmarks/bench_detection.py --seeds 0 1 2    # several noise seeds
     python benchmarks/bench_detection.py --log run.npz    # a recorded log instead (with scans)
     python benchmarks/bench_detection.py --duration 20    # a short run
+    python benchmarks/bench_detection.py --end-to-end --seeds 0 1 2 --duration 60   # also SLAM from the detections
 
 For each run it prints the detection table of :func:`sim.metrics.detection_metrics`
 (posts hit by at least 3 beams within 8 m; detections matched by the hit ids of
@@ -17,6 +18,12 @@ per scan, and :func:`solutions.detection.detect_scans` over the whole log
 more stable figure on a busy machine). The targets are checked at the end:
 precision >= 0.95, recall >= 0.9, median centre error < 5 cm within 8 m, and a
 mean time per scan well under 1 ms.
+
+``--end-to-end`` adds SLAM from raw data: FastSLAM 1.0 with unknown data
+association (``association="ml"``, ids ignored) on the detector's posts next
+to the same filter on the idealised landmark sensor of the same drive,
+trajectory and map RMSE averaged over ``--filter-seeds``; the target is a
+detector trajectory RMSE within 2x of the idealised sensor's.
 """
 
 from __future__ import annotations
@@ -26,11 +33,15 @@ import os
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from sim.log import Log, load_log
 from sim.metrics import format_detection_table, log_detection_metrics
 from sim.record import record
 from sim.scenario import load_scenario
 from solutions.detection import DetectorConfig, detect, detect_log, detect_scans
+from solutions.evaluate import score_run
+from solutions.fastslam import FastSLAMConfig, run_fastslam
 
 TARGETS = {"precision": 0.95, "recall": 0.9, "median_error": 0.05, "ms_per_scan": 1.0}
 
@@ -54,12 +65,32 @@ def time_per_scan(log: Log, config: DetectorConfig, repeat: int) -> dict[str, fl
     return out
 
 
+def end_to_end(log: Log, detected: Log, n_particles: int, filter_seeds: list[int]) -> dict[str, dict[str, float]]:
+    """FastSLAM (unknown association) on the idealised sensor and on the detections: mean scores over filter seeds."""
+    cfg = FastSLAMConfig(n_particles=n_particles, association="ml")
+    out = {}
+    for name, L in (("idealised sensor", log), ("detector", detected)):
+        s = [score_run(L, run_fastslam(L, cfg, seed)) for seed in filter_seeds]
+        out[name] = {
+            "path_rmse": float(np.mean([x.path_rmse for x in s])),
+            "path_rmse_max": float(np.max([x.path_rmse for x in s])),
+            "map_rmse": float(np.mean([x.map_rmse for x in s])),
+            "n_mapped": float(np.mean([x.n_mapped for x in s])),
+            "dr_rmse": s[0].dr_rmse,
+            "seconds": float(np.mean([x.seconds for x in s])),
+        }
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, nargs="*", default=[0])
     p.add_argument("--duration", type=float, default=None, help="override the scenario's duration [s]")
     p.add_argument("--log", help="a recorded log with lidar scans instead of recording")
     p.add_argument("--repeat", type=int, default=3, help="timing passes (best is reported)")
+    p.add_argument("--end-to-end", action="store_true", help="also run FastSLAM on the detections and on the idealised sensor")
+    p.add_argument("--particles", type=int, default=20, help="particles of the end-to-end runs")
+    p.add_argument("--filter-seeds", type=int, nargs="*", default=[0, 1, 2], help="filter seeds of the end-to-end runs")
     a = p.parse_args()
     config = DetectorConfig()
     print(f"detector: {config}")
@@ -97,6 +128,20 @@ def main() -> None:
             (f"vectorised time {t['batched_cpu']:.3f} ms CPU per scan < {TARGETS['ms_per_scan']} ms", t["batched_cpu"] < TARGETS["ms_per_scan"]),
             (f"single-scan time {t['single_cpu']:.3f} ms CPU per scan < {TARGETS['ms_per_scan']} ms", t["single_cpu"] < TARGETS["ms_per_scan"]),
         ]
+        if a.end_to_end:
+            e2e = end_to_end(log, detected, a.particles, a.filter_seeds)
+            ideal, det = e2e["idealised sensor"], e2e["detector"]
+            print()
+            print(f"SLAM from raw data: FastSLAM 1.0, {a.particles} particles, unknown association, "
+                  f"mean over filter seeds {a.filter_seeds}:")
+            print(f"  {'observations':<18}{'traj. RMSE [m]':>15}{'(worst)':>9}{'map RMSE [m]':>14}{'mapped':>8}{'filter [s]':>11}")
+            for name, r in e2e.items():
+                print(f"  {name:<18}{r['path_rmse']:>15.3f}{r['path_rmse_max']:>9.3f}{r['map_rmse']:>14.3f}"
+                      f"{r['n_mapped']:>8.1f}{r['seconds']:>11.2f}")
+            print(f"  {'dead reckoning':<18}{ideal['dr_rmse']:>15.3f}")
+            ratio = det["path_rmse"] / ideal["path_rmse"]
+            checks.append((f"end-to-end trajectory RMSE {det['path_rmse']:.3f} m within 2x of the idealised sensor's "
+                           f"{ideal['path_rmse']:.3f} m (ratio {ratio:.2f})", ratio <= 2.0))
         print()
         for text, passed in checks:
             print(f"  [{'ok' if passed else 'FAIL'}] {text}")

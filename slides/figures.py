@@ -591,3 +591,5 @@ def fig_run_over_time(ctx: FigureContext) -> Figure:
 from slides import figures_tree as _figures_tree  # noqa: E402,F401
 # Session 3's figures, likewise.
 from slides import figures_association as _figures_association  # noqa: E402,F401
+# Session 4's figures, likewise.
+from slides import figures_detection as _figures_detection  # noqa: E402,F401
