@@ -224,6 +224,16 @@ checks.run(checks4.check_fit_circle_algebraic, fit_circle_algebraic)
 checks.run(checks4.check_refine_circle, refine_circle)
 
 # %% [markdown]
+# **Your two fits chained (provided).** `fit_segment` fits the circle of one segment: your algebraic
+# fit, refined by your `refine_circle` with the radius prior; if the algebraic circle is implausible
+# (an arc too short to show its curvature) the refinement starts from the prior's radius behind the
+# points instead. The cell also holds two helpers of step 3: `line_rss` (the residual sum of squares of
+# the best line) and `corner_rss` (of two lines meeting at a corner).
+
+# %% kind="provided" grade_id="provided_shapes" source="solutions.lesson4.line_rss solutions.lesson4.corner_rss solutions.lesson4.fit_segment"
+# Line and corner fits, and the circle of a segment from your two fits (provided).
+
+# %% [markdown]
 # **Kasa against the geometric fit.** 300 noisy arcs of a post of radius 0.2 m at 6 m, seen by 5 beams
 # (2 cm noise): the algebraic fit's radius is biased low and its centre scatters; the geometric fit
 # with the prior is centred on the truth.
@@ -279,11 +289,7 @@ with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine
 #   [`min_radius`, `max_radius`], its centre is **in front** of the points (not farther from the
 #   sensor than their mean range: we see a post's near side), or it is beyond `max_range`.
 #
-# The line and corner fits, and `fit_segment` (your two fits chained, with a sane start for arcs too
-# short to show their curvature), are provided.
-
-# %% kind="provided" grade_id="provided_shapes" source="solutions.lesson4.line_rss solutions.lesson4.corner_rss solutions.lesson4.fit_segment"
-# Line and corner fits, and the circle of a segment from your two fits (provided).
+# The line and corner fits (`line_rss`, `corner_rss`) are provided above.
 
 # %% [markdown]
 # **Task 4.** Implement `classify_segment`: `""` for a post, otherwise the name of the first rule

@@ -242,7 +242,7 @@ def check_classify_segment(classify_segment: Callable, config: Any, fit: Callabl
     """A wall, a box corner, a small piece and a post, each with its circle from ``fit(points)``."""
 
     def verdict(p):
-        c, R, _, rss = fit(p)
+        c, R, _, rss = call(fit, p, name="fit_segment (with your fit_circle_algebraic and refine_circle)")
         return call(classify_segment, p, c, R, rss, config, SIGMA, name="classify_segment")
 
     post = arc_points((4.0, 0.5), 0.2, 1.2, 12)

@@ -9,25 +9,21 @@ mistakes of several tasks: each mistake costs exactly its own task's cells).
 
 from __future__ import annotations
 
-import ast
 import inspect
-import os
-import textwrap
 import time
 from pathlib import Path
 
 import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
 from _course_fixtures import built_course, graded_course, register_lesson
+from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson4 as hidden
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim import checks, detection_checks
+from sim import detection_checks
 from sim.checks import CheckFailed
-from sim.log import load_log
 from sim.metrics import log_detection_metrics
 from solutions import detection, lesson4
 
@@ -250,33 +246,6 @@ def test_heldout_check_passes_the_reference_and_fails_detectors_that_keep_walls_
 
 
 # ------------------------------------------------- the built notebooks
-def _execute(path: Path, timeout: int = 120) -> tuple[nbformat.NotebookNode, float]:
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(path.parent)}})
-    t0 = time.perf_counter()
-    client.execute()
-    return nb, time.perf_counter() - t0
-
-
-def _problems(nb) -> list[str]:
-    out = []
-    for cell in nb.cells:
-        for o in cell.get("outputs", []):
-            if o.output_type == "error":
-                out.append(f"{cell.get('id')}: {o.ename}: {o.evalue}")
-            elif o.output_type == "stream" and o.name == "stderr":
-                out.append(f"{cell.get('id')}: stderr: {o.text[:200]}")
-    return out
-
-
-def _body(fn) -> str:
-    src = textwrap.dedent(inspect.getsource(fn))
-    node = ast.parse(src).body[0]
-    start = node.body[1] if isinstance(node.body[0], ast.Expr) else node.body[0]
-    return "\n".join(src.splitlines()[start.lineno - 1 :])
-
-
 STUDENT = {"find_breaks": detection.find_breaks, "segment_scan": lesson4.segment_scan,
            "fit_circle_algebraic": lesson4.fit_circle_algebraic, "refine_circle": lesson4.refine_circle,
            "classify_segment": lesson4.classify_segment, "circle_measurement": detection.circle_measurement,
@@ -287,7 +256,7 @@ PROVIDED = ("provided_config", "provided_shapes", "provided_log", "provided_less
 def test_solution_and_provided_cells_come_from_the_reference():
     cells, nb = _cells()
     for name, fn in STUDENT.items():
-        assert _body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
+        assert function_body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
     for fn in (lesson4.fit_segment, lesson4.detections_log, detection.DetectorConfig):
         assert inspect.getsource(fn).strip() in "\n".join(cells[g] for g in PROVIDED)
     meta = {c.metadata["nbgrader"]["grade_id"]: c.metadata["nbgrader"] for c in nb.cells if "nbgrader" in c.metadata}
@@ -301,7 +270,7 @@ def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
     for fn in STUDENT.values():
-        assert _body(fn) not in text
+        assert function_body(fn) not in text
     assert "def fit_segment" in text and "def run_filter" in text and "class DetectorConfig" in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == len(STUDENT) and all("raise NotImplementedError()" in c.source for c in stubs)
@@ -312,8 +281,8 @@ def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
 
 
 def test_instructor_notebook_runs_top_to_bottom_within_a_minute(course):
-    nb, seconds = _execute(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, seconds = execute_notebook(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs
                        if o.output_type == "stream" and o.name == "stdout")
     assert stdout.count("[ok]") == 7 and "[not yet]" not in stdout and "[stopped]" not in stdout
@@ -325,8 +294,8 @@ def test_instructor_notebook_runs_top_to_bottom_within_a_minute(course):
 
 
 def test_released_notebook_runs_without_any_error(course):
-    nb, _ = _execute(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, _ = execute_notebook(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "stream")
     assert stdout.count("[not yet]") >= 7
 

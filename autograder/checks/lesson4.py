@@ -455,7 +455,7 @@ def calibrate(log, n_particles: int = 0, **_: Any) -> dict[str, float]:
         "reference_precision": float(m.precision),
         "reference_recall": float(m.recall),
         "reference_median_error": float(m.median_error),
-        "min_precision": float(min(m.precision - 0.05, 0.9)),
-        "min_recall": float(min(m.recall - 0.05, 0.9)),
+        "min_precision": float(min(m.precision - 0.02, 0.95)),  # keeping the walls' short pieces costs ~0.06
+        "min_recall": float(min(m.recall - 0.03, 0.9)),
         "max_median_error": float(max(2.0 * m.median_error, 0.05)),
     }
