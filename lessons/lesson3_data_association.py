@@ -134,9 +134,9 @@ plt.show()
 #    d_n^2 = \nu_n^T S_n^{-1} \nu_n, \quad \nu_n = z - \hat z_n \ \text{(bearing wrapped)} . $$
 #
 # $d_n^2$ is the **squared Mahalanobis distance**: the distance measured in standard deviations of
-# $S_n$. It matters: a bearing error of 0.05 rad is small, a range error of 0.05 rad-worth of metres
-# may be huge; an uncertain landmark may be farther away and still be the more likely one. Plain
-# Euclidean distance mixes metres and radians and ignores the uncertainties.
+# $S_n$. Plain Euclidean distance in $(r, \phi)$ adds metres to radians (0.05 rad of bearing is half a
+# metre sideways at 10 m, but would count like 5 cm of range), and it ignores how well each landmark
+# is known: an uncertain landmark may be farther away and still be the more likely one.
 #
 # **Gating.** If $z$ really came from landmark $n$, $d_n^2$ is $\chi^2$-distributed with 2 degrees of
 # freedom: $d^2 > 13.8$ happens in only 0.1 % of the cases. Pairs beyond such a **gate** $\gamma$ are
@@ -400,20 +400,23 @@ with demo("fastslam_step (and everything it uses)", fastslam_step, association_l
     plt.show()
 
 # %% [markdown]
-# **Which particle believed what.** Each row is one particle's association history (its own decisions
-# and those of its ancestors), each column an observation of a real landmark, coloured against that
-# particle's own map. Rows agree where the particles descend from the same ancestor; the wrong
-# decisions of particles that died out have disappeared, because resampling copies whole histories.
-# Below: the best particle's observations of each true landmark (rows) by the slot it gave them
+# **Which particle believed what.** Each row is one final particle's association history (its own
+# decisions and those of its ancestors), each column an observation of a real landmark, coloured
+# against that particle's own map. Over the whole run (top) all rows are the same: resampling copies
+# whole histories, so the decisions of particles that died out have disappeared, and the survivors
+# share one ancestor for all but the last seconds. Only in the last 5 s (middle) do the particles
+# still disagree: these are the hypotheses the filter is weighing *now*.
+# Bottom: the best particle's observations of each true landmark (rows) by the slot it gave them
 # (columns). A perfect association is a diagonal; two entries in a row are a duplicated landmark,
 # two in a column a merge.
 
 # %%
 if result is not None:
-    fig, axes = new_figure(2, 1, figsize=(12, 7), height_ratios=[1.2, 1])
+    fig, axes = new_figure(3, 1, figsize=(12, 10), height_ratios=[1, 1, 1.1])
     arts = plot_association_history(axes[0], log, assoc, log_w_T)
-    axes[0].legend(handles=arts[1:], loc="upper center", bbox_to_anchor=(0.5, 1.15), ncol=3, fontsize="small")
-    plot_confusion(axes[1], log, assoc[best])
+    axes[0].legend(handles=arts[1:], loc="upper center", bbox_to_anchor=(0.5, 1.2), ncol=3, fontsize="small")
+    plot_association_history(axes[1], log, assoc, log_w_T, t_min=log.t[-1] - 5.0)
+    plot_confusion(axes[2], log, assoc[best])
     plt.show()
 
 # %% kind="tests" grade_id="filter_accuracy" points=2
@@ -422,13 +425,13 @@ if result is not None:
 # %% [markdown]
 # ## Closing experiment: the threshold, mutual exclusion and the existence estimate
 #
-# The same filter (20 particles, the first 90 s) with one rule changed at a time. Watch the share of
-# correct associations, the duplicates, and the number of landmarks in the particle's map. (Skipped
-# while grading.)
+# The same filter (20 particles, the first 70 s) with one rule changed at a time. Watch the share of
+# correct associations, the duplicates, and the number of landmarks in the best particle's map
+# (confident ones, $\ell \ge 3$, and all, tentative ones included). (Skipped while grading.)
 
 # %%
 if result is not None and not grading():
-    short = log.head(min(900, log.n_steps))
+    short = log.head(min(700, log.n_steps))
     variants = {
         "as above": settings,
         "log p0 = -20": replace(settings, log_p0=-20.0),
@@ -441,10 +444,11 @@ if result is not None and not grading():
         est_v, _, final_v, assoc_v = run_filter(short, 20, np.random.default_rng(1), s)
         b = int(np.argmax(final_v[1]))
         m = association_metrics(short.obs_id, assoc_v[b])
-        rows.append((name, m.correct, m.wrong, m.false_new, int(final_v[4][b].sum()), ate(est_v, short.truth).rmse_xy))
-    print(f"{'variant':<26}{'correct':>9}{'wrong':>8}{'dupl.':>8}{'landmarks':>11}{'ATE [m]':>9}")
-    for name, c, w, f, n, e in rows:
-        print(f"{name:<26}{c:>9.1%}{w:>8.1%}{f:>8.1%}{n:>11d}{e:>9.3f}")
+        n_conf = int((final_v[4][b] & (final_v[5][b] >= 3.0)).sum())
+        rows.append((name, m.correct, m.wrong, m.false_new, n_conf, int(final_v[4][b].sum()), ate(est_v, short.truth).rmse_xy))
+    print(f"{'variant':<26}{'correct':>9}{'wrong':>8}{'dupl.':>8}{'confident':>11}{'all':>6}{'ATE [m]':>9}")
+    for name, c, w, f, n, n_all, e in rows:
+        print(f"{name:<26}{c:>9.1%}{w:>8.1%}{f:>8.1%}{n:>11d}{n_all:>6d}{e:>9.3f}")
     print(f"(true landmarks seen in this part: {len(np.unique(short.obs_id[short.obs_id >= 0]))})")
 
 # %% [markdown]

@@ -117,7 +117,8 @@ def plot_association_map(ax: Axes, log: Log, slot: ArrayLike, *, s: float = 6.0,
 
 
 def plot_association_history(ax: Axes, log: Log, assoc: ArrayLike, log_w: ArrayLike | None = None,
-                             *, max_particles: int = 40) -> list[Artist]:
+                             *, max_particles: int = 40, t_min: float | None = None,
+                             t_max: float | None = None) -> list[Artist]:
     """Which particle believed what: one row per particle, one column per observation of a real landmark.
 
     Each row is a particle's association history (its own and its ancestors',
@@ -132,14 +133,15 @@ def plot_association_history(ax: Axes, log: Log, assoc: ArrayLike, log_w: ArrayL
     assoc : (M, K) int, every particle's slot for every observation of the log
     log_w : (M,) float or None, the particles' final log-weights (sorts the rows)
     max_particles : int, at most this many rows (the heaviest)
+    t_min, t_max : float or None, [s], only the observations made in this time window
     """
     assoc = np.asarray(assoc)
     order = np.argsort(-np.asarray(log_w)) if log_w is not None else np.arange(len(assoc))
     order = order[:max_particles]
-    real = log.obs_id >= 0
+    t_obs = log.t[log.obs_step()]
+    real = (log.obs_id >= 0) & (t_obs >= (-np.inf if t_min is None else t_min)) & (t_obs <= (np.inf if t_max is None else t_max))
     img = np.stack([association_labels(log.obs_id, assoc[i])[real] for i in order])
-    step = log.obs_step()[real]
-    t = log.t[step]
+    t = t_obs[real]
     cmap = ListedColormap(COLORS[:3])
     im = ax.imshow(img, aspect="auto", interpolation="nearest", cmap=cmap, vmin=-0.5, vmax=2.5,
                    extent=(t[0] if len(t) else 0.0, t[-1] if len(t) else 1.0, len(order) - 0.5, -0.5))

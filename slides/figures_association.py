@@ -178,7 +178,11 @@ def fig_da_history(ctx: FigureContext) -> Figure:
     """Which particle believed what: every particle's association history after the run."""
     log = ambiguous_log(ctx)
     _, _, final, assoc = ambiguous_run(ctx)
-    fig, ax = _fig(FULL[0], 4.6)
-    arts = plot_association_history(ax, log, assoc, final[1])
-    ax.legend(handles=arts[1:], loc="upper center", bbox_to_anchor=(0.5, 1.14), ncol=3, fontsize=11, frameon=False)
+    fig, axes = _fig(FULL[0], 5.2, 2, 1)
+    arts = plot_association_history(axes[0], log, assoc, final[1])
+    axes[0].set_xlabel("")
+    axes[0].set_title("the whole run: the survivors share one history", fontsize=12, loc="left")
+    plot_association_history(axes[1], log, assoc, final[1], t_min=log.t[-1] - 5.0)
+    axes[1].set_title("the last 5 s: the hypotheses still alive", fontsize=12, loc="left")
+    fig.legend(handles=arts[1:], loc="outside lower center", ncols=3, fontsize=11, frameon=False)
     return fig
