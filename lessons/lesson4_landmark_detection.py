@@ -234,14 +234,14 @@ checks.run(checks4.check_refine_circle, refine_circle)
 # Line and corner fits, and the circle of a segment from your two fits (provided).
 
 # %% [markdown]
-# **Kasa against the geometric fit.** 300 noisy arcs of a post of radius 0.2 m at 6 m, seen by 5 beams
-# (2 cm noise): the algebraic fit's radius is biased low and its centre scatters; the geometric fit
-# with the prior is centred on the truth.
+# **Kasa against the geometric fit.** 300 noisy scans of a post of radius 0.2 m at 4 m, hit by 5 beams
+# (2 cm range noise): the algebraic fit's radius is biased low and its centre scatters more; the
+# geometric fit with the prior is centred on the truth.
 
 # %%
 with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine_circle):
     rng = np.random.default_rng(3)
-    true_c, true_R = np.array([6.0, 0.0]), 0.2
+    true_c, true_R = np.array([4.0, 0.0]), 0.2
     r_exact, _ = checks4.cast_scan([(*true_c, true_R)])
     on = np.flatnonzero(np.isfinite(r_exact))
     fits = []

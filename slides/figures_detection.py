@@ -132,9 +132,9 @@ def fig_det_segments(ctx: FigureContext) -> Figure:
 
 @figure("det_kasa")
 def fig_det_kasa(ctx: FigureContext) -> Figure:
-    """Kasa's algebraic fit against the geometric fit with a radius prior, on a far post hit by 5 beams."""
+    """Kasa's algebraic fit against the geometric fit with a radius prior, on a post at 4 m hit by 5 beams."""
     rng = ctx.rng("det_kasa")
-    true_c, true_R = np.array([6.0, 0.0]), 0.2
+    true_c, true_R = np.array([4.0, 0.0]), 0.2
     r_exact, _ = scans4.cast_scan([(*true_c, true_R)])
     on = np.flatnonzero(np.isfinite(r_exact))
     fits = []

@@ -76,6 +76,7 @@ def test_decks_exist() -> None:
     names = [d.stem for d in DECKS]
     assert "00-introduction" in names and "01-basic-filter" in names and "02-tree-maps" in names
     assert "03-data-association" in names
+    assert "04-landmark-detection" in names
 
 
 def test_build_has_every_slide(built: tuple[Path, dict]) -> None:
