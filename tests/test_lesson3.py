@@ -10,22 +10,19 @@ reference, each mistake costs exactly its own task's test cells).
 
 from __future__ import annotations
 
-import ast
 import inspect
-import textwrap
-import time
 from pathlib import Path
 
 import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
 from _course_fixtures import built_course, graded_course, register_lesson
+from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson3 as hidden
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim import association_checks, checks
+from sim import association_checks
 from sim.association_plots import CORRECT, FALSE_NEW, WRONG, association_labels
 from sim.checks import CheckFailed
 from sim.geometry import range_bearing
@@ -249,33 +246,6 @@ def test_filter_check_passes_the_reference_and_fails_a_filter_that_never_associa
 
 
 # ------------------------------------------------- the built notebooks
-def _execute(path: Path, timeout: int = 120) -> tuple[nbformat.NotebookNode, float]:
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(path.parent)}})
-    t0 = time.perf_counter()
-    client.execute()
-    return nb, time.perf_counter() - t0
-
-
-def _problems(nb) -> list[str]:
-    out = []
-    for cell in nb.cells:
-        for o in cell.get("outputs", []):
-            if o.output_type == "error":
-                out.append(f"{cell.get('id')}: {o.ename}: {o.evalue}")
-            elif o.output_type == "stream" and o.name == "stderr":
-                out.append(f"{cell.get('id')}: stderr: {o.text[:200]}")
-    return out
-
-
-def _body(fn) -> str:
-    src = textwrap.dedent(inspect.getsource(fn))
-    node = ast.parse(src).body[0]
-    start = node.body[1] if isinstance(node.body[0], ast.Expr) else node.body[0]
-    return "\n".join(src.splitlines()[start.lineno - 1 :])
-
-
 STUDENT = {"association_log_likelihoods": lesson3.association_log_likelihoods, "associate": association.associate,
            "update_existence": lesson3.update_existence, "fastslam_step": lesson3.fastslam_step}
 
@@ -283,7 +253,7 @@ STUDENT = {"association_log_likelihoods": lesson3.association_log_likelihoods, "
 def test_solution_and_provided_cells_come_from_the_reference():
     cells, nb = _cells()
     for name, fn in STUDENT.items():
-        assert _body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
+        assert function_body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
     for fn in (models.sample_motion, models.update_landmarks, models.low_variance_resample):
         assert inspect.getsource(fn).strip() in cells["provided_lesson1"]
     assert inspect.getsource(lesson3.run_filter).strip() in cells["provided_run_filter"]
@@ -299,7 +269,7 @@ def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
     for fn in STUDENT.values():
-        assert _body(fn) not in text
+        assert function_body(fn) not in text
     assert "def low_variance_resample" in text and "def run_filter" in text and "def make_room" in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == 4 and all("raise NotImplementedError()" in c.source for c in stubs)
@@ -308,8 +278,8 @@ def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
 
 
 def test_instructor_notebook_runs_top_to_bottom(course):
-    nb, seconds = _execute(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, seconds = execute_notebook(course / "source" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs
                        if o.output_type == "stream" and o.name == "stdout")
     assert stdout.count("[ok]") == 4 and "[not yet]" not in stdout and "[stopped]" not in stdout
@@ -320,8 +290,8 @@ def test_instructor_notebook_runs_top_to_bottom(course):
 
 
 def test_released_notebook_runs_without_any_error(course):
-    nb, _ = _execute(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
-    assert _problems(nb) == []
+    nb, _ = execute_notebook(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
+    assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "stream")
     assert stdout.count("[not yet]") >= 4
 

@@ -21,7 +21,7 @@ import numpy as np
 from autograder.checks import course_data, isolated, make_grader, student_function
 from sim import association_checks as public
 from sim.checks import CheckFailed, call
-from sim.geometry import apply_motion, point_from_range_bearing, range_bearing
+from sim.geometry import apply_motion, range_bearing
 from sim.log import load_log
 from sim.metrics import association_metrics, ate
 from solutions import association as ref_assoc
