@@ -391,22 +391,23 @@ with demo("detect", detect):
 
 # %%
 detected = None
-with demo("detect", detect, seconds=60):
-    detected = detections_log(log, detect, config)
-    m = log_detection_metrics(detected)
-    print(format_detection_table(m, title=f"your detector: {detected.n_observations} detections in {scans.ranges.shape[0]} scans"))
-    centres = 0.5 * (m.bins[:-1] + np.minimum(m.bins[1:], m.bins[:-1] + 2.0))
-    fig, axes = new_figure(1, 2, figsize=(11, 4))
-    axes[0].plot(centres, m.bin_precision, "o-", label="precision")
-    axes[0].plot(centres, m.bin_recall, "s-", label="recall")
-    axes[0].set_ylim(0, 1.05)
-    axes[0].set_xlabel("range [m]")
-    axes[0].legend(fontsize="small")
-    axes[0].set_title("precision and recall against range")
-    axes[1].hist(100 * m.errors, bins=40, range=(0, 15))
-    axes[1].set_xlabel("centre error [cm]")
-    axes[1].set_title(f"median {100 * m.median_error:.1f} cm")
-    plt.show()
+if not grading():  # skipped while grading: your detector is scored on other recordings there
+    with demo("detect", detect, seconds=60):
+        detected = detections_log(log, detect, config)
+        m = log_detection_metrics(detected)
+        print(format_detection_table(m, title=f"your detector: {detected.n_observations} detections in {scans.ranges.shape[0]} scans"))
+        centres = 0.5 * (m.bins[:-1] + np.minimum(m.bins[1:], m.bins[:-1] + 2.0))
+        fig, axes = new_figure(1, 2, figsize=(11, 4))
+        axes[0].plot(centres, m.bin_precision, "o-", label="precision")
+        axes[0].plot(centres, m.bin_recall, "s-", label="recall")
+        axes[0].set_ylim(0, 1.05)
+        axes[0].set_xlabel("range [m]")
+        axes[0].legend(fontsize="small")
+        axes[0].set_title("precision and recall against range")
+        axes[1].hist(100 * m.errors, bins=40, range=(0, 15))
+        axes[1].set_xlabel("centre error [cm]")
+        axes[1].set_title(f"median {100 * m.median_error:.1f} cm")
+        plt.show()
 
 # %% [markdown]
 # **Estimating the noise.** Is $Q$ right? One post at 4 m, scanned 500 times with fresh range noise:
