@@ -42,7 +42,7 @@
 # %%
 import numpy as np
 import matplotlib.pyplot as plt
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 from numpy.typing import ArrayLike, NDArray
@@ -53,9 +53,9 @@ from sim import detection_checks as checks4
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
 from sim.linalg import inv2
 from sim.log import UNKNOWN_ID, Log, load_log, make_log
-from sim.metrics import ate, detection_metrics, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
+from sim.metrics import ate, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
 from sim.notebook import demo, grading
-from sim.plotting import PALETTE, new_figure, plot_estimate, plot_scan, plot_trajectory, plot_world
+from sim.plotting import PALETTE, new_figure, plot_estimate, plot_scan, plot_world
 
 NEW = -1  # the association of an observation that starts a new landmark
 
