@@ -1,7 +1,7 @@
 """``fastslam-course``: the instructor's commands, one per step (see autograder/README.md).
 
     fastslam-course build     [--out course_build] [--lesson lesson1] [--log-source auto] [--force]
-    fastslam-course release   [--course course_build] [--out fastslam-student-kit] [--force]
+    fastslam-course release   [--course course_build] [--out fastslam-student-kit] [--lesson L] [--force] [--with-handouts]
     fastslam-course collect   SUBMISSIONS --lesson lesson1 [--course course_build] [--force]
     fastslam-course autograde lesson1 [--student ID ...] [--timeout 120] [--jobs 1] [--force]
     fastslam-course feedback  lesson1 [--force]
@@ -44,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, default=Path("fastslam-student-kit"), help="bundle folder (default: ./fastslam-student-kit; also writes .zip)")
     r.add_argument("--lesson", action="append", help="lesson(s) to include (default: all built)")
     r.add_argument("--force", action="store_true", help="replace an existing bundle")
+    r.add_argument("--with-handouts", action="store_true",
+                   help="allow a lesson in one bundle with a lesson whose answers it hands out (once that one is graded)")
 
     c = sub.add_parser("collect", help="collect submissions: a folder of student folders, or an LMS zip / download folder")
     c.add_argument("submissions", type=Path)
@@ -82,8 +84,13 @@ def main(argv: list[str] | None = None) -> int:
             out = course.build(args.out, args.lesson, force=args.force, log_source=args.log_source, timeout=args.timeout)
             print(f"course tree: {out}  (instructor notebooks in source/, student notebooks in release/)")
         elif args.command == "release":
-            out = course.release_bundle(args.course, args.out, args.lesson, force=args.force)
+            out = course.release_bundle(args.course, args.out, args.lesson, force=args.force, with_handouts=args.with_handouts)
             print(f"student bundle: {out}/ and {out.with_suffix('.zip')}")
+            from autograder.lessons import get_lesson, hands_out
+
+            for name in args.lesson or []:
+                if given := hands_out(get_lesson(name)):
+                    print(f"note: {name} hands out the answers of {', '.join(given)}: give it out only after their deadline")
         elif args.command == "collect":
             res = course.collect(args.course, args.submissions, args.lesson, force=args.force)
             print(f"collected {len(res.students)} submission(s) into {args.course / 'submitted'}: {', '.join(res.students) or '-'}")

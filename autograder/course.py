@@ -39,7 +39,7 @@ from pathlib import Path
 import nbformat
 
 from autograder.checks import COURSE_ROOT_ENV, MANIFEST
-from autograder.lessons import LESSONS, Lesson, get_lesson
+from autograder.lessons import LESSONS, Lesson, get_lesson, hands_out
 from autograder.logs import record_log, resolve_source
 from autograder.notebooks import build_notebook
 from sim.log import save_log
@@ -256,15 +256,27 @@ recordings from `data/` next to it.
 '''
 
 
-def release_bundle(root: Path, out: Path, lessons: list[str] | None = None, *, force: bool = False) -> Path:
+def release_bundle(
+    root: Path, out: Path, lessons: list[str] | None = None, *, force: bool = False, with_handouts: bool = False
+) -> Path:
     """Make the student bundle: released notebooks and data, the ``sim`` package, a pyproject; and its zip.
 
     The bundle holds no solution and no hidden check: only nbgrader's release
-    (stubs and public self-checks) and the student-side kit.
+    (stubs and public self-checks) and the student-side kit. A lesson that
+    hands out the answers of another lesson (:func:`autograder.lessons.hands_out`)
+    is refused in one bundle with that lesson unless ``with_handouts``.
     """
     root, out = Path(root), Path(out)
     built = _course(root)
     lessons_ = _lessons(lessons or list(built["lessons"]), built)
+    names = {l.name for l in lessons_}
+    clashes = [f"{l.name} hands out the answers of {o}" for l in lessons_ for o in hands_out(l) if o in names]
+    if clashes and not with_handouts:
+        raise CourseError(
+            "; ".join(clashes) + ". One bundle with both would give those answers away: release lesson by lesson "
+            "(--lesson NAME), each after the deadline of the lessons it hands out, or pass --with-handouts "
+            "if those lessons are graded already"
+        )
     zip_path = out.with_suffix(".zip")
     if (out.exists() or zip_path.exists()) and not force:
         raise CourseError(f"{out} (or {zip_path}) exists; pass --force to replace the student bundle")

@@ -10,10 +10,11 @@ the instructor's course tree for grading.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Lesson", "LESSONS", "get_lesson", "LESSONS_DIR"]
+__all__ = ["Lesson", "LESSONS", "get_lesson", "LESSONS_DIR", "hands_out"]
 
 #: The lesson sources of the repository.
 LESSONS_DIR = Path(__file__).resolve().parents[1] / "lessons"
@@ -37,6 +38,9 @@ class Lesson:
         Logs for the hidden accuracy checks (other seeds, instructor only).
     grading : dict
         Settings of the hidden filter check: particles, seeds, time limit per run.
+    reveals : tuple of str
+        Lessons whose answers this lesson's text shows in another form than a
+        provided cell (those are found by :func:`hands_out` itself).
     """
 
     name: str
@@ -45,6 +49,7 @@ class Lesson:
     public_logs: tuple[tuple, ...]
     heldout_logs: tuple[tuple[str, int], ...]
     grading: dict = field(default_factory=dict)
+    reveals: tuple[str, ...] = ()
 
     @property
     def source(self) -> Path:
@@ -66,6 +71,7 @@ LESSONS: dict[str, Lesson] = {
         title="The efficient data structure (landmark maps as persistent shared trees)",
         public_logs=(("park.npz", "park", 1, 100.0),),  # the first 100 s of the park: about 500 steps
         heldout_logs=(),  # graded on random trees, no filter accuracy check
+        reveals=("lesson1",),  # its tree-backed filter step, given in full, has the shape of lesson 1's fastslam_step
     ),
     "lesson3": Lesson(
         name="lesson3",
@@ -87,6 +93,36 @@ LESSONS: dict[str, Lesson] = {
         grading={"n_particles": 0, "seeds": [0], "seconds": 60.0, "steps": 300},
     ),
 }
+
+
+_HEADER = re.compile(r"^# %%(.*)$", re.M)
+_ATTR = re.compile(r'(\w+)="([^"]*)"')
+
+
+def _cell_sources(lesson: Lesson, kind: str) -> set[str]:
+    """The reference objects (dotted names) that cells of ``kind`` take their code from."""
+    out: set[str] = set()
+    for header in _HEADER.findall(lesson.source.read_text()):
+        attrs = dict(_ATTR.findall(header))
+        if attrs.get("kind") == kind:
+            out.update(attrs.get("source", "").split())
+    return out
+
+
+def hands_out(lesson: Lesson) -> tuple[str, ...]:
+    """The other lessons whose graded answers the release of ``lesson`` contains.
+
+    A ``provided`` cell hands students reference code; when that code is the
+    solution of another lesson's task, the release gives that lesson's answers
+    away, so it must go out only after that lesson is graded. Found from the
+    lesson sources, plus what :attr:`Lesson.reveals` declares.
+    """
+    provided = _cell_sources(lesson, "provided")
+    out = set(lesson.reveals)
+    for other in LESSONS.values():
+        if other.name != lesson.name and provided & _cell_sources(other, "solution"):
+            out.add(other.name)
+    return tuple(sorted(out))
 
 
 def get_lesson(name: str) -> Lesson:

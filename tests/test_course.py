@@ -209,9 +209,24 @@ def _bundle_texts(bundle: Path) -> dict[Path, str]:
     return out
 
 
+def test_release_keeps_handed_out_answers_out_of_one_bundle(course, tmp_path):
+    from autograder.lessons import LESSONS, hands_out
+
+    # lesson 3's provided cells hold lesson 1's reference functions: never in one bundle with lesson 1
+    assert "lesson1" in hands_out(LESSONS["lesson3"]) and hands_out(LESSONS["lesson1"]) == ()
+    p = run_cli("release", "--course", str(course), "--out", str(tmp_path / "all"))
+    assert p.returncode == 1 and "lesson3 hands out the answers of lesson1" in p.stderr and "--lesson" in p.stderr
+    assert not (tmp_path / "all").exists()
+    p = run_cli("release", "--course", str(course), "--out", str(tmp_path / "l3"), "--lesson", "lesson3")
+    assert p.returncode == 0, p.stderr
+    assert "note: lesson3 hands out the answers of lesson1" in p.stdout
+    assert (tmp_path / "l3" / "lesson3").is_dir() and not (tmp_path / "l3" / "lesson1").exists()
+
+
 def test_student_bundle_installs_alone_and_holds_no_solution(course, tmp_path):
     bundle = tmp_path / "kit"
-    p = run_cli("release", "--course", str(course), "--out", str(bundle))
+    # every lesson at once (as after the last deadline), so that every release is checked for leaks
+    p = run_cli("release", "--course", str(course), "--out", str(bundle), "--with-handouts")
     assert p.returncode == 0, p.stderr
     assert (bundle / LESSON / f"{NOTEBOOK}.ipynb").is_file() and (bundle / LESSON / "data" / "loop.npz").is_file()
     assert bundle.with_suffix(".zip").is_file()
@@ -225,7 +240,7 @@ def test_student_bundle_installs_alone_and_holds_no_solution(course, tmp_path):
         assert not leaked, f"{path} holds solution code: {leaked[:2]}"
         assert not [l for l in _module_lines() if l in text], f"{path} holds hidden check code"
         assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text
-    p = run_cli("release", "--course", str(course), "--out", str(bundle))
+    p = run_cli("release", "--course", str(course), "--out", str(bundle), "--with-handouts")
     assert p.returncode == 1 and "--force" in p.stderr
 
     # pip installs the bundle on its own (its pyproject), and only `sim` comes with it.
