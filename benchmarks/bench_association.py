@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from sim.metrics import association_metrics, ate, format_table, map_error, summarize_runs
 from sim.record import record
 from sim.scenario import load_scenario
+from solutions.association import AssociationConfig
 from solutions.fastslam import FastSLAMConfig, run_fastslam
 
 
@@ -67,27 +69,30 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("-M", "--particles", type=int, default=100)
     p.add_argument("--scenario", default="ambiguous")
+    p.add_argument("--confirmed-margin", type=float, default=None,
+                   help="AssociationConfig.confirmed_margin (default: the reference's default, one round)")
     a = p.parse_args()
     if a.seeds < 1 or a.particles < 1:
         p.error("--seeds and --particles must be positive")
     if a.part in ("ambiguous", "all"):
-        ambiguous(a.scenario, a.seeds, a.particles)
+        ambiguous(a.scenario, a.seeds, a.particles, a.confirmed_margin)
     if a.part in ("victoria", "all"):
         victoria(a.particles)
 
 
-def ambiguous(scenario: str, seeds: int, particles: int) -> None:
+def ambiguous(scenario: str, seeds: int, particles: int, confirmed_margin: float | None = None) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     a = argparse.Namespace(scenario=scenario, seeds=seeds, particles=particles)
+    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
     sc = load_scenario(a.scenario)
     cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio", "seconds ml")}
-    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, {a.seeds} seeds")
+    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, {a.seeds} seeds, confirmed_margin={confirmed_margin}")
     print(f"{'seed':>4}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}  {'time':>5}")
     for seed in range(a.seeds):
         log = record(sc, seed=seed)
         known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=False), rng=seed)
         t0 = time.perf_counter()
-        ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True), rng=seed)
+        ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=seed)
         secs = time.perf_counter() - t0
         am = association_metrics(log.obs_id, ml.obs_slot)
         seen = np.unique(log.obs_id[log.obs_id >= 0])
@@ -99,7 +104,10 @@ def ambiguous(scenario: str, seeds: int, particles: int) -> None:
             cols[k].append(v)
         print(f"{seed:>4}  {am.n_observations:>5}  {am.n_clutter:>7}  {am.correct:>7.3f}  {am.wrong:>6.3f}  {am.false_new:>6.3f}  {n_est:>6}  {len(seen):>4}"
               f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {secs:>4.1f}s  (matched {me.n_matched}, spurious {me.n_spurious})", flush=True)
-    print(format_table({k: summarize_runs(v) for k, v in cols.items()}, title="\nsummary over seeds"))
+    lost = "the loop did not close: under 80 % correct"
+    rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
+                              failure_description=lost if k == "correct" else None) for k, v in cols.items()}
+    print(format_table(rows, title="\nsummary over seeds"))
 
 
 if __name__ == "__main__":

@@ -63,6 +63,18 @@ class AssociationConfig:
         ``gate`` and ``new_gate`` it is ambiguous and ignored (weight factor
         ``p0``), which keeps a landmark that is slightly off from being
         mapped twice. ``None``: no ambiguous band.
+    confirmed_margin : float or None
+        With an existence estimate: associate each scan with the confirmed
+        landmarks first, and only the observations left over with the
+        tentative ones (see :class:`solutions.fastslam.ExistenceConfig`).
+        Otherwise a tentative landmark started by clutter next to a real
+        post, whose covariance is still wide, often explains the post's next
+        observation better than the post's own tight estimate, takes it, and
+        lives on as a copy of the post. A confirmed landmark takes part in
+        the first round only if its log-likelihood is within this margin of
+        the observation's best tentative one, so that a newly found post
+        next to a confirmed one still gets its own observations. ``None``:
+        one round over all landmarks.
     """
 
     gate: float = 13.8
@@ -70,6 +82,7 @@ class AssociationConfig:
     mutual_exclusion: bool = True
     search_margin: float = 2.0
     new_gate: float | None = None
+    confirmed_margin: float | None = None
 
     def __post_init__(self) -> None:
         if not self.gate > 0:

@@ -348,7 +348,20 @@ class FastSLAM:
         cand0 = np.where(valid, cand, 0)
         mu_c, Sigma_c, _ = self.map.gather(cand0)
         ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
-        choice = associate(ll, da.new_log_likelihood, da.mutual_exclusion)  # (M, K)
+        ex = self.config.existence
+        if ex is not None and da.confirmed_margin is not None and cand.shape[1]:
+            # Two rounds: confirmed landmarks (unless a tentative one is far more likely), then tentative ones.
+            tentative = valid & (self.map.gather_odds(cand0) < ex.confirm)  # (M, C)
+            best_tentative = np.where(tentative[:, None, :], ll, -np.inf).max(axis=2, keepdims=True)  # (M, K, 1)
+            first = ~tentative[:, None, :] & (ll >= best_tentative - da.confirmed_margin)
+            choice = associate(np.where(first, ll, -np.inf), da.new_log_likelihood, da.mutual_exclusion)
+            left = choice < 0
+            if (left.any(axis=1) & tentative.any(axis=1)).any():
+                second = associate(np.where(tentative[:, None, :] & left[:, :, None], ll, -np.inf),
+                                   da.new_log_likelihood, da.mutual_exclusion)
+                choice = np.where(left, second, choice)
+        else:
+            choice = associate(ll, da.new_log_likelihood, da.mutual_exclusion)  # (M, K)
         unexplained = choice < 0
         # Near a landmark but outside its gate: ambiguous, neither used nor mapped.
         ignored = unexplained & (d2.min(axis=2, initial=np.inf) <= (da.new_gate if da.new_gate is not None else -1.0))
@@ -367,7 +380,6 @@ class FastSLAM:
             mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
             log_lik = log_lik + ll_upd
             odds = None
-            ex = self.config.existence
             if ex is not None:
                 odds = np.where(new, ex.hit, np.minimum(self.map.gather_odds(slots0) + ex.hit, ex.max_odds))
             self.map.scatter(slots0, mu, Sigma, mask=None if used.all() else used, odds=odds)

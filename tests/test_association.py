@@ -80,6 +80,36 @@ def test_clutter_created_landmarks_are_removed_while_real_ones_stay():
     assert f.map.exists.sum(axis=1).max() == 2  # the clutter landmark is gone from every particle
 
 
+def _post_and_clutter(margin, clutter_y):
+    """One particle: a confirmed, tight landmark at (6, 0) and a tentative, wide one from clutter at (6, clutter_y)."""
+    from dataclasses import replace
+
+    cfg = FastSLAMConfig(1, association="ml")
+    f = FastSLAM(replace(cfg, da=replace(cfg.da, confirmed_margin=margin)), [0, 0, 0], np.zeros(4), Q,
+                 np.random.default_rng(0), max_range=10.0, fov=np.pi)
+    for _ in range(30):
+        f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0]]), [-1])
+    f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0], [6.0, clutter_y]]), [-1, -1])
+    post, clutter = f.last_slots[0]
+    assert f.map.gather_odds(np.array([[post, clutter]]))[0].tolist() == [6.0, 1.0]  # confirmed, tentative
+    return f, post, clutter
+
+
+@pytest.mark.parametrize("margin", [None, 5.0])
+def test_confirmed_landmarks_are_associated_before_tentative_ones(margin):
+    # A sighting 0.25 m beside the post, 0.1 m from the clutter landmark: within the post's gate, but the wide
+    # tentative landmark explains it better. In one round it takes it and grows into a copy of the post;
+    # confirmed first, the post keeps it.
+    f, post, clutter = _post_and_clutter(margin, 0.35)
+    f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.25]]), [-1])
+    assert f.last_slots[0, 0] == (clutter if margin is None else post)
+    # A sighting right at a tentative landmark that the post explains far worse (beyond the margin) stays with it:
+    # a newly found post next to a confirmed one gets its own sightings.
+    f, post, clutter = _post_and_clutter(5.0, 0.45)
+    f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.45]]), [-1])
+    assert f.last_slots[0, 0] == clutter
+
+
 def test_the_tree_backend_gives_the_same_estimate_with_unknown_association():
     log = simulate(SyntheticWorld(n_steps=200), rng=4)
     a = run_fastslam(log, FastSLAMConfig(20, association="ml"), rng=1)
