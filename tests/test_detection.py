@@ -1,6 +1,6 @@
 """Properties of the post detector (solutions.detection) and its metrics (sim.metrics).
 
-Synthetic scans come from a small exact ray caster (circles and line segments
+Synthetic scans come from the kit's exact ray caster (sim.detection_checks: circles and segments
 seen from the origin, range noise added with a seeded generator); the
 end-to-end checks run on a 20 s recording of the ``lidar`` scenario.
 """
@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from sim.detection_checks import ANGLES, SIGMA, box_sides, cast_scan, wall_segment
 from sim.geometry import range_bearing, wrap_angle
 from sim.log import UNKNOWN_ID, Log, load_log, save_log, validate
 from sim.metrics import (
@@ -46,50 +47,17 @@ from solutions.detection import (
     segment_scans,
 )
 
-B = 360
-ANGLES = -np.pi + 2.0 * np.pi * np.arange(B) / B  # the lidar world's beams
-SIGMA = 0.02  # the lidar world's range noise [m]
+B = len(ANGLES)  # the lidar world's 360 beams
 CFG = DetectorConfig()
 
 
-# ------------------------------------------------------------------ a tiny ray caster
-def cast(circles=(), segments=(), angles=ANGLES, max_range=20.0):
-    """Exact ranges (B,) from the origin and what each beam hit: circle index, -2 segment, -3 nothing."""
-    u = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-    best = np.full(angles.shape, np.inf)
-    label = np.full(angles.shape, -3)
-    for i, (cx, cy, R) in enumerate(circles):
-        b = u @ np.array([cx, cy])
-        disc = b**2 - (cx**2 + cy**2 - R**2)
-        t = np.where(disc >= 0, b - np.sqrt(np.maximum(disc, 0.0)), np.inf)
-        t = np.where(t > 0, t, np.inf)
-        closer = t < best
-        best[closer], label[closer] = t[closer], i
-    for x0, y0, x1, y1 in segments:
-        dx, dy = x1 - x0, y1 - y0
-        den = -u[:, 0] * dy + u[:, 1] * dx
-        safe = np.where(np.abs(den) > 1e-12, den, 1.0)
-        t = (-x0 * dy + y0 * dx) / safe
-        s = (u[:, 0] * y0 - u[:, 1] * x0) / safe
-        t = np.where((np.abs(den) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1), t, np.inf)
-        closer = t < best
-        best[closer], label[closer] = t[closer], -2
-    best[best > max_range] = np.inf
-    label[~np.isfinite(best)] = -3
-    return best, label
-
-
-def box(cx, cy, sx, sy, yaw):
-    """The four sides of a box as segments."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    corners = np.array([[-sx, -sy], [sx, -sy], [sx, sy], [-sx, sy]]) / 2.0 @ np.array([[c, s], [-s, c]]) + [cx, cy]
-    return [tuple(corners[i]) + tuple(corners[(i + 1) % 4]) for i in range(4)]
+# ------------------------------------------------------------------ the kit's exact ray caster
+cast, box = cast_scan, box_sides
 
 
 def wall(distance, normal_angle, half_length=10.0):
-    """A straight wall at ``distance`` from the origin, facing it."""
-    c, s = np.cos(normal_angle), np.sin(normal_angle)
-    return [(distance * c - half_length * s, distance * s + half_length * c, distance * c + half_length * s, distance * s - half_length * c)]
+    """A straight wall at ``distance`` from the origin, facing it (one segment)."""
+    return [wall_segment(distance, normal_angle, half_length)]
 
 
 def noisy(r, rng, sigma=SIGMA):
