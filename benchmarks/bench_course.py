@@ -46,7 +46,10 @@ def main() -> int:
             if p.returncode != 0:
                 print(p.stderr, file=sys.stderr)
                 return 1
-            print(f"build: {time.perf_counter() - t0:.1f} s ({p.stdout.strip().splitlines()[0]})")
+            built = [line.strip() for line in p.stdout.splitlines() if line.strip().startswith("built ")]
+            print(f"build of {len(built)} lesson(s): {time.perf_counter() - t0:.1f} s")
+            for line in built:
+                print(f"  {line}")
         for lesson in LESSONS.values():
             src = root / "source" / lesson.name / f"{lesson.notebook}.ipynb"
             nb = nbformat.read(src, as_version=4)
