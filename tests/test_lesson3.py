@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from _course_fixtures import built_course, graded_course, register_lesson
+from _grading import assert_feedback_hides_hidden_tests, assert_full_marks, assert_zero_on_every_task, lost_cells
 from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson3 as hidden
 from autograder.lessons import get_lesson
@@ -297,41 +298,19 @@ def test_released_notebook_runs_without_any_error(course):
 
 
 # ------------------------------------------------------------- grading
-def _lost_cells(cells: dict) -> set[str]:
-    return {k for k, v in cells.items() if k in AUTO and v["score"] < v["max_score"]}
-
-
 def test_reference_submissions_score_full_marks(graded):
-    _, res = graded
-    assert res["autograde"][0] == 0, res["autograde"][2][-2000:]
-    for student in ("l3-instructor", "l3-good-student"):
-        cells = res["cells"][student]
-        assert set(cells) == AUTO | MANUAL
-        assert _lost_cells(cells) == set(), student
-        assert sum(cells[c]["max_score"] for c in AUTO) == 14
-        assert all(cells[c]["needs_manual_grade"] for c in MANUAL)
+    assert_full_marks(graded[1], ("l3-instructor", "l3-good-student"), AUTO, MANUAL, 14)
 
 
 def test_unchanged_release_scores_zero_on_every_task(graded):
-    _, res = graded
-    cells = res["cells"]["l3-release"]
-    for task, ids in hidden.TASKS.items():
-        assert sum(cells[i]["score"] for i in ids) == 0, task
+    assert_zero_on_every_task(graded[1], "l3-release", hidden.TASKS)
 
 
 @pytest.mark.parametrize("name", sorted(COMBINED))
 def test_combined_mistakes_lose_exactly_their_tasks_cells(graded, name):
-    _, res = graded
     expected = set().union(*(MUTANTS[m][1] for m in COMBINED[name]))
-    assert _lost_cells(res["cells"][f"l3-mut-{name}"]) == expected
+    assert lost_cells(graded[1]["cells"][f"l3-mut-{name}"], AUTO) == expected
 
 
 def test_feedback_pages_hide_the_hidden_tests(graded):
-    root, res = graded
-    assert res["feedback"][0] == 0, res["feedback"][2][-2000:]
-    pages = sorted((root / "feedback").glob(f"l3-*/{LESSON}/*.html"))
-    assert pages
-    for page in pages:
-        html = page.read_text()
-        assert "autograder.checks" not in html and "HIDDEN TESTS" not in html
-    print(f"lesson 3 autograding: {res['autograde_seconds']:.1f} s for {len(res['kinds'])} submissions (2 jobs)")
+    assert_feedback_hides_hidden_tests(graded[0], graded[1], LESSON, "l3-")
