@@ -3,7 +3,7 @@
     fastslam-course build     [--out course_build] [--lesson lesson1] [--log-source auto] [--force]
     fastslam-course release   [--course course_build] [--out fastslam-student-kit] [--lesson L] [--force] [--with-handouts]
     fastslam-course collect   SUBMISSIONS --lesson lesson1 [--course course_build] [--force]
-    fastslam-course autograde lesson1 [--student ID ...] [--timeout 120] [--jobs 1] [--force]
+    fastslam-course autograde lesson1 [--student ID ...] [--timeout 120] [--jobs 1] [--memory MiB] [--force] [--no-sandbox]
     fastslam-course feedback  lesson1 [--force]
     fastslam-course export    [--out grades.csv] [--force]
 
@@ -21,8 +21,23 @@ from pathlib import Path
 from autograder.course import DEFAULT_STUDENT_TIMEOUT, DEFAULT_TIMEOUT, CourseError
 from autograder.lessons import LESSONS
 from autograder.logs import LOG_SOURCES
+from autograder.sandbox import Limits
 
 __all__ = ["main"]
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,14 +68,20 @@ def _parser() -> argparse.ArgumentParser:
     course_arg(c)
     c.add_argument("--force", action="store_true", help="replace submissions collected before")
 
-    a = sub.add_parser("autograde", help="autograde the collected submissions, each student in its own process")
+    a = sub.add_parser("autograde", help="autograde the collected submissions, each in its own sandboxed process")
     a.add_argument("lesson")
     course_arg(a)
     a.add_argument("--student", action="append", help="only these students (default: all collected)")
-    a.add_argument("--timeout", type=int, default=None, help="per-cell time limit [s] (default: the course's, 120)")
-    a.add_argument("--student-timeout", type=float, default=DEFAULT_STUDENT_TIMEOUT, help="limit of one student's whole run [s]")
-    a.add_argument("--jobs", type=int, default=1, help="students graded in parallel (default 1)")
-    a.add_argument("--force", action="store_true", help="regrade students graded before")
+    a.add_argument("--timeout", type=_positive(float), default=None, help="time limit of one cell [s] (default: the course's, 120)")
+    a.add_argument("--student-timeout", type=_positive(float), default=DEFAULT_STUDENT_TIMEOUT,
+                   help=f"time limit of one whole notebook [s] (default {DEFAULT_STUDENT_TIMEOUT})")
+    a.add_argument("--memory", type=_positive(int), default=Limits.memory_mib, help=f"memory of one submission [MiB] (default {Limits.memory_mib})")
+    a.add_argument("--cpu-seconds", type=_positive(int), default=Limits.cpu_seconds,
+                   help=f"CPU time of one submission's process [s] (default {Limits.cpu_seconds})")
+    a.add_argument("--jobs", type=_positive(int), default=1, help="submissions graded in parallel (default 1; at most one per core pays off)")
+    a.add_argument("--force", action="store_true", help="regrade students graded before (even if their file did not change)")
+    a.add_argument("--no-sandbox", action="store_true",
+                   help="grade on a system without Landlock: student code then runs unconfined (it could read your files)")
 
     f = sub.add_parser("feedback", help="write one feedback page per student (without hidden test code)")
     f.add_argument("lesson")
@@ -97,8 +118,10 @@ def main(argv: list[str] | None = None) -> int:
             for s in res.skipped:
                 print(f"  skipped: {s}")
         elif args.command == "autograde":
+            limits = Limits(memory_mib=args.memory, cpu_seconds=args.cpu_seconds)
             results = course.autograde(args.course, args.lesson, args.student, force=args.force, timeout=args.timeout,
-                                       student_timeout=args.student_timeout, jobs=args.jobs)
+                                       student_timeout=args.student_timeout, jobs=args.jobs, limits=limits,
+                                       confine=not args.no_sandbox)
             failed = [r for r in results if not r.ok]
             print(f"graded {len(results) - len(failed)} of {len(results)} submission(s)")
             if failed:

@@ -22,6 +22,7 @@ batch. Nothing the instructor already has is replaced without ``force``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as _dt
 import importlib
 import json
@@ -32,16 +33,17 @@ import subprocess
 import sys
 import time
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
 
+from autograder.batch import GradeResult
 from autograder.checks import COURSE_ROOT_ENV, MANIFEST
 from autograder.lessons import LESSONS, Lesson, get_lesson, hands_out
 from autograder.logs import record_log, resolve_source
 from autograder.notebooks import build_notebook
+from autograder.sandbox import Limits
 from sim.log import save_log
 
 __all__ = [
@@ -160,7 +162,8 @@ def build(
     for lesson in lessons_:
         _checks(lesson)  # fail early if a lesson's hidden checks do not import
 
-    manifest = {"kit": "fastslam-kit", "built": _dt.datetime.now().isoformat(timespec="seconds"), "log_source": source, "lessons": {}}
+    manifest = {"kit": "fastslam-kit", "built": _dt.datetime.now().isoformat(timespec="seconds"), "log_source": source,
+                "timeout": int(timeout), "lessons": {}}
     for lesson in lessons_:
         t0 = time.perf_counter()
         src_dir = out / "source" / lesson.name
@@ -379,16 +382,6 @@ def _students(root: Path, lesson: str) -> list[str]:
 
 
 # ---------------------------------------------------------------- autograde
-@dataclass
-class GradeResult:
-    student: str
-    ok: bool
-    seconds: float
-    score: float | None
-    max_score: float | None
-    message: str
-
-
 def autograde(
     root: Path,
     lesson: str,
@@ -398,14 +391,24 @@ def autograde(
     timeout: int | None = None,
     student_timeout: float = DEFAULT_STUDENT_TIMEOUT,
     jobs: int = 1,
+    limits: Limits | None = None,
+    confine: bool = True,
     progress=print,
 ) -> list[GradeResult]:
-    """Autograde each student's submission in its own nbgrader process.
+    """Autograde the collected submissions of ``lesson``, each in its own sandboxed process.
 
-    A student already graded is skipped unless ``force``. Returns one result
-    per student; a submission that nbgrader cannot grade at all is reported
-    (and scores zero) without stopping the others.
+    The student's code runs confined (:mod:`autograder.sandbox`); the hidden
+    checks and the verdicts run in the grader (:mod:`autograder.engine`).
+    ``jobs`` submissions are graded at once; students graded before (with the
+    same submitted file) are skipped unless ``force``, so an interrupted run
+    resumes (:mod:`autograder.batch`). ``timeout`` is the time limit of one
+    cell [s] (default: the course's), ``student_timeout`` that of a whole
+    notebook. Without Landlock (not Linux, or an old kernel) grading refuses
+    to run unless ``confine=False``.
     """
+    from autograder.batch import grade_batch
+    from autograder.sandbox import confinement_available
+
     root = Path(root)
     built = _course(root)
     (lesson_,) = _lessons([lesson], built)
@@ -416,126 +419,20 @@ def autograde(
     unknown = [s for s in todo if s not in available]
     if unknown:
         raise CourseError(f"no submission of {lesson_.name} from: {', '.join(unknown)}")
-    logs = root / "reports" / "autograde" / lesson_.name
-    logs.mkdir(parents=True, exist_ok=True)
-
-    def one(student: str) -> GradeResult:
-        done = root / "autograded" / student / lesson_.name
-        if done.exists() and not force:
-            return GradeResult(student, True, 0.0, *_score(root, lesson_.name, student), "already graded (use --force to regrade)")
-        fixed = _sanitize_submission(root / "submitted" / student / lesson_.name / f"{lesson_.notebook}.ipynb",
-                                     logs / f"{student}.orig.ipynb")
-        args = ["autograde", lesson_.name, "--student", student, "--force"]
-        if timeout is not None:
-            args.append(f"--Execute.timeout={int(timeout)}")
-        t0 = time.perf_counter()
-        for attempt in range(2):
-            try:
-                proc = _nbgrader(root, *args, timeout=student_timeout)
-                rc, text = proc.returncode, proc.stdout + proc.stderr
-            except subprocess.TimeoutExpired as e:
-                rc, text = -1, f"autograding took longer than {student_timeout:g} s and was stopped\n{e.stdout or ''}{e.stderr or ''}"
-            # With --jobs > 1 two nbgrader processes share the SQLite gradebook: retry a locked write once.
-            if not (rc != 0 and "database is locked" in str(text)):
-                break
-        seconds = time.perf_counter() - t0
-        text = text if isinstance(text, str) else text.decode(errors="replace")
-        if fixed:
-            text = f"fastslam-course: removed the nbgrader metadata of duplicated cells {fixed} (the last copy of each counts)\n" + text
-        (logs / f"{student}.log").write_text(text)
-        if rc == 0:
-            _zero_missing_cells(root, lesson_.name, student)
-            score = _score(root, lesson_.name, student)
-            return GradeResult(student, True, seconds, *score, "graded")
-        reason = _reason(text)
-        return GradeResult(student, False, seconds, None, None, f"not graded: {reason} (log: {logs / (student + '.log')})")
-
-    results: list[GradeResult] = []
-    with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
-        for r in pool.map(one, todo):
-            results.append(r)
-            score = "-" if r.score is None else f"{r.score:g}/{r.max_score:g}"
-            progress(f"{r.student:>20}  {score:>9}  {r.seconds:6.1f} s  {r.message}")
-    return results
-
-
-def _sanitize_submission(path: Path, backup: Path) -> list[str]:
-    """Make a submission's grade ids and cell ids unique before nbgrader sees it.
-
-    A student who copies a graded cell duplicates its nbgrader metadata.
-    nbgrader keeps the last copy but leaves an empty metadata dictionary in
-    the others, which its own validation then rejects as an "old version",
-    failing the whole submission. Here the earlier copies lose their nbgrader
-    metadata completely (they become plain cells); the original is kept at
-    ``backup``. Returns the duplicated grade ids.
-    """
-    try:
-        nb = json.loads(path.read_text())
-        cells = nb["cells"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return []  # nbgrader reports unreadable notebooks itself
-    seen: set[str] = set()
-    dups: list[str] = []
-    for cell in reversed(cells):
-        meta = cell.get("metadata", {}) if isinstance(cell, dict) else {}
-        nbg = meta.get("nbgrader")
-        gid = nbg.get("grade_id") if isinstance(nbg, dict) else None
-        if gid is None:
-            continue
-        if gid in seen:
-            del meta["nbgrader"]
-            meta.pop("editable", None)
-            meta.pop("deletable", None)
-            dups.append(gid)
-        else:
-            seen.add(gid)
-    ids: set[str] = set()
-    for i, cell in enumerate(cells):
-        if isinstance(cell, dict) and "id" in cell:
-            if cell["id"] in ids:
-                cell["id"] = f"dup-{i}"
-                dups.append(f"(cell id {i})")
-            ids.add(cell["id"])
-    if dups:
-        if not backup.exists():
-            shutil.copy2(path, backup)
-        path.write_text(json.dumps(nb, indent=1))
-    return sorted(set(dups))
-
-
-def _reason(text: str) -> str:
-    for pat in (r"(Notebook failed to validate[^\n]*)", r"(NotJSONError[^\n]*)", r"(Unreadable Notebook[^\n]*)",
-                r"(took longer than [^\n]*)", r"\[AutogradeApp \| ERROR\] ([^\n]+)"):
-        m = re.search(pat, text)
-        if m:
-            return m.group(1).strip()
-    lines = [l for l in text.strip().splitlines() if l.strip()]
-    return lines[-1][:200] if lines else "unknown error"
-
-
-def _zero_missing_cells(root: Path, lesson: str, student: str) -> None:
-    """Grade cells missing from a submission (deleted by the student) score zero, automatically."""
-    from nbgrader.api import Gradebook
-
-    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
-        assignment = gb.find_assignment(lesson)
-        for nb in assignment.notebooks:
-            path = root / "autograded" / student / lesson / f"{nb.name}.ipynb"
-            present = set()
-            if path.exists():
-                for cell in nbformat.read(path, as_version=4).cells:
-                    gid = cell.metadata.get("nbgrader", {}).get("grade_id")
-                    if gid:
-                        present.add(gid)
-            sub = gb.find_submission_notebook(nb.name, lesson, student)
-            changed = False
-            for grade in sub.grades:
-                if grade.cell.name not in present and grade.manual_score is None:
-                    grade.auto_score = 0.0
-                    grade.needs_manual_grade = False
-                    changed = True
-            if changed:
-                gb.db.commit()
+    if int(jobs) < 1:
+        raise CourseError(f"--jobs must be at least 1, got {jobs}")
+    if confine and not confinement_available():
+        raise CourseError(
+            "this system cannot confine student code (Linux 5.13+ with Landlock is needed): without it a submission "
+            "could read files of yours, such as the solutions. Grade on such a machine, or pass --no-sandbox to grade "
+            "here anyway (each submission still runs in its own process with its limits; checks stay out of its reach)"
+        )
+    if limits is None:
+        limits = Limits(cell_seconds=float(timeout or built.get("timeout", DEFAULT_TIMEOUT)))
+    elif timeout is not None:
+        limits = dataclasses.replace(limits, cell_seconds=float(timeout))
+    return grade_batch(root, lesson_, todo, force=force, limits=limits, jobs=jobs, student_timeout=student_timeout,
+                       confine=confine, progress=progress)
 
 
 def _score(root: Path, lesson: str, student: str) -> tuple[float | None, float | None]:

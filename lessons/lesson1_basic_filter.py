@@ -503,35 +503,37 @@ checks.run(checks.check_run_filter, run_filter, log=log)
 
 # %% [markdown]
 # **Your filter on the recorded run**, with 50 particles, against dead reckoning: the trajectory error
-# (ATE, root mean square of the position error) and the map error of the best particle.
+# (ATE, root mean square of the position error) and the map error of the best particle. (Skipped while
+# grading: the grader runs your filter on other recordings.)
 
 # %%
 result = None
-with demo("run_filter (and everything it uses)", run_filter, fastslam_step):
-    frames = []
+if not grading():
+    with demo("run_filter (and everything it uses)", run_filter, fastslam_step):
+        frames = []
 
-    def record_frame(k, pose, log_w, mu, Sigma, exists):
-        if k % 5 == 0 or k == log.n_steps - 1:
-            frames.append(make_frame(k, pose, log_w, mu, Sigma, exists))
+        def record_frame(k, pose, log_w, mu, Sigma, exists):
+            if k % 5 == 0 or k == log.n_steps - 1:
+                frames.append(make_frame(k, pose, log_w, mu, Sigma, exists))
 
-    result = run_filter(log, 50, np.random.default_rng(0), callback=record_frame)
-    estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T) = result
-    best = int(np.argmax(log_w_T))
-    ids = log.landmark_id
-    err = ate(estimate, log.truth)
-    err_dr = ate(log.dead_reckoning(), log.truth)
-    merr = map_error(mu_T[best][exists_T[best]], log.landmark_xy, ids[exists_T[best]], ids)
-    print(f"trajectory error (ATE RMSE): your filter {err.rmse_xy:.3f} m, dead reckoning {err_dr.rmse_xy:.3f} m")
-    print(f"map error of the best particle: {merr.rmse:.3f} m over {merr.n_matched} landmarks")
-    fig, axes = new_figure(1, 2, figsize=(11, 5))
-    plot_estimate(axes[0], log, estimate, mu_T[best][exists_T[best]], Sigma_T[best][exists_T[best]],
-                  dead_reckoning=log.dead_reckoning(), title="FastSLAM 1.0 (your code)")
-    axes[1].plot(log.t, n_eff, lw=1)
-    axes[1].axhline(25, color="k", ls="--", lw=0.8, label="resampling threshold M/2")
-    axes[1].set_xlabel("t [s]")
-    axes[1].set_ylabel("N_eff")
-    axes[1].legend()
-    plt.show()
+        result = run_filter(log, 50, np.random.default_rng(0), callback=record_frame)
+        estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T) = result
+        best = int(np.argmax(log_w_T))
+        ids = log.landmark_id
+        err = ate(estimate, log.truth)
+        err_dr = ate(log.dead_reckoning(), log.truth)
+        merr = map_error(mu_T[best][exists_T[best]], log.landmark_xy, ids[exists_T[best]], ids)
+        print(f"trajectory error (ATE RMSE): your filter {err.rmse_xy:.3f} m, dead reckoning {err_dr.rmse_xy:.3f} m")
+        print(f"map error of the best particle: {merr.rmse:.3f} m over {merr.n_matched} landmarks")
+        fig, axes = new_figure(1, 2, figsize=(11, 5))
+        plot_estimate(axes[0], log, estimate, mu_T[best][exists_T[best]], Sigma_T[best][exists_T[best]],
+                      dead_reckoning=log.dead_reckoning(), title="FastSLAM 1.0 (your code)")
+        axes[1].plot(log.t, n_eff, lw=1)
+        axes[1].axhline(25, color="k", ls="--", lw=0.8, label="resampling threshold M/2")
+        axes[1].set_xlabel("t [s]")
+        axes[1].set_ylabel("N_eff")
+        axes[1].legend()
+        plt.show()
 
 # %% [markdown]
 # **The animation** of your run: particles (blue), the best particle's map with its ellipses, the

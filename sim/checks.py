@@ -167,6 +167,11 @@ def hung_function(*functions: Callable[..., Any]) -> str | None:
     return None
 
 
+def not_implemented(name: str) -> str:
+    """The message for a function that still raises ``NotImplementedError``."""
+    return f"{name} is not implemented yet (it still raises NotImplementedError)"
+
+
 def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: float | None = 10.0, **kwargs: Any) -> Any:
     """Call student code quietly and under a time limit; failures become :class:`CheckFailed`.
 
@@ -182,6 +187,10 @@ def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: f
         Time limit.
     """
     name = name or getattr(fn, "__name__", "the function")
+    if hasattr(type(fn), "__remote_call__"):
+        # The student's function runs in another process (autograding): the proxy
+        # applies the time limit there and raises the same messages.
+        return fn.__remote_call__(args, kwargs, name=name, seconds=seconds)
     hung = hung_function(fn)
     if hung is not None:
         # Fail fast: running it again would only wait for the same time limit.
@@ -190,7 +199,7 @@ def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: f
         with quiet(), time_limit(seconds):
             return fn(*args, **kwargs)
     except NotImplementedError:
-        raise NotImplementedYet(f"{name} is not implemented yet (it still raises NotImplementedError)") from None
+        raise NotImplementedYet(not_implemented(name)) from None
     except TimeLimitExceeded as e:
         inner = _note_hung(e.__traceback__)
         where = f" (it was still running {inner})" if inner and inner != name else ""

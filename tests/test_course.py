@@ -98,10 +98,14 @@ def test_each_typical_mistake_loses_exactly_the_points_of_its_task(graded, name)
 def test_broken_submissions_are_graded_without_stopping_the_batch(graded):
     root, res = graded
     rc, out, err = res["autograde"]
-    assert rc == 2 and "bad-corrupt_file" in err  # reported, exit status says so
-    graded_ok = {line.split()[0] for line in out.splitlines() if line.strip().endswith("graded")}
-    assert set(res["kinds"]) - {"bad-corrupt_file"} <= graded_ok
+    assert rc == 0, err  # broken input is graded (zero, with a message), never fatal
+    graded_ok = {line.split()[0] for line in out.splitlines() if "graded" in line}
+    assert set(res["kinds"]) <= graded_ok
     cells = res["cells"]
+    corrupt = cells["bad-corrupt_file"]
+    assert all(corrupt[c]["score"] == 0 for c in AUTO)
+    log = (root / "reports" / "autograde" / LESSON / "bad-corrupt_file.log").read_text()
+    assert "invalid JSON" in log and "line 1, column" in log
     assert lost(cells["bad-endless_loop"]) == set(TASKS["resampling"])
     assert lost(cells["bad-raises"]) == set(TASKS["update_landmarks"])
     assert lost(cells["bad-duplicated_cells"]) == set()
@@ -119,19 +123,21 @@ def test_autograding_reports_a_time_for_every_submission(graded):
     _, res = graded
     times = {}
     for line in res["autograde"][1].splitlines():
-        m = re.match(r"\s*(\S+)\s+\S+\s+([\d.]+) s\s+graded$", line)
+        m = re.match(r"\s*(\S+)\s+\S+\s+([\d.]+) s\s+graded\b", line)
         if m:
             times[m.group(1)] = float(m.group(2))
     print("autograde seconds:", times)
     assert {"instructor", "good-student", "bad-hanging_cell"} <= set(times)
-    assert all(t > 0 for t in times.values())
+    assert all(t >= 0 for t in times.values())
 
 
 def test_feedback_pages_and_grade_csvs_appear_without_hidden_code(graded):
     root, res = graded
     assert res["feedback"][0] == 0 and res["export"][0] == 0
     pages = sorted((root / "feedback").glob(f"*/{LESSON}/{NOTEBOOK}.html"))
-    assert len(pages) == len(res["kinds"]) - 1
+    assert len(pages) == len(res["kinds"])
+    corrupt = (root / "feedback" / "bad-corrupt_file" / LESSON / f"{NOTEBOOK}.html").read_text()
+    assert "could not be graded" in corrupt and "invalid JSON" in corrupt
     hidden = _module_lines()
     for page in pages:
         text = page.read_text()

@@ -10,6 +10,11 @@ the *other* graded functions for the reference ones while it tests one (so a
 mistake costs the points of its own task only), and raises
 :class:`sim.checks.CheckFailed` with a message for the student. Held-out logs
 and accuracy bounds come from the built course tree (see :func:`course_data`).
+
+The namespace is either the notebook's ``globals()`` (the instructor running
+the source notebook) or, when autograding, an
+:class:`autograder.sandbox.RemoteNamespace`: then the student's functions run
+in their sandboxed process and every check, reference and verdict here.
 """
 
 from __future__ import annotations
@@ -17,13 +22,14 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import types
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from sim.checks import CheckFailed
 
-__all__ = ["CheckFailed", "isolated", "student_function", "course_data", "COURSE_ROOT_ENV", "make_grader"]
+__all__ = ["CheckFailed", "isolated", "student_function", "bind_to_notebook", "course_data", "COURSE_ROOT_ENV", "make_grader"]
 
 #: Environment variable naming the built course tree (set by ``fastslam-course autograde``).
 COURSE_ROOT_ENV = "FASTSLAM_COURSE_ROOT"
@@ -39,8 +45,40 @@ def student_function(ns: Mapping[str, Any], name: str) -> Callable[..., Any]:
     if fn is None:
         raise CheckFailed(f"{name} is not defined: run the cell that defines it (and do not rename it)")
     if not callable(fn):
-        raise CheckFailed(f"{name} should be a function, but it is a {type(fn).__name__}")
+        kind = getattr(fn, "_info", {}).get("type") or type(fn).__name__
+        raise CheckFailed(f"{name} should be a function, but it is a {kind}")
     return fn
+
+
+def _names(code: types.CodeType) -> set[str]:
+    out = set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            out |= _names(c)
+    return out
+
+
+def _depends(reference: Mapping[str, Callable[..., Any]]) -> dict[str, set[str]]:
+    """For every reference function, the graded functions it uses, directly or through others."""
+    direct = {n: (_names(f.__code__) & set(reference)) - {n} if hasattr(f, "__code__") else set() for n, f in reference.items()}
+    closed = {n: set(d) for n, d in direct.items()}
+    changed = True
+    while changed:
+        changed = False
+        for n, d in closed.items():
+            more = set().union(*(closed[m] for m in d)) - d - {n}
+            if more:
+                d |= more
+                changed = True
+    return closed
+
+
+def _withheld(name: str, tested: str) -> Callable[..., Any]:
+    def withheld(*args: Any, **kwargs: Any) -> Any:
+        raise RuntimeError(f"{name} cannot be used while {tested} is graded (the reference {name} uses {tested})")
+
+    withheld.__name__ = name
+    return withheld
 
 
 @contextlib.contextmanager
@@ -49,12 +87,25 @@ def isolated(ns: dict[str, Any], reference: Mapping[str, Callable[..., Any]], ke
 
     Student functions look their helpers up in the notebook's globals at call
     time, so inside this context the function under test runs on correct
-    building blocks.
+    building blocks. A reference that itself uses a function under test (the
+    reference filter step, while ``sample_motion`` is tested) is withheld: it
+    would hand the student's function the reference answer.
+
+    When autograding, a student function that has passed every check of it so
+    far is left in place: it is then correct as far as the checks can tell,
+    and runs in the student's process without a round trip per call.
     """
-    saved = {name: ns.get(name, _MISSING) for name in reference if name not in keep}
+    deps = _depends(reference)
+    if hasattr(ns, "note_tested"):
+        ns.note_tested(keep)
+    # Autograding: a student function that passed all its checks so far stays (it runs in the
+    # student's process, fast); the others are replaced by references, which run here.
+    trusted = getattr(ns, "trusted", lambda name: False)
+    saved = {name: ns.get(name, _MISSING) for name in reference if name not in keep and not trusted(name)}
     try:
         for name in saved:
-            ns[name] = reference[name]
+            above = sorted(deps.get(name, set()) & set(keep))
+            ns[name] = _withheld(name, above[0]) if above else reference[name]
         yield
     finally:
         for name, value in saved.items():
@@ -62,6 +113,22 @@ def isolated(ns: dict[str, Any], reference: Mapping[str, Callable[..., Any]], ke
                 ns.pop(name, None)
             else:
                 ns[name] = value
+
+
+def bind_to_notebook(fn: types.FunctionType, ns: Any) -> types.FunctionType:
+    """``fn``'s code with the notebook's functions as its helpers (the reference step with the student's parts).
+
+    With the notebook's ``globals()`` the function simply runs there. With a
+    remote namespace it runs here, and the names it uses that are functions
+    defined in the notebook's cells call those functions in the student's process.
+    """
+    if isinstance(ns, dict):
+        return types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
+    g = dict(fn.__globals__)
+    for name in sorted(_names(fn.__code__)):
+        if ns.is_notebook_function(name):
+            g[name] = ns[name]
+    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
 
 
 def course_root() -> Path:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from autograder.checks import course_data, isolated, make_grader, student_function
+from autograder.wire import Recorder
 from sim import checks as public
 from sim.checks import CheckFailed, call
 from sim.geometry import apply_motion, range_bearing, relative_motion, wrap_angle
@@ -523,13 +524,12 @@ def filter_accuracy(ns: dict) -> None:
             log = load_log(folder / item["file"])
             ates, maps = [], []
             for seed in item["seeds"]:
-                calls = []
-                out = call(f, log, item["n_particles"], np.random.default_rng(seed),
-                           callback=lambda k, *a: calls.append(k), seconds=item["seconds"])
+                calls = Recorder()  # runs in the student's process when autograding: no round trip per step
+                out = call(f, log, item["n_particles"], np.random.default_rng(seed), callback=calls, seconds=item["seconds"])
                 if not isinstance(out, tuple) or len(out) != 3:
                     _fail("run_filter should return (estimate, n_eff, final)")
                 est = _arr(out[0], (log.n_steps, 3), "run_filter's estimate")
-                if calls != list(range(log.n_steps)):
+                if calls.calls != list(range(log.n_steps)):
                     _fail("run_filter should call `callback` once after every step k = 0, 1, ..., T - 1")
                 final = out[2]
                 if not isinstance(final, tuple) or len(final) != 5:

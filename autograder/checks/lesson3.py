@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import course_data, isolated, make_grader, student_function
+from autograder.checks import bind_to_notebook, course_data, isolated, make_grader, student_function
 from sim import association_checks as public
 from sim.checks import CheckFailed, call
 from sim.geometry import apply_motion, range_bearing
@@ -61,8 +61,8 @@ def _get(ns: dict, name: str, keep: set[str] | None = None):
 
 
 def _bound(fn: types.FunctionType, ns: dict) -> types.FunctionType:
-    """``fn``'s code with the notebook's namespace as its globals (its helpers are then the notebook's)."""
-    return types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
+    """``fn``'s code with the notebook's functions as its helpers (see :func:`autograder.checks.bind_to_notebook`)."""
+    return bind_to_notebook(fn, ns)
 
 
 def _settings(ns: dict, **kw: Any):

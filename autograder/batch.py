@@ -1,0 +1,321 @@
+"""Autograding a batch of submissions: parallel, resumable, one writer for the grades.
+
+``jobs`` grading processes each keep a warm :class:`autograder.sandbox.Zygote`
+and grade one submission at a time (:func:`autograder.engine.grade_submission`).
+Only this process writes results, in an order that survives being killed at
+any point:
+
+1. the autograded notebook, ``timestamp.txt`` and ``grading.json`` go to a
+   staging folder ``autograded/.staging/<student>.<lesson>/``;
+2. the scores go into ``gradebook.db``, by nbgrader's rules, in one SQLite
+   transaction per student (after the submission's row);
+3. the staging folder replaces ``autograded/<student>/<lesson>/`` by renames.
+
+``grading.json`` (written last, moved in last) marks a student as done and
+records the digest of the graded file: a later run skips students whose
+submission is unchanged, so an interrupted batch resumes where it stopped,
+and regrading one student touches only that student's rows and folder. The
+submitted files are only ever read.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import multiprocessing
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import nbformat
+
+from autograder.sandbox import Limits
+
+__all__ = ["GradeResult", "grade_batch", "DONE_FILE"]
+
+DONE_FILE = "grading.json"
+FORMAT = 1
+
+
+@dataclass
+class GradeResult:
+    student: str
+    ok: bool
+    seconds: float
+    score: float | None
+    max_score: float | None
+    message: str
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# ------------------------------------------------------ the grading processes
+_STATE: dict[str, Any] = {}
+
+
+def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpus: Any = None) -> None:
+    """Set up one grading process: the lesson's notebooks and checks, and a zygote.
+
+    The process and its student processes share one CPU (from ``cpus``, a
+    queue): they take turns, and on one CPU a round trip between them takes
+    a tenth of the time it takes across two.
+    """
+    import importlib
+
+    from autograder.checks import COURSE_ROOT_ENV
+    from autograder.lessons import LESSONS, get_lesson
+    from autograder.sandbox import Zygote
+
+    os.environ[COURSE_ROOT_ENV] = root
+    if cpus is not None and hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, {cpus.get(timeout=5)})
+        except Exception:
+            pass
+    les = get_lesson(lesson)
+    r = Path(root)
+    _STATE.update(
+        lesson=les,
+        release=nbformat.read(r / "release" / lesson / f"{les.notebook}.ipynb", as_version=4),
+        source=nbformat.read(r / "source" / lesson / f"{les.notebook}.ipynb", as_version=4),
+        checks=importlib.import_module(f"autograder.checks.{lesson}"),
+        limits=Limits(**limits),
+        data=r / "release" / lesson / "data",
+        workdir=Path(tempfile.mkdtemp(prefix=f"grade-{os.getpid()}-", dir=workdir)),
+        others=_other_ids(r, lesson, LESSONS),
+    )
+    _STATE["zygote"] = Zygote(_STATE["workdir"] / "zygote", confine=confine)
+
+
+def _other_ids(root: Path, lesson: str, lessons: dict) -> dict[str, set[str]]:
+    out = {}
+    for name, les in lessons.items():
+        p = root / "release" / name / f"{les.notebook}.ipynb"
+        if name != lesson and p.is_file():
+            nb = nbformat.read(p, as_version=4)
+            out[f"{name} ({les.notebook})"] = {c.metadata.get("nbgrader", {}).get("grade_id") for c in nb.cells} - {None}
+    return out
+
+
+def _grade(student: str, path: str, deadline: float) -> dict:
+    from autograder.engine import grade_submission
+
+    st = _STATE
+    outcome = grade_submission(
+        Path(path), release=st["release"], source=st["source"], checks=st["checks"], zygote=st["zygote"],
+        sandbox=st["workdir"] / "sandbox", data=st["data"], limits=st["limits"], other_lessons=st["others"],
+        deadline=deadline,
+    )
+    return {
+        "student": student,
+        "notebook": nbformat.writes(outcome.notebook),
+        "tests": outcome.tests,
+        "problems": outcome.problems,
+        "limits": outcome.limits,
+        "seconds": outcome.seconds,
+        "confined": outcome.confined,
+        "restarts": outcome.restarts,
+        "internal_errors": outcome.internal_errors,
+    }
+
+
+# ------------------------------------------------------------------ the batch
+def grade_batch(
+    root: Path,
+    lesson: Any,
+    students: list[str],
+    *,
+    force: bool = False,
+    limits: Limits = Limits(),
+    jobs: int = 1,
+    student_timeout: float = 900.0,
+    confine: bool = True,
+    progress: Callable[[str], None] = print,
+) -> list[GradeResult]:
+    """Grade ``students``' submissions of ``lesson`` (an :class:`autograder.lessons.Lesson`) in the course tree ``root``."""
+    root = Path(root).resolve()
+    logs = root / "reports" / "autograde" / lesson.name
+    logs.mkdir(parents=True, exist_ok=True)
+    staging = root / "autograded" / ".staging"
+    _recover(root, staging)
+    results: dict[str, GradeResult] = {}
+    todo: list[tuple[str, Path, str]] = []
+    for s in students:
+        path = root / "submitted" / s / lesson.name / f"{lesson.notebook}.ipynb"
+        if not path.is_file():
+            results[s] = GradeResult(s, False, 0.0, None, None, f"no {lesson.notebook}.ipynb in submitted/{s}/{lesson.name}/")
+            continue
+        digest = _digest(path)
+        done = root / "autograded" / s / lesson.name / DONE_FILE
+        if done.is_file() and not force:
+            try:
+                info = json.loads(done.read_text())
+            except ValueError:
+                info = {}
+            if info.get("digest") == digest and info.get("format") == FORMAT:
+                score = _score(root, lesson.name, s)
+                results[s] = GradeResult(s, True, 0.0, *score, "already graded (use --force to regrade)")
+                progress(_line(results[s]))
+                continue
+        todo.append((s, path, digest))
+
+    if todo:
+        workdir = tempfile.mkdtemp(prefix="fastslam-grading-")
+        ctx = multiprocessing.get_context("spawn")
+        n = max(1, min(int(jobs), len(todo)))
+        cpus = ctx.Queue()
+        available = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
+        for i in range(n):
+            cpus.put(available[i % len(available)])
+        init = (str(root), lesson.name, asdict(limits), confine, workdir, cpus)
+        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init, initargs=init)
+        try:
+            futures = {pool.submit(_grade, s, str(p), student_timeout): (s, p, d) for s, p, d in todo}
+            for fut in cf.as_completed(futures):
+                s, p, d = futures[fut]
+                try:
+                    res = fut.result()
+                except Exception as e:  # noqa: BLE001: a grading process failed; the others go on
+                    results[s] = GradeResult(s, False, 0.0, None, None, f"not graded: the grading process failed ({type(e).__name__}: {e})")
+                    (logs / f"{s}.log").write_text(f"grading process failed: {type(e).__name__}: {e}\n")
+                else:
+                    results[s] = _commit(root, lesson, s, p, d, res, staging, logs)
+                progress(_line(results[s]))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.kill()
+            raise
+        else:
+            pool.shutdown(wait=True)
+        finally:
+            shutil.rmtree(workdir, ignore_errors=True)
+    return [results[s] for s in students]
+
+
+def _line(r: GradeResult) -> str:
+    score = "-" if r.score is None else f"{r.score:g}/{r.max_score:g}"
+    return f"{r.student:>20}  {score:>9}  {r.seconds:6.1f} s  {r.message}"
+
+
+def _recover(root: Path, staging: Path) -> None:
+    """Finish or undo what an interrupted batch left: half-done staging folders are dropped."""
+    if staging.is_dir():
+        shutil.rmtree(staging)
+    for trash in (root / "autograded").glob("*/.*.replaced") if (root / "autograded").is_dir() else []:
+        shutil.rmtree(trash, ignore_errors=True)
+
+
+def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, res: dict, staging: Path, logs: Path) -> GradeResult:
+    """Store one student's result: staging folder, gradebook transaction, then the folder into place."""
+    stage = staging / f"{student}.{lesson.name}"
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    nb_path = stage / f"{lesson.notebook}.ipynb"
+    nb_path.write_text(res["notebook"])
+    stamp = path.parent / "timestamp.txt"
+    if stamp.is_file():
+        shutil.copy2(stamp, stage / "timestamp.txt")
+    _log(logs / f"{student}.log", res)
+    _gradebook(root, lesson, student, nbformat.reads(res["notebook"], as_version=4), stamp if stamp.is_file() else None)
+    info = {"format": FORMAT, "digest": digest, "tests": res["tests"], "problems": res["problems"], "limits": res["limits"],
+            "seconds": round(res["seconds"], 3), "confined": res["confined"], "graded": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    tmp = stage / (DONE_FILE + ".tmp")
+    tmp.write_text(json.dumps(info, indent=1))
+    os.replace(tmp, stage / DONE_FILE)
+    final = root / "autograded" / student / lesson.name
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if final.exists():
+        old = final.parent / f".{lesson.name}.replaced"
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(final, old)
+        os.replace(stage, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(stage, final)
+    score = _score(root, lesson.name, student)
+    msg = "graded"
+    if res["limits"]:
+        msg += f" (hit {', '.join(res['limits'])})"
+    if res["internal_errors"]:
+        msg += f" - {len(res['internal_errors'])} check(s) failed internally, see the log"
+    return GradeResult(student, True, res["seconds"], *score, msg)
+
+
+def _log(path: Path, res: dict) -> None:
+    lines = [f"graded in {res['seconds']:.1f} s; student code confined: {res['confined']}; restarts: {res['restarts']}"]
+    lines += [f"problem: {p}" for p in res["problems"]]
+    lines += [f"limit: {x}" for x in res["limits"]]
+    for gid, t in res["tests"].items():
+        lines.append(f"{gid}: {t['points']:g}/{t['max_points']:g}  {t['message']}")
+    lines += [f"INTERNAL ERROR of a check (not the student's fault):\n{e}" for e in res["internal_errors"]]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _gradebook(root: Path, lesson: Any, student: str, nb: Any, stamp: Path | None) -> None:
+    """Write one student's scores as ``nbgrader autograde`` does (its rules), in one transaction.
+
+    Test cells score by their outputs (an error: zero; else full points), answer
+    cells wait for manual grading unless unchanged, graded cells missing from
+    the notebook score zero.
+    """
+    from nbgrader import utils
+    from nbgrader.api import Gradebook
+
+    url = f"sqlite:///{root / 'gradebook.db'}"
+    timestamp = None
+    if stamp is not None:
+        try:
+            timestamp = utils.parse_utc(stamp.read_text().strip())
+        except Exception:
+            timestamp = None
+    with Gradebook(url) as gb:
+        gb.update_or_create_student(student)
+        gb.update_or_create_submission(lesson.name, student, timestamp=timestamp)
+    present = set()
+    with Gradebook(url) as gb:
+        for cell in nb.cells:
+            gid = cell.metadata.get("nbgrader", {}).get("grade_id")
+            if not gid:
+                continue
+            present.add(gid)
+            if utils.is_grade(cell):
+                grade = gb.find_grade(gid, lesson.notebook, lesson.name, student)
+                grade.auto_score, _ = utils.determine_grade(cell)
+                grade.needs_manual_grade = grade.manual_score is not None or grade.auto_score is None
+            if utils.is_solution(cell) or utils.is_task(cell):
+                comment = gb.find_comment(gid, lesson.notebook, lesson.name, student)
+                unchanged = cell.metadata.nbgrader.get("checksum") == utils.compute_checksum(cell)
+                comment.auto_comment = "No response." if unchanged and not utils.is_task(cell) else None
+        sub = gb.find_submission_notebook(lesson.notebook, lesson.name, student)
+        for grade in sub.grades:
+            if grade.cell.name not in present and grade.manual_score is None:
+                grade.auto_score = 0.0
+                grade.needs_manual_grade = False
+        gb.db.commit()
+
+
+def _score(root: Path, lesson: str, student: str) -> tuple[float | None, float | None]:
+    from nbgrader.api import Gradebook, MissingEntry
+
+    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
+        try:
+            sub = gb.find_submission(lesson, student)
+        except MissingEntry:
+            return None, None
+        return float(sub.score), float(sub.max_score)

@@ -1,0 +1,519 @@
+"""The process that runs a student's code, and the zygote it is forked from.
+
+This module runs in an interpreter started by the grader
+(:mod:`autograder.sandbox`) with ``python -I -S``: no user site, no ``.pth``
+files (so no editable-install finder), and ``sys.path`` limited to the Python
+installation and the kit's ``sim`` package. It imports nothing of
+``solutions`` or the hidden checks, and must never do so: whatever this
+process holds, the student's code can read.
+
+The **zygote** imports what notebooks need (NumPy, Matplotlib, the ``sim``
+package), then forks one **worker** per request. Each worker, before any
+student code runs, starts its own session, closes every inherited file, sets
+its resource limits, moves to its own sandbox folder and confines itself with
+Landlock (:mod:`autograder.landlock`): it can read the Python installation and
+``sim``, write only its sandbox, and neither connect anywhere nor signal the
+grader. Then it serves the grader's requests (:mod:`autograder.wire`):
+
+``exec``     run one notebook cell, reply with its outputs
+``fork``     fork a *check process* from the current state for one hidden check;
+             requests go to it until it exits, then the worker says how it ended
+``lookup``   describe a name of the notebook namespace (a reference to it)
+``set/del``  change a name of the namespace (the check's reference functions)
+``call``     call a referenced object with arguments; reply with the result, the
+             new contents of array arguments it changed, and of generators
+``getattr``  an attribute of a referenced object
+
+Nothing sent back is trusted by the grader: it only carries values.
+"""
+
+from __future__ import annotations
+
+import builtins
+import io
+import os
+import resource
+import signal
+import socket
+import sys
+import traceback
+from typing import Any
+
+import numpy as np
+
+from autograder import wire
+
+#: Returned by lookups of names the namespace does not have.
+_MISSING = object()
+
+
+# -------------------------------------------------------------- the zygote
+def _die_with_parent() -> None:
+    """Be killed when the process that started this one ends (Linux), so nothing outlives the grader."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def zygote(control_fd: int) -> None:
+    """Serve spawn requests on ``control_fd`` until it closes."""
+    _die_with_parent()
+    _preload()
+    control = socket.socket(fileno=control_fd)
+    children: dict[int, int | None] = {}
+    while True:
+        try:
+            msg, fds, _, _ = socket.recv_fds(control, 1 << 20, 4)
+        except OSError:
+            return
+        if not msg:
+            return
+        req = wire.json.loads(msg)
+        op = req.get("op")
+        if op == "spawn":
+            pid = os.fork()
+            if pid == 0:
+                try:
+                    control.close()
+                    _worker(req, fds)
+                finally:
+                    os._exit(70)
+            for fd in fds:
+                os.close(fd)
+            children[pid] = None
+            control.sendall(wire.json.dumps({"pid": pid}).encode() + b"\n")
+        elif op == "wait":
+            pid = int(req["pid"])
+            status = _wait(pid, float(req.get("timeout", 5.0)))
+            children.pop(pid, None)
+            control.sendall(wire.json.dumps({"pid": pid, "status": status}).encode() + b"\n")
+        # reap finished workers nobody asked about
+        for pid in list(children):
+            try:
+                done, st = os.waitpid(pid, os.WNOHANG)
+            except ChildProcessError:
+                children.pop(pid, None)
+                continue
+            if done:
+                children.pop(pid, None)
+
+
+def _wait(pid: int, timeout: float) -> dict:
+    import time
+
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            done, st = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            return {"unknown": True}
+        if done:
+            return _status(st)
+        if time.monotonic() > end:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except OSError:
+                pass
+            _, st = os.waitpid(pid, 0)
+            return {**_status(st), "killed_by_zygote": True}
+        time.sleep(0.01)
+
+
+def _status(st: int) -> dict:
+    if os.WIFSIGNALED(st):
+        return {"signal": os.WTERMSIG(st)}
+    return {"exit": os.WEXITSTATUS(st)}
+
+
+def _preload() -> None:
+    """Import what lessons use, once, so that every worker starts warm."""
+    import importlib
+    import pkgutil
+    import warnings
+
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
+        from matplotlib import font_manager
+
+        font_manager.findfont("DejaVu Sans")
+        for mod in ("scipy.optimize", "scipy.linalg", "scipy.spatial", "scipy.stats", "IPython.display",
+                    "IPython.core.inputtransformer2", "typing", "dataclasses", "numpy.typing"):
+            try:
+                importlib.import_module(mod)
+            except Exception:
+                pass
+        import sim
+
+        for info in pkgutil.walk_packages(sim.__path__, "sim."):
+            if info.name in ("sim.world", "sim.record", "sim.cli", "sim.__main__"):
+                continue  # PyBullet recording: not needed to grade, and slow to import
+            try:
+                importlib.import_module(info.name)
+            except Exception:
+                pass
+
+
+# -------------------------------------------------------------- the worker
+def _worker(req: dict, fds: list[int]) -> None:
+    sock_fd, out_fd = fds
+    os.setsid()
+    _die_with_parent()
+    os.dup2(out_fd, 1)
+    os.dup2(out_fd, 2)
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    keep = {0, 1, 2, sock_fd}
+    os.closerange(3, sock_fd)
+    os.closerange(sock_fd + 1, 1 << 16)
+    del keep
+    sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", buffering=0), write_through=True)
+    sys.stderr = sys.stdout
+    sandbox = req["sandbox"]
+    os.chdir(sandbox)
+    os.environ.update({"HOME": sandbox, "TMPDIR": os.path.join(sandbox, "tmp")})
+    os.makedirs(os.path.join(sandbox, "tmp"), exist_ok=True)
+    _limits(req.get("limits", {}))
+    sys.path[:] = [p for p in sys.path if p not in req.get("hide_paths", [])]
+    for name in list(sys.modules):
+        if name == "solutions" or name.startswith(("solutions.", "autograder.checks", "autograder.course")):
+            del sys.modules[name]
+    enforced = {"filesystem": False, "network": False, "signals": False}
+    if req.get("confine", True):
+        from autograder import landlock
+
+        enforced = landlock.restrict(req["read"], [sandbox, os.devnull])
+    sock = socket.socket(fileno=sock_fd)
+    Worker(sock).serve({"op": "ready", "pid": os.getpid(), "enforced": enforced})
+
+
+def _limits(limits: dict) -> None:
+    def cap(which: int, value: Any) -> None:
+        if value is None:
+            return
+        soft, hard = resource.getrlimit(which)
+        value = int(value)
+        if hard != resource.RLIM_INFINITY:
+            value = min(value, hard)
+        resource.setrlimit(which, (value, value if which != resource.RLIMIT_CPU else value + 5))
+
+    if limits.get("memory_bytes"):
+        cap(resource.RLIMIT_AS, _vm_size() + int(limits["memory_bytes"]))
+    cap(resource.RLIMIT_CPU, limits.get("cpu_seconds"))
+    cap(resource.RLIMIT_FSIZE, limits.get("file_bytes"))
+    cap(resource.RLIMIT_NOFILE, limits.get("open_files"))
+    cap(resource.RLIMIT_CORE, 0)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writing past the file size limit fails with an error instead
+
+
+def _vm_size() -> int:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
+class _Capture(io.TextIOBase):
+    """A cell's stdout or stderr: keeps at most ``limit`` characters, counts the rest."""
+
+    def __init__(self, limit: int):
+        self.parts: list[str] = []
+        self.size = 0
+        self.dropped = 0
+        self.limit = limit
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, s: Any) -> int:
+        s = str(s)
+        room = self.limit - self.size
+        if room > 0:
+            self.parts.append(s[:room])
+            self.size += min(len(s), room)
+        self.dropped += max(0, len(s) - max(room, 0))
+        return len(s)
+
+    def text(self) -> str:
+        return "".join(self.parts)
+
+
+class _Shell:
+    """What ``get_ipython()`` returns while grading: magics and shell commands are not run."""
+
+    def __init__(self, note):
+        self._note = note
+
+    def run_line_magic(self, name: str, line: str = "", *a: Any, **k: Any) -> None:
+        self._note(f"%{name} is not run while grading")
+
+    def run_cell_magic(self, name: str, line: str = "", cell: str = "", *a: Any, **k: Any) -> None:
+        self._note(f"%%{name} is not run while grading")
+
+    def system(self, cmd: str, *a: Any, **k: Any) -> None:
+        self._note("shell commands (!...) are not run while grading")
+
+    getoutput = system
+
+    def __getattr__(self, name: str) -> Any:
+        return lambda *a, **k: None
+
+
+class Worker:
+    """Serves the grader's requests on one socket (see the module docstring)."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        self.chan = wire.Channel(sock)
+        self.recorders: dict[int, wire.Recorder] = {}
+        self.refs = wire.Refs(remote=self._stub)
+        self.ns: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
+        self.output_limit = 1 << 20
+        try:
+            from IPython.core.inputtransformer2 import TransformerManager
+
+            self._transform = TransformerManager().transform_cell
+        except Exception:  # IPython missing: cells must be plain Python
+            self._transform = lambda s: s
+        try:
+            from IPython.display import display
+
+            self.ns["display"] = display
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------ messages
+    def send(self, header: dict, buffers: list[bytes] = ()) -> None:
+        self.chan.send(header, list(buffers))
+
+    def enc(self, value: Any, buffers: list[bytes]) -> Any:
+        return wire.encode(value, buffers, self.refs, fallback=self._handle)
+
+    def _handle(self, obj: Any) -> dict:
+        if isinstance(obj, _Stub):
+            return {"$": "ref", "id": obj.ref}
+        return {"$": "h", "id": self.refs.add(obj), "type": type(obj).__name__, "callable": callable(obj)}
+
+    def _record(self, name: str, fields: dict) -> Any:
+        """A dataclass sent by the grader: the kit's own, or the notebook's class of that name, else a record."""
+        import dataclasses
+        import importlib
+
+        module, _, qual = name.rpartition(".")
+        cls = None
+        if module.startswith("sim"):
+            try:
+                cls = getattr(importlib.import_module(module), qual)
+            except Exception:
+                cls = None
+        if cls is None:
+            cls = self.ns.get(qual)
+        if isinstance(cls, type) and dataclasses.is_dataclass(cls):
+            try:
+                return cls(**fields)
+            except Exception:
+                pass
+        return wire.Record(qual, fields)
+
+    def dec(self, data: Any, buffers: list[bytes]) -> Any:
+        return wire.decode(data, buffers, self.refs, records=self._record)
+
+    def _stub(self, tag: str, n: int, d: dict) -> Any:
+        if tag == "recorder":
+            rec = wire.Recorder()
+            self.recorders[n] = rec
+            return rec
+        if tag != "cb":
+            raise wire.WireError("the grader sent a reference to one of its proxies")
+        return _Stub(self, n, str(d.get("name", "function")))
+
+    def serve(self, hello: dict | None = None) -> dict | None:
+        """Handle requests until ``exit`` (returns None) or a reply to our own callback (returned)."""
+        if hello is not None:
+            self.send(hello)
+        while True:
+            try:
+                header, buffers = self.chan.recv()
+            except (EOFError, OSError):
+                os._exit(0)
+            op = header.get("op")
+            if op in ("return", "raise"):
+                return {"header": header, "buffers": buffers}
+            if op == "exit":
+                os._exit(0)
+            try:
+                getattr(self, f"op_{op}")(header, buffers)
+            except wire.WireError as e:
+                self.send({"op": "raise", "type": "WireError", "message": str(e), "where": ""})
+
+    # ------------------------------------------------------------- requests
+    def op_ping(self, h: dict, b: list[bytes]) -> None:
+        self.send({"op": "pong"})
+
+    def op_exec(self, h: dict, b: list[bytes]) -> None:
+        import warnings
+
+        out, notes = _Capture(self.output_limit), []
+        self.ns["get_ipython"] = lambda: _Shell(notes.append)
+        error = None
+        old = sys.stdout, sys.stderr
+        sys.stdout = sys.stderr = out
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                code = compile(self._transform(str(h.get("source", ""))), f"<cell {int(h.get('cell', 0))}>", "exec")
+                exec(code, self.ns)
+        except BaseException as e:  # noqa: BLE001: a cell's SystemExit or KeyboardInterrupt is its error too
+            error = _error(e)
+        finally:
+            sys.stdout, sys.stderr = old
+            try:
+                import matplotlib.pyplot as plt
+
+                plt.close("all")
+            except Exception:
+                pass
+        self.send({"op": "cell_done", "stdout": out.text(), "dropped": out.dropped, "notes": notes, "error": error})
+
+    def op_fork(self, h: dict, b: list[bytes]) -> None:
+        pid = os.fork()
+        if pid == 0:
+            self.serve({"op": "forked", "pid": os.getpid()})
+            os._exit(0)
+        _, st = os.waitpid(pid, 0)
+        self.send({"op": "child_exit", "pid": pid, "status": _status(st)})
+
+    def op_lookup(self, h: dict, b: list[bytes]) -> None:
+        value = self.ns.get(str(h.get("name")), _MISSING)
+        if value is _MISSING:
+            self.send({"op": "return", "value": {"kind": "missing"}})
+            return
+        code = getattr(value, "__code__", None)
+        notebook = bool(code is not None and str(code.co_filename).startswith("<cell"))
+        info = {"kind": "object", "id": self.refs.add(value), "type": type(value).__name__, "callable": callable(value),
+                "notebook": notebook, "name": str(getattr(value, "__name__", h.get("name")))}
+        self.send({"op": "return", "value": info})
+
+    def op_set(self, h: dict, b: list[bytes]) -> None:
+        self.ns[str(h["name"])] = self.dec(h.get("value"), b)
+        self.send({"op": "return", "value": None})
+
+    def op_del(self, h: dict, b: list[bytes]) -> None:
+        self.ns.pop(str(h["name"]), None)
+        self.send({"op": "return", "value": None})
+
+    def op_getattr(self, h: dict, b: list[bytes]) -> None:
+        obj = self.refs.get(h.get("id"))
+        try:
+            value = getattr(obj, str(h.get("name")))
+        except BaseException as e:  # noqa: BLE001
+            self.send({"op": "raise", **_error(e)})
+            return
+        self._reply(value)
+
+    def op_call(self, h: dict, b: list[bytes]) -> None:
+        fn = self.refs.get(h.get("id"))
+        self.recorders = {}
+        args = self.dec(h.get("args"), b)
+        kwargs = self.dec(h.get("kwargs"), b)
+        if not isinstance(args, tuple) or not isinstance(kwargs, dict):
+            raise wire.WireError("malformed call")
+        before = {k: v.copy() for k, v in wire.mutables(args, kwargs) if isinstance(v, np.ndarray)}
+        import warnings
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                np.seterr(all="ignore")
+                sys.stdout = sys.stderr = _Capture(0)
+                try:
+                    value = fn(*args, **kwargs)
+                finally:
+                    sys.stdout = sys.stderr = sys.__stdout__
+        except BaseException as e:  # noqa: BLE001
+            self.send({"op": "raise", **_error(e)})
+            return
+        after = {}
+        for k, v in wire.mutables(args, kwargs):
+            if isinstance(v, np.random.Generator) or (isinstance(v, np.ndarray) and not _same(v, before[k])):
+                after[k] = v
+        recorded = {str(n): [int(k) if isinstance(k, (int, np.integer)) else -1 for k in rec.calls[:1_000_000]]
+                    for n, rec in self.recorders.items()}
+        self._reply(value, after, recorded)
+
+    def _reply(self, value: Any, after: dict | None = None, recorded: dict | None = None) -> None:
+        buffers: list[bytes] = []
+        try:
+            header = {"op": "return", "value": self.enc(value, buffers), "after": self.enc(after or {}, buffers),
+                      "recorded": recorded or {}}
+        except wire.WireError as e:
+            self.send({"op": "raise", "type": "WireError", "message": f"the result cannot be sent back: {e}", "where": ""})
+            return
+        if sum(map(len, buffers)) > wire.MAX_MESSAGE:
+            self.send({"op": "raise", "type": "ResultTooLarge", "message": "the result is too large", "where": ""})
+            return
+        self.send(header, buffers)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")
+
+
+class _Stub:
+    """A callable of the grader (a reference function, a callback): calling it asks the grader."""
+
+    def __init__(self, worker: Worker, ref: int, name: str):
+        self._worker, self.ref, self.__name__ = worker, ref, name
+        self.__qualname__ = name
+
+    def __repr__(self) -> str:
+        return f"<function {self.__name__}>"
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        w = self._worker
+        buffers: list[bytes] = []
+        header = {"op": "callback", "id": self.ref, "args": w.enc(tuple(args), buffers), "kwargs": w.enc(dict(kwargs), buffers)}
+        w.send(header, buffers)
+        reply = w.serve()
+        h, b = reply["header"], reply["buffers"]
+        if h["op"] == "raise":
+            exc = getattr(builtins, str(h.get("type")), None)
+            if not (isinstance(exc, type) and issubclass(exc, Exception)):
+                exc = RuntimeError
+            raise exc(str(h.get("message", "")))
+        wire.write_back(args, kwargs, w.dec(h.get("after", {"$": "dict", "items": []}), b))
+        return w.dec(h.get("value"), b)
+
+
+def _error(e: BaseException) -> dict:
+    """An exception as the grader wants to hear of it: type, message, and the student's line."""
+    try:
+        from sim.checks import _student_frame
+
+        where = _student_frame(e.__traceback__)
+    except Exception:
+        where = ""
+    tb = traceback.format_exception(type(e), e, e.__traceback__)
+    return {
+        "type": type(e).__name__,
+        "message": str(e)[:2000],
+        "where": where[:500],
+        "not_implemented": isinstance(e, NotImplementedError) or type(e).__name__ == "NotImplementedYet",
+        "memory": isinstance(e, MemoryError),
+        "traceback": [line[:2000] for line in tb[-12:]],
+    }
+
+
+if __name__ == "__main__":
+    zygote(int(sys.argv[1]))
