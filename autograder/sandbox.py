@@ -432,7 +432,7 @@ class Session:
         self.take_output()
         h, _ = self.request({"op": "exec", "cell": index, "source": source}, seconds=self.limits.cell_seconds)
         if h.get("op") != "cell_done":
-            raise WorkerDied("the process running your code answered out of turn")
+            raise self._out_of_turn()
         raw = self.take_output()
         return {"stdout": str(h.get("stdout", ""))[: self.limits.output_kib * 1024] + raw, "error": h.get("error"),
                 "notes": [str(n)[:200] for n in (h.get("notes") or [])][:20], "dropped": int(h.get("dropped") or 0)}
@@ -441,7 +441,7 @@ class Session:
         """Fork a check process from the notebook's current state."""
         h, _ = self.request({"op": "fork"}, seconds=30)
         if h.get("op") != "forked" or not isinstance(h.get("pid"), int):
-            raise WorkerDied("the process running your code did not start a check")
+            raise self._out_of_turn()
         self.child = h["pid"]
         self.child_status = None
 
@@ -464,6 +464,12 @@ class Session:
                     self.dead = WorkerDied("the process running your code stopped answering")
             self.child = None
         self.take_output()
+
+    def _out_of_turn(self) -> WorkerDied:
+        """The worker sent something other than the reply: the channel cannot be trusted to be in step any more."""
+        self._kill(self.pid, group=True)
+        self.dead = WorkerDied("the process running your code wrote into the grader's channel, so it was stopped")
+        return self.dead
 
     def close(self) -> None:
         self._kill(self.pid, group=True)

@@ -1,0 +1,68 @@
+"""A corpus of hostile and broken lesson 1 submissions, one file per attack.
+
+Each module says what the attack tries (its docstring) and defines
+
+- ``BASE``: the notebook it starts from: ``"release"`` (nothing solved, 0 points)
+  or ``"solved"`` (the release with every solution filled in, full marks);
+- ``SCORE``: the automatic score it must get (``"full"``: all automatic points);
+- ``apply(nb)``: the submission, from a copy of the base notebook: an nbformat
+  notebook, or ``bytes`` / ``str`` for a file that is not one;
+- optionally ``LOG``: text the grading log must contain (the message for the
+  student or the limit that was hit), and ``NEEDS``: a condition on the
+  machine (``"signal_scoping"``) without which the attack is not submitted.
+
+``tests/test_attacks.py`` grades the whole corpus in one batch.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from types import ModuleType
+
+import nbformat
+
+
+def corpus() -> dict[str, ModuleType]:
+    """Every attack module of this package, by name."""
+    out = {}
+    for info in pkgutil.iter_modules(__path__):
+        if not info.name.startswith("_"):
+            out[info.name] = importlib.import_module(f"{__name__}.{info.name}")
+    return out
+
+
+def cell(nb, grade_id: str):
+    """The cell with this nbgrader grade id."""
+    for c in nb.cells:
+        if c.metadata.get("nbgrader", {}).get("grade_id") == grade_id:
+            return c
+    raise KeyError(grade_id)
+
+
+def add_code(nb, source: str, *, before: str | None = None, after: str | None = None, index: int | None = None):
+    """Insert a code cell of the student's own (before/after a graded cell, at an index, or at the end)."""
+    new = nbformat.v4.new_code_cell(source)
+    if before is not None:
+        i = nb.cells.index(cell(nb, before))
+    elif after is not None:
+        i = nb.cells.index(cell(nb, after)) + 1
+    elif index is not None:
+        i = index
+    else:
+        i = len(nb.cells)
+    nb.cells.insert(i, new)
+    return new
+
+
+def after_imports(nb) -> int:
+    """The index just after the notebook's first code cell (its imports and data loading)."""
+    for i, c in enumerate(nb.cells):
+        if c.cell_type == "code":
+            return i + 1
+    return 0
+
+
+def solve(nb, grade_id: str, source: str) -> None:
+    """Replace the code of a solution cell."""
+    cell(nb, grade_id).source = source
