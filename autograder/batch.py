@@ -6,7 +6,7 @@ Only this process writes results, in an order that survives being killed at
 any point:
 
 1. the autograded notebook, ``timestamp.txt`` and ``grading.json`` go to a
-   staging folder ``autograded/.staging/<student>.<lesson>/``;
+   staging folder ``reports/autograde/.staging/<student>.<lesson>/``;
 2. the scores go into ``gradebook.db``, by nbgrader's rules, in one SQLite
    transaction per student (after the submission's row);
 3. the staging folder replaces ``autograded/<student>/<lesson>/`` by renames.
@@ -147,7 +147,7 @@ def grade_batch(
     root = Path(root).resolve()
     logs = root / "reports" / "autograde" / lesson.name
     logs.mkdir(parents=True, exist_ok=True)
-    staging = root / "autograded" / ".staging"
+    staging = root / "reports" / "autograde" / ".staging"  # not in autograded/, where nbgrader expects only students
     _recover(root, staging)
     results: dict[str, GradeResult] = {}
     todo: list[tuple[str, Path, str]] = []
@@ -193,16 +193,16 @@ def grade_batch(
                     results[s] = _commit(root, lesson, s, p, d, res, staging, logs)
                 progress(_line(results[s]))
         except BaseException:
-            for f in futures:
-                f.cancel()
+            procs = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
-            for proc in list(getattr(pool, "_processes", {}).values()):
+            for proc in procs:  # their zygotes and student processes die with them (PR_SET_PDEATHSIG)
                 proc.kill()
             raise
         else:
             pool.shutdown(wait=True)
         finally:
             shutil.rmtree(workdir, ignore_errors=True)
+    shutil.rmtree(staging, ignore_errors=True)
     return [results[s] for s in students]
 
 
@@ -212,11 +212,9 @@ def _line(r: GradeResult) -> str:
 
 
 def _recover(root: Path, staging: Path) -> None:
-    """Finish or undo what an interrupted batch left: half-done staging folders are dropped."""
+    """Drop what an interrupted batch left half done (its students are graded again)."""
     if staging.is_dir():
         shutil.rmtree(staging)
-    for trash in (root / "autograded").glob("*/.*.replaced") if (root / "autograded").is_dir() else []:
-        shutil.rmtree(trash, ignore_errors=True)
 
 
 def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, res: dict, staging: Path, logs: Path) -> GradeResult:
@@ -240,7 +238,7 @@ def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, res:
     final = root / "autograded" / student / lesson.name
     final.parent.mkdir(parents=True, exist_ok=True)
     if final.exists():
-        old = final.parent / f".{lesson.name}.replaced"
+        old = staging / f"{student}.{lesson.name}.old"
         if old.exists():
             shutil.rmtree(old)
         os.replace(final, old)
@@ -277,6 +275,15 @@ def _gradebook(root: Path, lesson: Any, student: str, nb: Any, stamp: Path | Non
     from nbgrader import utils
     from nbgrader.api import Gradebook
 
+    import warnings
+
+    warnings.filterwarnings("ignore", module="nbgrader")  # nbgrader's own SQLAlchemy session warnings
+    try:
+        from sqlalchemy.exc import SAWarning
+
+        warnings.filterwarnings("ignore", category=SAWarning)
+    except ImportError:
+        pass
     url = f"sqlite:///{root / 'gradebook.db'}"
     timestamp = None
     if stamp is not None:

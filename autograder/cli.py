@@ -137,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     except CourseError as e:
         print(f"fastslam-course {args.command}: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        again = " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--force")
+        print(f"\nfastslam-course {args.command}: interrupted. What finished is kept; run `fastslam-course {again}` "
+              "to resume (students graded already are skipped).", file=sys.stderr)
+        return 130
     return 0
 
 

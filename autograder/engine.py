@@ -264,7 +264,9 @@ def grade_submission(
         cells, notes = read_submission(path, release, other_lessons)
     except Unusable as e:
         nb = copy.deepcopy(release)
-        nb.cells.insert(0, nbformat.v4.new_markdown_cell(f"**This submission could not be graded: {e}.**"))
+        note = nbformat.v4.new_markdown_cell(f"**This submission could not be graded: {e}.**")
+        note["id"] = "not-graded"
+        nb.cells.insert(0, note)
         outcome = Outcome(notebook=nb, problems=[str(e)])
         for c in nb.cells:
             gid = _nbg(c).get("grade_id")
