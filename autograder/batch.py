@@ -94,6 +94,7 @@ def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpu
         data=r / "release" / lesson / "data",
         workdir=Path(tempfile.mkdtemp(prefix=f"grade-{os.getpid()}-", dir=workdir)),
         others=_other_ids(r, lesson, LESSONS),
+        confine=confine,
     )
     _STATE["zygote"] = Zygote(_STATE["workdir"] / "zygote", confine=confine)
 
@@ -111,7 +112,12 @@ def _other_ids(root: Path, lesson: str, lessons: dict) -> dict[str, set[str]]:
 def _grade(student: str, path: str, deadline: float) -> dict:
     from autograder.engine import grade_submission
 
+    from autograder.sandbox import Zygote
+
     st = _STATE
+    if not st["zygote"].alive():  # it died (killed, out of memory): start a new one
+        st["zygote"].close()
+        st["zygote"] = Zygote(st["workdir"] / "zygote", confine=st["confine"])
     outcome = grade_submission(
         Path(path), release=st["release"], source=st["source"], checks=st["checks"], zygote=st["zygote"],
         sandbox=st["workdir"] / "sandbox", data=st["data"], limits=st["limits"], other_lessons=st["others"],

@@ -309,6 +309,11 @@ def grade_submission(
     finally:
         runner.close()
         shutil.rmtree(sandbox, ignore_errors=True)
+    if outcome.problems or outcome.limits:
+        lines = [f"- {p}" for p in outcome.problems] + [f"- your code ran into {x}" for x in outcome.limits]
+        note = nbformat.v4.new_markdown_cell("**Notes from grading this notebook:**\n\n" + "\n".join(lines))
+        note["id"] = "grading-notes"
+        nb.cells.insert(0, note)
     outcome.seconds = time.perf_counter() - t0
     return outcome
 

@@ -209,6 +209,9 @@ class Zygote:
             os.close(out_w)
         return Session(self, pid, mine, out_r, limits)
 
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
     def wait(self, pid: int, timeout: float = 5.0) -> dict:
         return self._ask({"op": "wait", "pid": pid, "timeout": timeout}).get("status", {})
 
@@ -229,6 +232,7 @@ class Session:
         self.refs = wire.Refs(remote=self._remote)
         self.child: int | None = None  # the check process, while a check runs
         self.child_status: dict | None = None
+        self.in_check = False
         self.hung: set[str] = set()
         self.dead: WorkerDied | None = None
         self._out = bytearray()
@@ -323,6 +327,9 @@ class Session:
         """
         if self.dead is not None:
             raise self.dead
+        if self.in_check and self.child is None:
+            # The check process has ended: nothing may reach the notebook's process until the check is over.
+            raise WorkerDied(self._explain(self.child_status or {}), self._limit_of(self.child_status or {}))
         self._send(header, buffers)
         try:
             return self._await(seconds)
@@ -444,9 +451,11 @@ class Session:
             raise self._out_of_turn()
         self.child = h["pid"]
         self.child_status = None
+        self.in_check = True
 
     def end_check(self) -> None:
         """End the check process (if it still runs) and return to the notebook's process."""
+        self.in_check = False
         if self.dead is not None:
             return
         if self.child is not None:
