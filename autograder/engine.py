@@ -197,7 +197,9 @@ def assemble(cells: list[dict], release: Any, source: Any) -> tuple[Any, list[di
             cell.outputs = [_stream("[grading] self-checks are not run while grading: the graded tests include them\n")]
             plan.append({"run": None, "grade_id": gid, "source": text})
             continue
-        plan.append({"run": "test" if is_test else ("code" if ctype == "code" else None), "grade_id": gid, "source": text})
+        provided = bool(info.get("locked")) and not info.get("grade") and not info.get("solution") and ctype == "code"
+        plan.append({"run": "test" if is_test else ("code" if ctype == "code" else None), "grade_id": gid, "source": text,
+                     "provided": provided})
     for gid in sorted(dup):
         notes.append(f"the graded cell {gid} appeared more than once; the last copy was graded")
     missing_tests = []
@@ -218,6 +220,25 @@ def assemble(cells: list[dict], release: Any, source: Any) -> tuple[Any, list[di
         if step["grade_id"] is None:
             cell["id"] = f"cell-{i:03d}"  # deterministic: the same submission always gives the same notebook
     return nb, plan, notes, missing_tests
+
+
+def _provided_functions(release: Any) -> set[str]:
+    """Names of the functions defined in the release's locked cells (provided code)."""
+    import ast
+
+    names: set[str] = set()
+    for c in release.cells:
+        info = _nbg(c)
+        if c.cell_type != "code" or not info.get("locked") or info.get("grade") or info.get("solution"):
+            continue
+        if str(info.get("grade_id", "")).startswith(SELFCHECK):
+            continue
+        try:
+            tree = ast.parse(c.source)
+        except SyntaxError:
+            continue
+        names |= {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    return names
 
 
 def _points(release: Any) -> dict[str, float]:
@@ -288,6 +309,10 @@ def grade_submission(
         shutil.copytree(data, sandbox / "data")
 
     runner = _Runner(zygote, sandbox, limits, outcome)
+    # Functions of the release's locked, provided cells are the reference code already: the
+    # checks need not replace them (which would cost a round trip per call).
+    runner.verdicts.update({name: True for name in _provided_functions(release)})
+    runner.provided_cells = {i for i, step in enumerate(plan) if step.get("provided")}
     try:
         for i, step in enumerate(plan):
             cell = nb.cells[i]
@@ -327,6 +352,7 @@ class _Runner:
         self.done: list[tuple[int, str]] = []  # cells run so far without ending the process
         self.broken: str | None = None
         self.verdicts: dict[str, bool] = {}  # student function -> passed every check of it so far
+        self.provided_cells: set[int] = set()  # indices of the release's locked cells with provided code
 
     def _session(self) -> Session:
         if self.session is not None and self.session.dead is None:
@@ -385,7 +411,7 @@ class _Runner:
         except WorkerDied as e:
             self._limit(e)
             return False, f"not checked: {e.reason}"
-        ns = RemoteNamespace(s, self.verdicts)
+        ns = RemoteNamespace(s, self.verdicts, self.provided_cells)
         passed = False
         try:
             checks.grade(gid, ns)

@@ -637,11 +637,17 @@ class RemoteNamespace:
 
     remote = True
 
-    def __init__(self, session: Session, verdicts: dict[str, bool] | None = None):
+    def __init__(self, session: Session, verdicts: dict[str, bool] | None = None, provided_cells: set[int] = frozenset()):
         self._s = session
         self._cache: dict[str, Any] = {}
         self._verdicts = verdicts if verdicts is not None else {}
+        self._provided = set(provided_cells)
         self.tested: set[str] = set()
+
+    def is_provided(self, name: str) -> bool:
+        """Whether ``name`` is (still) the function defined by one of the release's locked, provided cells."""
+        value = self._lookup(name)
+        return isinstance(value, RemoteObject) and value._info.get("cell") in self._provided
 
     def note_tested(self, names: set[str]) -> None:
         """The check tests these functions (its verdict will count for them)."""
@@ -663,8 +669,10 @@ class RemoteNamespace:
             value = None
         else:
             cls = RemoteFunction if info.get("callable") else RemoteObject
+            cell = info.get("cell") if isinstance(info.get("cell"), int) else None
             value = cls(self._s, info["id"], {"type": str(info.get("type", ""))[:100], "callable": bool(info.get("callable")),
-                                                         "name": str(info.get("name", name))[:100], "notebook": bool(info.get("notebook"))})
+                                              "name": str(info.get("name", name))[:100], "notebook": bool(info.get("notebook")),
+                                              "cell": cell})
         self._cache[name] = value
         return value
 

@@ -400,9 +400,11 @@ class Worker:
             self.send({"op": "return", "value": {"kind": "missing"}})
             return
         code = getattr(value, "__code__", None)
-        notebook = bool(code is not None and str(code.co_filename).startswith("<cell"))
+        filename = str(getattr(code, "co_filename", ""))
+        notebook = filename.startswith("<cell ") and filename.endswith(">")
         info = {"kind": "object", "id": self.refs.add(value), "type": type(value).__name__, "callable": callable(value),
-                "notebook": notebook, "name": str(getattr(value, "__name__", h.get("name")))}
+                "notebook": notebook, "name": str(getattr(value, "__name__", h.get("name"))),
+                "cell": int(filename[6:-1]) if notebook and filename[6:-1].isdigit() else None}
         self.send({"op": "return", "value": info})
 
     def op_set(self, h: dict, b: list[bytes]) -> None:

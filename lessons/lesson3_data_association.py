@@ -375,29 +375,30 @@ checks.run(checks3.check_fastslam_step, fastslam_step, settings=AssociationSetti
 # %%
 settings = AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
 result = None
-with demo("fastslam_step (and everything it uses)", fastslam_step, association_log_likelihoods, associate,
-          update_existence, seconds=60):
-    result = run_filter(log, 30, np.random.default_rng(0), settings)
-    estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = result
-    best = int(np.argmax(log_w_T))
-    confident = exists_T[best] & (odds_T[best] >= 3.0)
-    am = association_metrics(log.obs_id, assoc[best])
-    err, err_dr = ate(estimate, log.truth).rmse_xy, ate(log.dead_reckoning(), log.truth).rmse_xy
-    seen = np.unique(log.obs_id[log.obs_id >= 0])
-    merr = map_error(mu_T[best][confident], log.landmark_xy[np.isin(log.landmark_id, seen)], max_distance=1.0)
-    print(f"trajectory error (ATE RMSE): your filter {err:.3f} m, dead reckoning {err_dr:.3f} m")
-    print(f"associations of the best particle: {am.correct:.1%} correct, {am.wrong:.1%} wrong, "
-          f"{am.false_new:.1%} duplicates; {am.clutter_absorbed:.1%} of the clutter merged into landmarks")
-    print(f"map: {confident.sum()} confident landmarks for {len(seen)} real ones seen "
-          f"({merr.n_matched} matched within 1 m, error {merr.rmse:.3f} m); "
-          f"{exists_T[best].sum() - confident.sum()} tentative ones")
-    fig, axes = new_figure(1, 2, figsize=(12, 5))
-    plot_estimate(axes[0], log, estimate, mu_T[best][confident], Sigma_T[best][confident],
-                  dead_reckoning=log.dead_reckoning(), title="FastSLAM, unknown association (your code)")
-    plot_association_map(axes[1], log, assoc[best], clutter=False)
-    axes[1].legend(loc="upper right", fontsize="x-small", markerscale=2)
-    axes[1].set_title("the best particle's decisions, where they were made")
-    plt.show()
+if not grading():  # the grader runs your filter on other recordings
+    with demo("fastslam_step (and everything it uses)", fastslam_step, association_log_likelihoods, associate,
+              update_existence, seconds=60):
+        result = run_filter(log, 30, np.random.default_rng(0), settings)
+        estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = result
+        best = int(np.argmax(log_w_T))
+        confident = exists_T[best] & (odds_T[best] >= 3.0)
+        am = association_metrics(log.obs_id, assoc[best])
+        err, err_dr = ate(estimate, log.truth).rmse_xy, ate(log.dead_reckoning(), log.truth).rmse_xy
+        seen = np.unique(log.obs_id[log.obs_id >= 0])
+        merr = map_error(mu_T[best][confident], log.landmark_xy[np.isin(log.landmark_id, seen)], max_distance=1.0)
+        print(f"trajectory error (ATE RMSE): your filter {err:.3f} m, dead reckoning {err_dr:.3f} m")
+        print(f"associations of the best particle: {am.correct:.1%} correct, {am.wrong:.1%} wrong, "
+              f"{am.false_new:.1%} duplicates; {am.clutter_absorbed:.1%} of the clutter merged into landmarks")
+        print(f"map: {confident.sum()} confident landmarks for {len(seen)} real ones seen "
+              f"({merr.n_matched} matched within 1 m, error {merr.rmse:.3f} m); "
+              f"{exists_T[best].sum() - confident.sum()} tentative ones")
+        fig, axes = new_figure(1, 2, figsize=(12, 5))
+        plot_estimate(axes[0], log, estimate, mu_T[best][confident], Sigma_T[best][confident],
+                      dead_reckoning=log.dead_reckoning(), title="FastSLAM, unknown association (your code)")
+        plot_association_map(axes[1], log, assoc[best], clutter=False)
+        axes[1].legend(loc="upper right", fontsize="x-small", markerscale=2)
+        axes[1].set_title("the best particle's decisions, where they were made")
+        plt.show()
 
 # %% [markdown]
 # **Which particle believed what.** Each row is one final particle's association history (its own

@@ -497,7 +497,10 @@ def step_new_landmarks(ns: dict) -> None:
 
 
 def _run(ns: dict, log, item: dict):
-    run = _bound(ns.get("run_filter") if isinstance(ns.get("run_filter"), types.FunctionType) else ref3.run_filter, ns)
+    if getattr(ns, "is_provided", lambda name: False)("run_filter"):
+        run = ns["run_filter"]  # autograding: the provided run_filter, in the student's process (one call per run)
+    else:
+        run = _bound(ns.get("run_filter") if isinstance(ns.get("run_filter"), types.FunctionType) else ref3.run_filter, ns)
     settings = _settings(ns, view_range=0.9 * log.max_range, fov=log.fov)
     return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), settings,
                 seconds=item["seconds"], name="run_filter (with your fastslam_step)")
