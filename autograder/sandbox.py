@@ -312,6 +312,8 @@ class Session:
         limit = limit or self._limit_of(status)
         if limit:
             return f"your code was stopped by {self.limits.describe(limit)}"
+        if "timeout" in status:
+            return f"the check's process was stopped after its time limit ({status['timeout']:g} s)"
         if "signal" in status:
             sig = status["signal"]
             return f"the process running your code ended with {_SIGNALS.get(sig, f'signal {sig}')}"
@@ -383,6 +385,7 @@ class Session:
                 h, _ = self._recv(time.monotonic() + 10)
                 if h.get("op") == "child_exit":
                     self.child = None
+                    self.child_status = {"timeout": seconds}
             except Exception:
                 self._kill(self.pid, group=True)
                 self.dead = WorkerDied("the process running your code stopped answering")

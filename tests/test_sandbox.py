@@ -124,10 +124,13 @@ def endless():
         call(ns["picky"], 1)
     with pytest.raises(ValueError, match="x must be positive"):
         ns["picky"](1)  # called directly: the student's exception class comes back
+    assert ns.get("nothing_here") is None and "move" in ns
     with pytest.raises(CheckFailed, match="did not finish within 1 s"):
         call(ns["endless"], seconds=1)
-    assert ns.get("nothing_here") is None and "move" in ns
+    with pytest.raises(CheckFailed, match="stopped after its time limit"):
+        call(ns["move"], pose, rng)  # the check process is gone: nothing more runs in this check
     session.end_check()
+    assert session.exec_cell(1, "print(1 + 1)")["stdout"] == "2\n"  # the notebook's process is intact
 
 
 def test_our_functions_reach_student_code_as_callbacks(session):
