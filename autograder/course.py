@@ -435,17 +435,6 @@ def autograde(
                        confine=confine, progress=progress)
 
 
-def _score(root: Path, lesson: str, student: str) -> tuple[float | None, float | None]:
-    from nbgrader.api import Gradebook, MissingEntry
-
-    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
-        try:
-            sub = gb.find_submission(lesson, student)
-        except MissingEntry:
-            return None, None
-        return float(sub.score), float(sub.max_score)
-
-
 def cell_scores(root: Path, lesson: str) -> dict[str, dict[str, dict]]:
     """``{student: {grade_id: {score, max_score, auto_score, needs_manual_grade}}}`` from the gradebook."""
     from nbgrader.api import Gradebook
