@@ -215,3 +215,15 @@ def test_values_round_trip():
     assert back[1] == 3 and type(back[1]) is np.int64 and back[2][:3] == [1, "a", None] and np.isnan(back[2][3])
     assert back[3]["k"].dtype == bool and back[4].random() == np.random.default_rng(7).random()
     assert back[5].gate == 9.0
+
+
+def test_without_confinement_the_code_still_runs_in_its_own_limited_process(tmp_path):
+    z = Zygote(tmp_path / "z", confine=False)
+    try:
+        s = z.spawn(tmp_path, Limits(cell_seconds=5, memory_mib=256))
+        assert s.enforced == {"filesystem": False, "network": False, "signals": False}
+        out = run(s, "import os\nprint(os.getpid() != %d)\nx = bytearray(2**30)" % os.getpid())
+        assert out["stdout"] == "True\n" and out["error"]["memory"]
+        s.close()
+    finally:
+        z.close()
