@@ -66,9 +66,6 @@ class Outcome:
     restarts: int = 0
     internal_errors: list[str] = field(default_factory=list)  # check failures of ours, for the instructor
 
-    @property
-    def score(self) -> float:
-        return float(sum(t["points"] for t in self.tests.values()))
 
 
 # ------------------------------------------------------------------ reading

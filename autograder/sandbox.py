@@ -103,7 +103,7 @@ def confinement_available() -> bool:
     return landlock.abi_version() >= 1
 
 
-def _readable_paths() -> tuple[list[str], list[str]]:
+def _readable_paths() -> list[str]:
     """What a worker may read: the Python installation and libraries, and of the kit only ``sim``.
 
     A folder that holds the kit (a prefix with the kit installed in its
@@ -117,7 +117,7 @@ def _readable_paths() -> tuple[list[str], list[str]]:
     read: set[str] = {str(KIT_ROOT / "sim")}
     for p in base:
         read |= _carve(Path(p))
-    return sorted(read), [str(KIT_ROOT)]
+    return sorted(read)
 
 
 def _carve(path: Path) -> set[str]:
@@ -160,7 +160,7 @@ class Zygote:
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.confine = confine
-        self.read, self.hide = _readable_paths()
+        self.read = _readable_paths()
         mine, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         env = {
             "PATH": os.environ.get("PATH", "/usr/bin:/bin"),

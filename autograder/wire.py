@@ -410,6 +410,3 @@ class Channel:
             if not b:
                 raise EOFError("connection closed")
             self._buf += b
-
-    def pending(self) -> bool:
-        return bool(self._buf)

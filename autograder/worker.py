@@ -170,10 +170,8 @@ def _worker(req: dict, fds: list[int]) -> None:
     os.dup2(out_fd, 2)
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)
-    keep = {0, 1, 2, sock_fd}
-    os.closerange(3, sock_fd)
+    os.closerange(3, sock_fd)  # keep only stdin/stdout/stderr and the grader's socket
     os.closerange(sock_fd + 1, 1 << 16)
-    del keep
     sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", buffering=0), write_through=True)
     sys.stderr = sys.stdout
     sandbox = req["sandbox"]

@@ -16,17 +16,13 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from autograder.lessons import LESSONS
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "autograder.cli", *args], capture_output=True, text=True)
+from bench_course import cli
 
 
 def bench(root: Path, lesson: str, n: int, jobs: int, tmp: Path) -> dict:
