@@ -29,19 +29,21 @@ def bench(root: Path, lesson: str, n: int, jobs: int, tmp: Path) -> dict:
     les = LESSONS[lesson]
     subs = tmp / f"subs_{lesson}"
     src = root / "source" / lesson / f"{les.notebook}.ipynb"
-    for i in range(n):
-        d = subs / f"s{i:04d}"
+    students = [f"bench{i:04d}" for i in range(n)]
+    for student in students:
+        d = subs / student
         d.mkdir(parents=True)
         shutil.copy(src, d / f"{les.notebook}.ipynb")
     p = cli("collect", str(subs), "--lesson", lesson, "--course", str(root), "--force")
     if p.returncode != 0:
         raise SystemExit(f"collect failed: {p.stderr}")
+    only = [a for s in students for a in ("--student", s)]  # a reused course may hold other students
     t0 = time.perf_counter()
-    p = cli("autograde", lesson, "--course", str(root), "--jobs", str(jobs), "--force")
+    p = cli("autograde", lesson, "--course", str(root), "--jobs", str(jobs), "--force", *only)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise SystemExit(f"autograde failed (exit {p.returncode}):\n{p.stderr[-2000:]}")
-    lines = [line.split() for line in p.stdout.splitlines() if line.strip().startswith("s0")]
+    lines = [line.split() for line in p.stdout.splitlines() if line.split() and line.split()[0] in students]
     scores = [line[1] for line in lines]
     full = sum(1 for s in scores if s.split("/")[0] == _auto_max(root, lesson))
     per = [float(line[2]) for line in lines]
