@@ -18,6 +18,20 @@ belongs to, so wrong decisions die out with the particles that made them
   particle with the Hungarian method
   (:func:`scipy.optimize.linear_sum_assignment`).
 
+- **sampled association** (optional, ``AssociationConfig.sample``): instead
+  of the most likely decision, each particle draws one in proportion to the
+  likelihoods, so that close calls (two posts of a pair, a post beside a
+  clutter detection) are decided differently in different particles and the
+  weights later sort them out. The draw is perturb-and-MAP: Gumbel noise on
+  every log-likelihood (and on each "new landmark" option), then the same
+  most likely joint decision (:func:`sample_association`). For a single
+  observation this is an exact draw from ``p(c) ~ exp(log_lik_c)``, with a
+  new landmark at ``p0``; for a scan with mutual exclusion it is a standard
+  approximation. The weight factor is then each observation's total
+  likelihood over all its options (:func:`association_log_weight`), not the
+  chosen pairing's, since the choice was sampled (Montemerlo et al. 2002;
+  Nieto, Guivant, Nebot 2003).
+
 Everything is vectorised across particles except the assignment itself; only
 landmarks near each particle's pose are considered, so the cost does not grow
 with the size of the map.
@@ -34,7 +48,15 @@ from scipy.optimize import linear_sum_assignment
 from sim.linalg import inv2
 from solutions.models import LOG_2PI, innovation, measurement_jacobians, measurement_model
 
-__all__ = ["AssociationConfig", "candidate_landmarks", "association_log_likelihoods", "associate"]
+__all__ = [
+    "AssociationConfig",
+    "candidate_landmarks",
+    "association_log_likelihoods",
+    "associate",
+    "sample_association",
+    "gumbel_perturbed",
+    "association_log_weight",
+]
 
 NEW = -1  #: association of an observation that starts a new landmark
 
@@ -75,6 +97,10 @@ class AssociationConfig:
         the observation's best tentative one, so that a newly found post
         next to a confirmed one still gets its own observations. ``None``:
         one round over all landmarks.
+    sample : bool
+        Draw each particle's association in proportion to the likelihoods
+        (:func:`sample_association`) instead of taking the most likely one;
+        the weight factor is then :func:`association_log_weight`.
     """
 
     gate: float = 13.8
@@ -83,6 +109,7 @@ class AssociationConfig:
     search_margin: float = 2.0
     new_gate: float | None = None
     confirmed_margin: float | None = None
+    sample: bool = False
 
     def __post_init__(self) -> None:
         if not self.gate > 0:
@@ -198,3 +225,60 @@ def associate(log_lik: NDArray[np.float64], new_log_likelihood: float, mutual_ex
         out[rows] = np.where(cols < C, cols, NEW)
         choice[m] = out
     return choice
+
+
+def sample_association(
+    log_lik: NDArray[np.float64],
+    new_log_likelihood: float,
+    rng: np.random.Generator,
+    mutual_exclusion: bool = True,
+) -> NDArray[np.intp]:
+    """Each particle's association of a scan, drawn in proportion to the likelihoods.
+
+    Perturb-and-MAP: every finite log-likelihood gets independent standard
+    Gumbel noise, so does each observation's "new landmark" option, and the
+    most likely decision of the perturbed values is returned
+    (:func:`associate`). Without a conflict between observations this draws
+    observation ``k``'s landmark ``c`` with probability
+    ``exp(log_lik[m, k, c]) / (sum_c' exp(log_lik[m, k, c']) + p0)`` and a new
+    landmark with ``p0 / (...)``, exactly (the Gumbel-max trick); with mutual
+    exclusion the joint draw is an approximation.
+
+    Parameters
+    ----------
+    log_lik : (M, K, C) ndarray, ``-inf`` for impossible pairings
+    new_log_likelihood : float, ``log p0``
+    rng : numpy.random.Generator
+    mutual_exclusion : bool
+
+    Returns
+    -------
+    (M, K) int ndarray, as :func:`associate`.
+    """
+    return associate(gumbel_perturbed(log_lik, rng), new_log_likelihood, mutual_exclusion)
+
+
+def gumbel_perturbed(log_lik: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    """``log_lik (M, K, C)`` plus standard Gumbel noise, the noise of each "new landmark" option included.
+
+    The new-landmark option's noise is moved onto the other options of its
+    observation (subtracted from them): each observation takes exactly one
+    option, so shifting all of its options by one constant changes neither
+    the draw nor the assignment, and the threshold stays ``log p0``.
+    """
+    M, K, C = log_lik.shape
+    return log_lik + (rng.gumbel(size=(M, K, C)) - rng.gumbel(size=(M, K, 1)))
+
+
+def association_log_weight(log_lik: NDArray[np.float64], new_log_likelihood: float) -> NDArray[np.float64]:
+    """Log weight factor of a sampled association, ``(M,)``.
+
+    The sum over observations of ``log(sum_c exp(log_lik[m, k, c]) + p0)``:
+    the likelihood of each observation with its association marginalised out,
+    which is the importance weight when the association is drawn from
+    :func:`sample_association` (mutual exclusion is ignored here).
+    """
+    M, K, C = log_lik.shape
+    options = np.concatenate([log_lik, np.full((M, K, 1), float(new_log_likelihood))], axis=2)
+    top = options.max(axis=2, keepdims=True)  # finite: p0 is always an option
+    return (top[..., 0] + np.log(np.exp(options - top).sum(axis=2))).sum(axis=1)

@@ -30,7 +30,14 @@ from numpy.typing import ArrayLike, NDArray
 from sim.geometry import apply_motion, wrap_angle
 from sim.log import Log
 from sim.metrics import particle_mean_cov
-from solutions.association import AssociationConfig, association_log_likelihoods, associate, candidate_landmarks
+from solutions.association import (
+    AssociationConfig,
+    associate,
+    association_log_likelihoods,
+    association_log_weight,
+    candidate_landmarks,
+    gumbel_perturbed,
+)
 from solutions.maps import DenseMap
 from solutions.tree import TreeMap
 from solutions.models import (
@@ -349,19 +356,25 @@ class FastSLAM:
         mu_c, Sigma_c, _ = self.map.gather(cand0)
         ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
         ex = self.config.existence
+        if da.sample:
+            # Draw the decisions (see sample_association): perturb the log-likelihoods, then decide as below.
+            weight = association_log_weight(ll, da.new_log_likelihood)
+            decide_on = gumbel_perturbed(ll, self.rng)
+        else:
+            decide_on = ll
         if ex is not None and da.confirmed_margin is not None and cand.shape[1]:
             # Two rounds: confirmed landmarks (unless a tentative one is far more likely), then tentative ones.
             tentative = valid & (self.map.gather_odds(cand0) < ex.confirm)  # (M, C)
-            best_tentative = np.where(tentative[:, None, :], ll, -np.inf).max(axis=2, keepdims=True)  # (M, K, 1)
-            first = ~tentative[:, None, :] & (ll >= best_tentative - da.confirmed_margin)
-            choice = associate(np.where(first, ll, -np.inf), da.new_log_likelihood, da.mutual_exclusion)
+            best_tentative = np.where(tentative[:, None, :], decide_on, -np.inf).max(axis=2, keepdims=True)  # (M, K, 1)
+            first = ~tentative[:, None, :] & (decide_on >= best_tentative - da.confirmed_margin)
+            choice = associate(np.where(first, decide_on, -np.inf), da.new_log_likelihood, da.mutual_exclusion)
             left = choice < 0
             if (left.any(axis=1) & tentative.any(axis=1)).any():
-                second = associate(np.where(tentative[:, None, :] & left[:, :, None], ll, -np.inf),
+                second = associate(np.where(tentative[:, None, :] & left[:, :, None], decide_on, -np.inf),
                                    da.new_log_likelihood, da.mutual_exclusion)
                 choice = np.where(left, second, choice)
         else:
-            choice = associate(ll, da.new_log_likelihood, da.mutual_exclusion)  # (M, K)
+            choice = associate(decide_on, da.new_log_likelihood, da.mutual_exclusion)  # (M, K)
         unexplained = choice < 0
         # Near a landmark but outside its gate: ambiguous, neither used nor mapped.
         ignored = unexplained & (d2.min(axis=2, initial=np.inf) <= (da.new_gate if da.new_gate is not None else -1.0))
@@ -385,7 +398,7 @@ class FastSLAM:
             self.map.scatter(slots0, mu, Sigma, mask=None if used.all() else used, odds=odds)
         if self.config.existence is not None and cand.shape[1]:
             self._forget_missed(cand0, valid, mu_c, choice)
-        return log_lik
+        return weight if da.sample else log_lik
 
     def _forget_missed(self, cand: NDArray, valid: NDArray, mu_c: NDArray, choice: NDArray) -> None:
         """Lower the log-odds of candidates that should have been seen but were not; drop the unlikely."""

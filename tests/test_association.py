@@ -6,7 +6,14 @@ import pytest
 from sim.geometry import range_bearing
 from sim.metrics import association_metrics, ate, map_error
 from sim.synthetic import SyntheticWorld, simulate
-from solutions.association import NEW, associate, association_log_likelihoods, candidate_landmarks
+from solutions.association import (
+    NEW,
+    associate,
+    association_log_likelihoods,
+    association_log_weight,
+    candidate_landmarks,
+    sample_association,
+)
 from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
 
 Q = np.diag([0.1**2, 0.02**2])
@@ -51,6 +58,47 @@ def test_mutual_exclusion_gives_each_landmark_at_most_one_observation():
     assert list(independent[0]) == [1, 1]
     joint = associate(ll, -1e3, mutual_exclusion=True)
     assert joint[0, 0] == 1 and joint[0, 1] in (0, NEW)
+
+
+def test_sampled_association_draws_in_proportion_to_the_likelihoods():
+    M = 40_000
+    ll = np.tile(np.array([[[-1.0, -2.0, -np.inf]]]), (M, 1, 1))  # two landmarks and a gated-out one
+    choice = sample_association(ll, -3.0, np.random.default_rng(0))
+    p = np.exp([-1.0, -2.0, -3.0]) / np.exp([-1.0, -2.0, -3.0]).sum()
+    freq = np.array([np.mean(choice == 0), np.mean(choice == 1), np.mean(choice == NEW)])
+    assert np.all(np.abs(freq - p) <= 4 * np.sqrt(p * (1 - p) / M)), (freq, p)  # four standard errors
+    assert not np.any(choice == 2)  # never the impossible pairing
+
+
+def test_sampled_association_keeps_mutual_exclusion():
+    # Two sightings just either side of landmark 1 (bearing 0.08 rad): a close call over who gets it.
+    pose, mu, Sigma, valid = one_particle_map([[5.0, -0.4], [5.0, 0.4]])
+    z = np.array([[5.0, 0.07], [5.0, 0.09]])
+    ll, _ = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=9.21)  # landmark 0 is out of the gate
+    choice = sample_association(np.repeat(ll, 2000, axis=0), -8.0, np.random.default_rng(1))
+    assert not np.any((choice[:, 0] == 1) & (choice[:, 1] == 1))  # never both on one landmark
+    assert 0.2 < np.mean(choice[:, 0] == 1) < 0.8  # each sighting wins it in many particles
+
+
+def test_the_weight_of_a_sampled_association_marginalises_the_choice():
+    ll = np.array([[[-1.0, -2.0], [-np.inf, -np.inf]], [[-5.0, -np.inf], [-0.5, -4.0]]])  # (M=2, K=2, C=2)
+    w = association_log_weight(ll, -3.0)
+    lse = lambda v: np.log(np.sum(np.exp(v)))  # noqa: E731
+    expected = [lse([-1, -2, -3]) + lse([-3]), lse([-5, -3]) + lse([-0.5, -4, -3])]
+    np.testing.assert_allclose(w, expected)
+
+
+def test_sampled_association_runs_in_the_filter_and_is_seeded():
+    from dataclasses import replace
+
+    log = simulate(SyntheticWorld(n_steps=150), rng=4)
+    cfg = FastSLAMConfig(20, association="ml")
+    cfg = replace(cfg, da=replace(cfg.da, sample=True))
+    a, b = run_fastslam(log, cfg, rng=3), run_fastslam(log, cfg, rng=3)
+    np.testing.assert_array_equal(a.path, b.path)
+    am = association_metrics(log.obs_id, a.obs_slot)
+    assert am.correct > 0.8
+    assert ate(a.path, log.truth).rmse_xy < 0.5
 
 
 def test_candidates_are_the_landmarks_near_each_particle():
