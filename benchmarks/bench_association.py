@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_association.py                # 10 seeds, M=100 (a few minutes)
     python benchmarks/bench_association.py --seeds 3 -M 50
+    python benchmarks/bench_association.py --sample --confirmed-margin 5 --first-seed 10
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
     python benchmarks/bench_association.py --part all
 
@@ -16,7 +17,12 @@ maximum-likelihood association. Reported, as mean +- std over the seeds:
   (:func:`sim.metrics.association_metrics`);
 - the final landmark count of the reported map against the true count of
   landmarks seen (spurious landmarks removed by the existence estimate);
-- trajectory RMSE with unknown association against known association.
+- trajectory RMSE with unknown association against known association (both
+  the final best particle's path);
+- "drift": the error of each filter's mean pose in the 10 s before the robot
+  first returns to its start, where the loop must close. Unknown association
+  closes it only when that drift is well below the 0.6-1.5 m spacing of the
+  post pairs; the known-association filter needs no such luck.
 
 Part ``victoria``: FastSLAM 1.0 with maximum-likelihood association on the
 whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
@@ -71,26 +77,51 @@ def main() -> None:
     p.add_argument("--scenario", default="ambiguous")
     p.add_argument("--confirmed-margin", type=float, default=None,
                    help="AssociationConfig.confirmed_margin (default: the reference's default, one round)")
+    p.add_argument("--sample", action="store_true",
+                   help="AssociationConfig.sample: draw the associations in proportion to the likelihoods")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     a = p.parse_args()
     if a.seeds < 1 or a.particles < 1:
         p.error("--seeds and --particles must be positive")
+    if a.first_seed < 0:
+        p.error("--first-seed must not be negative")
     if a.part in ("ambiguous", "all"):
-        ambiguous(a.scenario, a.seeds, a.particles, a.confirmed_margin)
+        ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample)
     if a.part in ("victoria", "all"):
         victoria(a.particles)
 
 
-def ambiguous(scenario: str, seeds: int, particles: int, confirmed_margin: float | None = None) -> None:
+def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_steps: int = 100) -> slice:
+    """Steps just before the robot first comes back to where it started (the first loop closure).
+
+    The first return within ``near`` metres of the start after having been
+    ``away`` metres from it; the slice holds the ``seconds_steps`` steps
+    before it (10 s at 10 Hz). Whether unknown association closes the loop
+    hinges on the filter's drift there, reported as "drift".
+    """
+    d = np.hypot(*(truth[:, :2] - truth[0, :2]).T)
+    left = np.flatnonzero(d > away)
+    if not left.size:
+        return slice(len(truth) - seconds_steps, len(truth))
+    back = left[0] + int(np.argmax(d[left[0]:] < near))
+    return slice(max(back - seconds_steps, 0), back)
+
+
+def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = None, sample: bool = False) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
-    a = argparse.Namespace(scenario=scenario, seeds=seeds, particles=particles)
-    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
+    a = argparse.Namespace(scenario=scenario, particles=particles)
+    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
     sc = load_scenario(a.scenario)
-    cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio", "seconds ml")}
-    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, {a.seeds} seeds, confirmed_margin={confirmed_margin}")
-    print(f"{'seed':>4}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}  {'time':>5}")
-    for seed in range(a.seeds):
+    cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio",
+                                                     "drift ml", "drift known", "seconds ml")}
+    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, seeds {seeds.start}-{seeds.stop - 1}, "
+          f"confirmed_margin={confirmed_margin}, sampled association={sample}")
+    print(f"{'seed':>4}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
+          f"  {'drift ml':>8}  {'known':>6}  {'time':>5}")
+    for seed in seeds:
         log = record(sc, seed=seed)
-        known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=False), rng=seed)
+        back = revisit(log.truth)
+        known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=seed)
         t0 = time.perf_counter()
         ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=seed)
         secs = time.perf_counter() - t0
@@ -100,10 +131,12 @@ def ambiguous(scenario: str, seeds: int, particles: int, confirmed_margin: float
         me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
         e_ml, e_known = ate(ml.path, log.truth).rmse_xy, ate(known.path, log.truth).rmse_xy
         n_est = len(ml.landmark_mu)
-        for k, v in zip(cols, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known, secs)):
+        d_ml, d_known = (float(np.mean(np.hypot(*(r.mean[back] - log.truth[back])[:, :2].T))) for r in (ml, known))
+        for k, v in zip(cols, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known, d_ml, d_known, secs)):
             cols[k].append(v)
         print(f"{seed:>4}  {am.n_observations:>5}  {am.n_clutter:>7}  {am.correct:>7.3f}  {am.wrong:>6.3f}  {am.false_new:>6.3f}  {n_est:>6}  {len(seen):>4}"
-              f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {secs:>4.1f}s  (matched {me.n_matched}, spurious {me.n_spurious})", flush=True)
+              f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {d_ml:>7.2f}m  {d_known:>5.2f}m  {secs:>4.1f}s  (matched {me.n_matched}, spurious {me.n_spurious})",
+              flush=True)
     lost = "the loop did not close: under 80 % correct"
     rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
                               failure_description=lost if k == "correct" else None) for k, v in cols.items()}

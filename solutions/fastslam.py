@@ -79,6 +79,21 @@ class ExistenceConfig:
     them out, since clutter seen once far away may never be checked again. Clutter seen once is gone after a couple of scans, while a
     real landmark detected with probability ``p`` gains ``p hit + (1-p) miss``
     per scan.
+
+    Unless ``weigh_tentative``, a sighting that a tentative landmark explains
+    weighs the particle like a new landmark (``p0``), not by its likelihood.
+    A tentative landmark may be clutter, or a copy of a post begun by a
+    sighting that fell just outside the post's gate. Weighted by its
+    likelihood, such a copy, still wide and so explaining the next sighting
+    well, wins its particle the resampling over particles that gave the
+    sighting to the confirmed post, and lives on as a duplicate; at a loop
+    closure the copies made from the first sightings of the old place win
+    over the particles that recognise it. On the ambiguous world (M=100,
+    ``benchmarks/bench_association.py``, seeds 0-9 and 10-19) leaving
+    tentative landmarks out of the weights raised the share of correctly
+    associated observations from 0.73 and 0.69 to 0.85 and 0.85, the loops
+    closed from 10 to 13 of the 20 runs, and the landmark count came down
+    from 1.31 to 1.10 times the truth.
     """
 
     hit: float = 1.0
@@ -87,6 +102,7 @@ class ExistenceConfig:
     confirm: float = 3.0
     max_odds: float = 6.0
     range_fraction: float = 0.9  # "should have been seen" within this fraction of max_range
+    weigh_tentative: bool = False
 
     def __post_init__(self) -> None:
         if not (self.hit > 0 > self.miss):
@@ -358,7 +374,10 @@ class FastSLAM:
         ex = self.config.existence
         if da.sample:
             # Draw the decisions (see sample_association): perturb the log-likelihoods, then decide as below.
-            weight = association_log_weight(ll, da.new_log_likelihood)
+            ll_w = ll
+            if ex is not None and not ex.weigh_tentative and cand.shape[1]:
+                ll_w = np.where((self.map.gather_odds(cand0) < ex.confirm)[:, None, :], -np.inf, ll)
+            weight = association_log_weight(ll_w, da.new_log_likelihood)
             decide_on = gumbel_perturbed(ll, self.rng)
         else:
             decide_on = ll
@@ -390,11 +409,19 @@ class FastSLAM:
         if used.any():
             slots0 = np.where(used, slots, 0)
             mu, Sigma, exists = self.map.gather(slots0)
-            mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
+            weigh = None
+            if ex is not None:
+                prior_odds = self.map.gather_odds(slots0)
+                if not ex.weigh_tentative:
+                    # A tentative landmark may be clutter: a sighting it explains weighs like a new landmark.
+                    tentative = exists & used & (prior_odds < ex.confirm)
+                    weigh = ~tentative
+                    log_lik = log_lik + tentative.sum(axis=1) * da.new_log_likelihood
+            mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q, weigh)
             log_lik = log_lik + ll_upd
             odds = None
             if ex is not None:
-                odds = np.where(new, ex.hit, np.minimum(self.map.gather_odds(slots0) + ex.hit, ex.max_odds))
+                odds = np.where(new, ex.hit, np.minimum(prior_odds + ex.hit, ex.max_odds))
             self.map.scatter(slots0, mu, Sigma, mask=None if used.all() else used, odds=odds)
         if self.config.existence is not None and cand.shape[1]:
             self._forget_missed(cand0, valid, mu_c, choice)
