@@ -4,7 +4,8 @@ Usage::
 
     python benchmarks/bench_association.py                # 10 seeds, M=100 (a few minutes)
     python benchmarks/bench_association.py --seeds 3 -M 50
-    python benchmarks/bench_association.py --sample --confirmed-margin 5 --first-seed 10
+    python benchmarks/bench_association.py --first-seed 10     # seeds 10-19
+    python benchmarks/bench_association.py --confirmed-margin 5 --sample
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
     python benchmarks/bench_association.py --part all
 

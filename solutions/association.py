@@ -96,7 +96,12 @@ class AssociationConfig:
         the first round only if its log-likelihood is within this margin of
         the observation's best tentative one, so that a newly found post
         next to a confirmed one still gets its own observations. ``None``:
-        one round over all landmarks.
+        one round over all landmarks (the default). With a margin of 5 the
+        ambiguous world's benchmark (``benchmarks/bench_association.py
+        --confirmed-margin 5``, M=100, seeds 0-19) associated 0.92 of the
+        observations correctly instead of 0.85 in one round, but on the
+        whole Victoria Park run the path ended 12.8-14.5 m from the GPS
+        instead of 7.4-11.6 m (filter seeds 0-2), so it is not the default.
     sample : bool
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
