@@ -380,7 +380,6 @@ def update_landmarks(
     exists: NDArray[np.bool_],
     z: NDArray[np.float64],
     Q: ArrayLike,
-    weigh: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """FastSLAM's measurement step for the landmarks observed in one scan.
 
@@ -397,10 +396,6 @@ def update_landmarks(
     exists : (M, K) bool, whether each particle has mapped each landmark
     z : (K, 2) ndarray, the observations (no landmark twice)
     Q : (2, 2) array_like
-    weigh : (M, K) bool or None
-        The updates whose likelihood counts in the weight (default: all
-        updates of mapped landmarks, ``exists``); entries outside ``exists``
-        never count.
 
     Returns
     -------
@@ -419,8 +414,7 @@ def update_landmarks(
     mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
     if len(new_m):
         mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
-    counts = exists if weigh is None else exists & weigh
-    return mu_u, Sigma_u, np.where(counts, ll, 0.0).sum(axis=1)
+    return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
 
 
 def update_landmarks_gated(
