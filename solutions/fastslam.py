@@ -372,18 +372,18 @@ class FastSLAM:
         mu_c, Sigma_c, _ = self.map.gather(cand0)
         ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
         ex = self.config.existence
+        tentative = None  # (M, C): candidates below the confirmation odds, where needed
+        if ex is not None and cand.shape[1] and (da.confirmed_margin is not None or (da.sample and not ex.weigh_tentative)):
+            tentative = valid & (self.map.gather_odds(cand0) < ex.confirm)
         if da.sample:
             # Draw the decisions (see sample_association): perturb the log-likelihoods, then decide as below.
-            ll_w = ll
-            if ex is not None and not ex.weigh_tentative and cand.shape[1]:
-                ll_w = np.where((self.map.gather_odds(cand0) < ex.confirm)[:, None, :], -np.inf, ll)
+            ll_w = ll if tentative is None or ex.weigh_tentative else np.where(tentative[:, None, :], -np.inf, ll)
             weight = association_log_weight(ll_w, da.new_log_likelihood)
             decide_on = gumbel_perturbed(ll, self.rng)
         else:
             decide_on = ll
-        if ex is not None and da.confirmed_margin is not None and cand.shape[1]:
+        if tentative is not None and da.confirmed_margin is not None:
             # Two rounds: confirmed landmarks (unless a tentative one is far more likely), then tentative ones.
-            tentative = valid & (self.map.gather_odds(cand0) < ex.confirm)  # (M, C)
             best_tentative = np.where(tentative[:, None, :], decide_on, -np.inf).max(axis=2, keepdims=True)  # (M, K, 1)
             first = ~tentative[:, None, :] & (decide_on >= best_tentative - da.confirmed_margin)
             choice = associate(np.where(first, decide_on, -np.inf), da.new_log_likelihood, da.mutual_exclusion)
