@@ -411,13 +411,13 @@ class FastSLAM:
             mu, Sigma, exists = self.map.gather(slots0)
             prior_odds = self.map.gather_odds(slots0) if ex is not None else None
             mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
-            if ex is not None and not ex.weigh_tentative:
+            if ex is not None and not ex.weigh_tentative and not da.sample:
                 # A tentative landmark may be clutter: a sighting it explains weighs like a new landmark. The
                 # update's likelihood of a pairing is its association log-likelihood, taken out again here.
-                tentative = exists & used & (prior_odds < ex.confirm)
-                if tentative.any():
+                on_tentative = exists & used & (prior_odds < ex.confirm)  # (M, K)
+                if on_tentative.any():
                     picked = np.take_along_axis(ll, np.maximum(choice, 0)[..., None], axis=2)[..., 0]
-                    ll_upd = ll_upd + np.where(tentative, da.new_log_likelihood - picked, 0.0).sum(axis=1)
+                    ll_upd = ll_upd + np.where(on_tentative, da.new_log_likelihood - picked, 0.0).sum(axis=1)
             log_lik = log_lik + ll_upd
             odds = None
             if ex is not None:
