@@ -6,11 +6,13 @@ Usage::
     python benchmarks/bench_association.py --seeds 3 -M 50
     python benchmarks/bench_association.py --first-seed 10     # seeds 10-19
     python benchmarks/bench_association.py --confirmed-margin 5 --sample
+    python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
+    python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
     python benchmarks/bench_association.py --part all
 
 For each seed the ambiguous scenario is recorded (recording seed = filter
-seed) and FastSLAM 1.0 runs twice on it: with the known ids and with
+seed, unless ``--filter-seeds`` asks for more) and FastSLAM 1.0 runs twice on it: with the known ids and with
 maximum-likelihood association. Reported, as mean +- std over the seeds:
 
 - the share of real observations that the final best particle's lineage
@@ -23,7 +25,20 @@ maximum-likelihood association. Reported, as mean +- std over the seeds:
 - "drift": the error of each filter's mean pose in the 10 s before the robot
   first returns to its start, where the loop must close. Unknown association
   closes it only when that drift is well below the 0.6-1.5 m spacing of the
-  post pairs; the known-association filter needs no such luck.
+  post pairs; the known-association filter needs no such luck;
+- "nearest": how far the particle nearest to the truth is at the last of
+  those steps (unknown association). The cloud is much narrower than its
+  error: after a long first lap every particle descends from one path
+  (FastSLAM's path degeneracy), so when even the nearest particle is more
+  than a few tenths of a metre off, few sightings of the old landmarks fall
+  within their gates, and the loop often stays open.
+
+Whether a loop closes is chaotic in the filter's random draws: the same world
+with another filter seed often flips it. ``--filter-seeds K`` runs each world
+with K filter seeds (seed, seed + 1000, ...) so that a comparison of settings
+rests on enough runs; ``--no-clutter`` removes the false detections from each
+recorded log (:meth:`sim.log.Log.select_observations`), keeping everything
+else, to measure what clutter costs.
 
 Part ``victoria``: FastSLAM 1.0 with maximum-likelihood association on the
 whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
@@ -41,6 +56,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from sim.log import UNKNOWN_ID
 from sim.metrics import association_metrics, ate, format_table, map_error, summarize_runs
 from sim.record import record
 from sim.scenario import load_scenario
@@ -81,13 +97,16 @@ def main() -> None:
     p.add_argument("--sample", action="store_true",
                    help="AssociationConfig.sample: draw the associations in proportion to the likelihoods")
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    p.add_argument("--filter-seeds", type=int, default=1, help="filter seeds per world: seed, seed + 1000, ...")
+    p.add_argument("--no-clutter", action="store_true", help="remove the false detections from each recorded log")
     a = p.parse_args()
-    if a.seeds < 1 or a.particles < 1:
-        p.error("--seeds and --particles must be positive")
+    if a.seeds < 1 or a.particles < 1 or a.filter_seeds < 1:
+        p.error("--seeds, --filter-seeds and --particles must be positive")
     if a.first_seed < 0:
         p.error("--first-seed must not be negative")
     if a.part in ("ambiguous", "all"):
-        ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample)
+        ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
+                  a.filter_seeds, not a.no_clutter)
     if a.part in ("victoria", "all"):
         victoria(a.particles)
 
@@ -108,36 +127,45 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
     return slice(max(back - seconds_steps, 0), back)
 
 
-def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = None, sample: bool = False) -> None:
+def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = None, sample: bool = False,
+              filter_seeds: int = 1, clutter: bool = True) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     a = argparse.Namespace(scenario=scenario, particles=particles)
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
     sc = load_scenario(a.scenario)
     cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio",
-                                                     "drift ml", "drift known", "seconds ml")}
-    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, seeds {seeds.start}-{seeds.stop - 1}, "
-          f"confirmed_margin={confirmed_margin}, sampled association={sample}")
-    print(f"{'seed':>4}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
-          f"  {'drift ml':>8}  {'known':>6}  {'time':>5}")
+                                                     "drift ml", "drift known", "nearest ml", "seconds ml")}
+    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, seeds {seeds.start}-{seeds.stop - 1}"
+          f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
+          + ("" if clutter else ", false detections removed"))
+    print(f"{'seed':>6}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
+          f"  {'drift ml':>8}  {'known':>6}  {'nearest':>7}  {'time':>5}")
     for seed in seeds:
         log = record(sc, seed=seed)
+        if not clutter:
+            log = log.select_observations(log.obs_id != UNKNOWN_ID)
         back = revisit(log.truth)
-        known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=seed)
-        t0 = time.perf_counter()
-        ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=seed)
-        secs = time.perf_counter() - t0
-        am = association_metrics(log.obs_id, ml.obs_slot)
-        seen = np.unique(log.obs_id[log.obs_id >= 0])
-        truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
-        me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
-        e_ml, e_known = ate(ml.path, log.truth).rmse_xy, ate(known.path, log.truth).rmse_xy
-        n_est = len(ml.landmark_mu)
-        d_ml, d_known = (float(np.mean(np.hypot(*(r.mean[back] - log.truth[back])[:, :2].T))) for r in (ml, known))
-        for k, v in zip(cols, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known, d_ml, d_known, secs)):
-            cols[k].append(v)
-        print(f"{seed:>4}  {am.n_observations:>5}  {am.n_clutter:>7}  {am.correct:>7.3f}  {am.wrong:>6.3f}  {am.false_new:>6.3f}  {n_est:>6}  {len(seen):>4}"
-              f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {d_ml:>7.2f}m  {d_known:>5.2f}m  {secs:>4.1f}s  (matched {me.n_matched}, spurious {me.n_spurious})",
-              flush=True)
+        for j in range(filter_seeds):
+            rng = seed + 1000 * j
+            known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=rng)
+            t0 = time.perf_counter()
+            ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=rng)
+            secs = time.perf_counter() - t0
+            am = association_metrics(log.obs_id, ml.obs_slot)
+            seen = np.unique(log.obs_id[log.obs_id >= 0])
+            truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
+            me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
+            e_ml, e_known = ate(ml.path, log.truth).rmse_xy, ate(known.path, log.truth).rmse_xy
+            n_est = len(ml.landmark_mu)
+            d_ml, d_known = (float(np.mean(np.hypot(*(r.mean[back] - log.truth[back])[:, :2].T))) for r in (ml, known))
+            k_back = back.stop - 1  # the last step before the return
+            nearest = float(np.hypot(*(ml.particles[k_back, :, :2] - log.truth[k_back, :2]).T).min())
+            for k, v in zip(cols, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known, d_ml, d_known, nearest, secs)):
+                cols[k].append(v)
+            run = f"{seed}" if filter_seeds == 1 else f"{seed}/{j}"
+            print(f"{run:>6}  {am.n_observations:>5}  {am.n_clutter:>7}  {am.correct:>7.3f}  {am.wrong:>6.3f}  {am.false_new:>6.3f}  {n_est:>6}  {len(seen):>4}"
+                  f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {d_ml:>7.2f}m  {d_known:>5.2f}m  {nearest:>6.2f}m  {secs:>4.1f}s"
+                  f"  (matched {me.n_matched}, spurious {me.n_spurious})", flush=True)
     lost = "the loop did not close: under 80 % correct"
     rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
                               failure_description=lost if k == "correct" else None) for k, v in cols.items()}

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import dead_reckoning
 
@@ -202,6 +202,25 @@ class Log:
             scans=scans,
             meta={**self.meta, "head": n_steps},
             obs_extra={name: a[:end] for name, a in self.obs_extra.items()},
+        )
+
+    def select_observations(self, keep: ArrayLike) -> "Log":
+        """This log with only the observations where ``keep`` (``(K,)`` bool) is true (a new log).
+
+        The steps, odometry, truth and scans stay as they are; e.g.
+        ``log.select_observations(log.obs_id != UNKNOWN_ID)`` is the same run without its clutter.
+        """
+        keep = np.asarray(keep)
+        if keep.dtype != bool or keep.shape != (self.n_observations,):
+            raise ValueError(f"keep must be a bool array of shape ({self.n_observations},), got {keep.dtype} {keep.shape}")
+        per_step = np.bincount(self.obs_step()[keep], minlength=self.n_steps)
+        return replace(
+            self,
+            obs_index=np.concatenate([[0], np.cumsum(per_step)]).astype(np.int64),
+            obs_z=self.obs_z[keep],
+            obs_id=self.obs_id[keep],
+            meta={**self.meta, "observations_selected": int(keep.sum())},
+            obs_extra={name: a[keep] for name, a in self.obs_extra.items()},
         )
 
 

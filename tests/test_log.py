@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.log import SCHEMA_VERSION, LidarScans, Log, LogError, load_log, make_log, save_log
+from sim.log import SCHEMA_VERSION, UNKNOWN_ID, LidarScans, Log, LogError, load_log, make_log, save_log
 
 
 def small_log(with_scans: bool = True) -> Log:
@@ -101,6 +101,25 @@ def test_head_keeps_a_consistent_prefix() -> None:
     np.testing.assert_array_equal(h.obs_z, log.obs_z[: log.obs_index[8]])
     with pytest.raises(ValueError):
         log.head(0)
+
+
+def test_select_observations_keeps_each_step_its_own() -> None:
+    log = small_log()
+    keep = log.obs_id != UNKNOWN_ID
+    c = log.select_observations(keep)
+    assert c.n_steps == log.n_steps and c.n_observations == int(keep.sum()) < log.n_observations
+    assert np.all(c.obs_id != UNKNOWN_ID)
+    for k in range(log.n_steps):  # every step keeps exactly its own kept observations, in order
+        z, ids = log.observations(k)
+        zc, idc = c.observations(k)
+        np.testing.assert_array_equal(zc, z[ids != UNKNOWN_ID])
+        np.testing.assert_array_equal(idc, ids[ids != UNKNOWN_ID])
+    np.testing.assert_array_equal(c.u, log.u)
+    assert log.select_observations(np.zeros(log.n_observations, bool)).obs_index.tolist() == [0] * (log.n_steps + 1)
+    with pytest.raises(ValueError, match="bool array"):
+        log.select_observations(np.arange(log.n_observations))
+    with pytest.raises(ValueError, match="bool array"):
+        log.select_observations(keep[:-1])
 
 
 def test_missing_file(tmp_path: Path) -> None:
