@@ -13,7 +13,7 @@ Usage::
 
 For each seed the ambiguous scenario is recorded (recording seed = filter
 seed, unless ``--filter-seeds`` asks for more) and FastSLAM 1.0 runs twice on it: with the known ids and with
-maximum-likelihood association. Reported, as mean +- std over the seeds:
+maximum-likelihood association. Reported, as mean +- std over the runs:
 
 - the share of real observations that the final best particle's lineage
   associated correctly / wrongly / to a duplicate ("false new") landmark
@@ -145,6 +145,8 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
         if not clutter:
             log = log.select_observations(log.obs_id != UNKNOWN_ID)
         back = revisit(log.truth)
+        seen = np.unique(log.obs_id[log.obs_id >= 0])
+        truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
         for j in range(filter_seeds):
             rng = seed + 1000 * j
             known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=rng)
@@ -152,8 +154,6 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
             ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=rng)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)
-            seen = np.unique(log.obs_id[log.obs_id >= 0])
-            truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
             me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
             e_ml, e_known = ate(ml.path, log.truth).rmse_xy, ate(known.path, log.truth).rmse_xy
             n_est = len(ml.landmark_mu)
@@ -169,7 +169,7 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
     lost = "the loop did not close: under 80 % correct"
     rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
                               failure_description=lost if k == "correct" else None) for k, v in cols.items()}
-    print(format_table(rows, title="\nsummary over seeds"))
+    print(format_table(rows, title="\nsummary over runs"))
 
 
 if __name__ == "__main__":
