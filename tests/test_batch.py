@@ -17,7 +17,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from _course_fixtures import CLI, LESSON, MUTANTS, NOTEBOOK, _locked, _replace, _shared_dir, built_course, run_cli, solved_release
+from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, _locked, _replace, _shared_dir, built_course, run_cli, solved_release
 from autograder.course import cell_scores
 from autograder.sandbox import confinement_available
 
@@ -84,12 +84,21 @@ def test_serial_and_parallel_batches_give_identical_grades(courses):
     assert total["d-shared_noise"] == 21 and total["e-unwrapped_bearing"] == 21
 
 
+#: The course CLI with Ctrl-C handled as in a terminal, whatever the test process does with SIGINT. A child
+#: inherits an ignored SIGINT, and Python then never raises KeyboardInterrupt: the batch grades everyone and
+#: exits 0 despite the signal. That is exactly how this test failed once in the whole suite (and how it fails
+#: when the test process ignores SIGINT); which earlier test or library left SIGINT ignored is not known.
+_CTRL_C_ON = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+              "signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+              "from autograder.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
 def _interrupt(root: Path, sig: int, after_graded: int) -> tuple[int, str]:
     """Start a parallel batch and send ``sig`` to its whole process group once ``after_graded`` more students are done."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1",
            "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
-    proc = subprocess.Popen([*CLI, "autograde", LESSON, "--course", str(root), "--jobs", "2", *ARGS], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-c", _CTRL_C_ON, "autograde", LESSON, "--course", str(root), "--jobs", "2", *ARGS],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     seen, lines = 0, []
     for line in proc.stdout:
         lines.append(line)
