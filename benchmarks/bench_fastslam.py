@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_fastslam.py              # everything (a few minutes)
     python benchmarks/bench_fastslam.py accuracy     # loop world, 10 seeds
+    python benchmarks/bench_fastslam.py accuracy --odometry-noise 4   # the same with 4x noisier wheels
     python benchmarks/bench_fastslam.py real         # MR.CLAM robots 1-5 and Freiburg
     python benchmarks/bench_fastslam.py speed        # time per update vs particles and observations
 
@@ -16,6 +17,7 @@ import argparse
 import time
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sim.metrics import format_table, summarize_runs
 from sim.synthetic import SyntheticWorld, simulate
@@ -23,18 +25,56 @@ from solutions.evaluate import score_run
 from solutions.fastslam import FastSLAM, FastSLAMConfig, chi2_gate, run_fastslam
 
 
-def accuracy(seeds: int = 10, scenario: str = "loop") -> None:
+def noisier_odometry(sc, factor: float):
+    """``sc`` with ``factor`` times the wheel noise, and the filter's motion noise ``alpha`` scaled to match."""
+    from dataclasses import replace
+
+    alpha = np.asarray(sc.alpha) * factor**2  # alpha multiplies variances
+    alpha.setflags(write=False)
+    return replace(sc, odometry=replace(sc.odometry, sigma_travel=sc.odometry.sigma_travel * factor), alpha=alpha)
+
+
+def proposal_narrowing(log) -> NDArray[np.float64]:
+    """How much one step's measurements narrow the motion prior: median posterior / prior standard deviation.
+
+    FastSLAM 2.0 gains over 1.0 only where this is well below 1. Computed at the true poses with a perfectly
+    known map (landmark covariance zero), so the filter's own proposal narrows the prior less than this:
+    ``P_post^-1 = P^-1 + sum_j H_x,j^T Q^-1 H_x,j`` over the step's sightings. Returns ``(3,)``: x, y, heading.
+    """
+    from sim.linalg import inv2
+    from solutions.models import measurement_jacobians, motion_covariance
+
+    xy = dict(zip(log.landmark_id.tolist(), log.landmark_xy))
+    Q_inv, _ = inv2(np.asarray(log.Q, dtype=float))
+    prev = np.vstack([log.initial_pose[None], log.truth[:-1]])
+    ratios = []
+    for k in range(log.n_steps):
+        _, ids = log.observations(k)
+        ids = ids[ids >= 0]
+        P = motion_covariance(prev[k], log.u[k], log.alpha)
+        if not len(ids) or np.linalg.eigvalsh(P)[0] < 1e-12:  # nothing seen, or no motion (a singular prior)
+            continue
+        _, H_x = measurement_jacobians(np.broadcast_to(log.truth[k], (len(ids), 3)), np.array([xy[i] for i in ids.tolist()]))
+        info = np.linalg.inv(P) + np.einsum("kji,jl,klm->im", H_x, Q_inv, H_x)
+        ratios.append(np.sqrt(np.diag(np.linalg.inv(info)) / np.diag(P)))
+    return np.median(ratios, axis=0)
+
+
+def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.0) -> None:
     from sim.record import record
     from sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
+    if odometry_noise != 1.0:
+        sc = noisier_odometry(sc, odometry_noise)
     rows: dict[str, list] = {"dead reckoning": [], "FastSLAM 1.0, M=100": [], "FastSLAM 2.0, M=10": [], "FastSLAM 1.0, M=10": []}
     maps: dict[str, list] = {k: [] for k in rows if k != "dead reckoning"}
-    t_rec = []
+    t_rec, narrowing = [], []
     for seed in range(seeds):
         t0 = time.perf_counter()
         log = record(sc, seed=seed)
         t_rec.append(time.perf_counter() - t0)
+        narrowing.append(proposal_narrowing(log))
         for name, cfg in [
             ("FastSLAM 1.0, M=100", FastSLAMConfig(100, "1.0", keep_history=True)),
             ("FastSLAM 2.0, M=10", FastSLAMConfig(10, "2.0")),
@@ -45,8 +85,12 @@ def accuracy(seeds: int = 10, scenario: str = "loop") -> None:
             maps[name].append(s.map_rmse)
         rows["dead reckoning"].append(s.dr_rmse)
     dr = np.mean(rows["dead reckoning"])
-    print(f"\n{scenario} world, {seeds} seeds (recording seed = filter seed); recording took {np.mean(t_rec):.1f} s on average")
+    noise = "" if odometry_noise == 1.0 else f", wheel noise x{odometry_noise:g} (alpha x{odometry_noise**2:g})"
+    print(f"\n{scenario} world{noise}, {seeds} seeds (recording seed = filter seed); recording took {np.mean(t_rec):.1f} s on average")
     print(f"sensor noise: sigma_range = {np.sqrt(log.Q[0, 0]):.3f} m, sigma_bearing = {np.sqrt(log.Q[1, 1]):.3f} rad")
+    x, y, th = np.mean(narrowing, axis=0)
+    print(f"one step's sightings narrow the motion prior to {x:.2f} (x), {y:.2f} (y), {th:.2f} (heading) of its standard "
+          "deviation (median; true poses, exact map): FastSLAM 2.0's proposal gains over 1.0's only where these are well below 1")
     fail = 0.1 * dr
     print(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
     print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
@@ -124,12 +168,16 @@ def main() -> None:
     p.add_argument("parts", nargs="*", choices=["accuracy", "real", "speed", []], default=[])
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--data-root", default=None)
+    p.add_argument("--odometry-noise", type=float, default=1.0, metavar="K",
+                   help="accuracy: K times the loop world's wheel noise (and the filter's alpha K^2 times), default 1")
     a = p.parse_args()
+    if not a.odometry_noise > 0:
+        p.error(f"--odometry-noise must be positive, got {a.odometry_noise}")
     parts = a.parts or ["speed", "accuracy", "real"]
     if "speed" in parts:
         speed()
     if "accuracy" in parts:
-        accuracy(a.seeds)
+        accuracy(a.seeds, odometry_noise=a.odometry_noise)
     if "real" in parts:
         real(a.data_root)
 
