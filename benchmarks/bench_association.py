@@ -8,6 +8,7 @@ Usage::
     python benchmarks/bench_association.py --confirmed-margin 5 --sample
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
+    python benchmarks/bench_association.py --seeds 20 --filter-seeds 2 --oracle   # what clutter-begun landmarks cost
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
     python benchmarks/bench_association.py --part all
 
@@ -38,7 +39,9 @@ with another filter seed often flips it. ``--filter-seeds K`` runs each world
 with K filter seeds (seed, seed + 1000, ...) so that a comparison of settings
 rests on enough runs; ``--no-clutter`` removes the false detections from each
 recorded log (:meth:`sim.log.Log.select_observations`), keeping everything
-else, to measure what clutter costs.
+else, to measure what clutter costs. ``--oracle`` runs :class:`ClutterOracle` instead of the reference:
+told the true ids, it lets no real sighting pair with a landmark that a false detection began, which
+measures how much of that cost comes from such pairings (a diagnostic: no filter knows the ids).
 
 Part ``victoria``: FastSLAM 1.0 with maximum-likelihood association on the
 whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
@@ -61,7 +64,7 @@ from sim.metrics import association_metrics, ate, format_table, map_error, summa
 from sim.record import record
 from sim.scenario import load_scenario
 from solutions.association import AssociationConfig
-from solutions.fastslam import FastSLAMConfig, run_fastslam
+from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
 
 
 def victoria(particles: int = 100, seed: int = 0) -> None:
@@ -99,6 +102,8 @@ def main() -> None:
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--filter-seeds", type=int, default=1, help="filter seeds per world: seed, seed + 1000, ...")
     p.add_argument("--no-clutter", action="store_true", help="remove the false detections from each recorded log")
+    p.add_argument("--oracle", action="store_true",
+                   help="diagnostic: run ClutterOracle, which never lets a real sighting feed a landmark begun by clutter")
     a = p.parse_args()
     if a.seeds < 1 or a.particles < 1 or a.filter_seeds < 1:
         p.error("--seeds, --filter-seeds and --particles must be positive")
@@ -106,9 +111,44 @@ def main() -> None:
         p.error("--first-seed must not be negative")
     if a.part in ("ambiguous", "all"):
         ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
-                  a.filter_seeds, not a.no_clutter)
+                  a.filter_seeds, not a.no_clutter, a.oracle)
     if a.part in ("victoria", "all"):
         victoria(a.particles)
+
+
+class ClutterOracle(FastSLAM):
+    """A diagnostic, not a filter: FastSLAM told the true ids, so that no real sighting pairs with a landmark
+    that a false detection began (in any particle); clutter sightings and everything else are as in the
+    reference. How much better this does than the reference is what those pairings cost."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._by_clutter = np.zeros((self.n_particles, 0), dtype=bool)  # (M, slots): begun by a false detection
+
+    def update(self, u, z, ids) -> int:
+        self._ids = np.asarray(ids).reshape(-1)
+        before = self.n_slots.copy()
+        n = super().update(u, z, ids)
+        grow = int(self.n_slots.max()) - self._by_clutter.shape[1]
+        if grow > 0:
+            self._by_clutter = np.pad(self._by_clutter, ((0, 0), (0, grow)))
+        slots = self.last_slots
+        if slots is not None and slots.size:
+            m, k = np.nonzero(slots >= before[:, None])  # the landmarks this scan began
+            self._by_clutter[m, slots[m, k]] = self._ids[k] == UNKNOWN_ID
+        return n
+
+    def resample(self, idx) -> None:
+        super().resample(idx)
+        self._by_clutter = self._by_clutter[idx]
+
+    def _allowed_pairings(self, cand, ll, d2):
+        if not cand.size or not self._by_clutter.shape[1]:
+            return ll, d2
+        begun = np.take_along_axis(self._by_clutter, np.maximum(cand, 0), axis=1) & (cand >= 0)  # (M, C)
+        block = (self._ids != UNKNOWN_ID)[None, :, None] & begun[:, None, :]
+        return np.where(block, -np.inf, ll), np.where(block, np.inf, d2)
 
 
 def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_steps: int = 100) -> slice:
@@ -128,7 +168,7 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
 
 
 def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = None, sample: bool = False,
-              filter_seeds: int = 1, clutter: bool = True) -> None:
+              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     a = argparse.Namespace(scenario=scenario, particles=particles)
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
@@ -137,7 +177,8 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
                                                      "drift ml", "drift known", "nearest ml", "seconds ml")}
     print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, seeds {seeds.start}-{seeds.stop - 1}"
           f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
-          + ("" if clutter else ", false detections removed"))
+          + ("" if clutter else ", false detections removed")
+          + (", ClutterOracle (told the true ids: not a filter)" if oracle else ""))
     print(f"{'seed':>6}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
           f"  {'drift ml':>8}  {'known':>6}  {'nearest':>7}  {'time':>5}")
     for seed in seeds:
@@ -151,7 +192,8 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
             rng = seed + 1000 * j
             known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=rng)
             t0 = time.perf_counter()
-            ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=rng)
+            ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=rng,
+                              filter_class=ClutterOracle if oracle else None)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)
             me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)

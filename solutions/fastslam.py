@@ -371,6 +371,7 @@ class FastSLAM:
         cand0 = np.where(valid, cand, 0)
         mu_c, Sigma_c, _ = self.map.gather(cand0)
         ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
+        ll, d2 = self._allowed_pairings(cand, ll, d2)
         ex = self.config.existence
         tentative = None  # (M, C): candidates below the confirmation odds, where needed
         if ex is not None and cand.shape[1] and (da.confirmed_margin is not None or (da.sample and not ex.weigh_tentative)):
@@ -426,6 +427,14 @@ class FastSLAM:
         if self.config.existence is not None and cand.shape[1]:
             self._forget_missed(cand0, valid, mu_c, choice)
         return weight if da.sample else log_lik
+
+    def _allowed_pairings(self, cand: NDArray[np.intp], ll: NDArray, d2: NDArray) -> tuple[NDArray, NDArray]:
+        """Hook for diagnostics: the association log-likelihoods ``(M, K, C)`` of the candidates ``cand (M, C)``.
+
+        The filter uses them as they are; a subclass may rule pairings out (``ll = -inf``, ``d2 = inf``), as
+        the oracle of ``benchmarks/bench_association.py`` does with the true ids.
+        """
+        return ll, d2
 
     def _forget_missed(self, cand: NDArray, valid: NDArray, mu_c: NDArray, choice: NDArray) -> None:
         """Lower the log-odds of candidates that should have been seen but were not; drop the unlikely."""
@@ -566,6 +575,7 @@ def run_fastslam(
     *,
     progress: bool = False,
     callback: Callable[[int, FastSLAM], None] | None = None,
+    filter_class: type[FastSLAM] | None = None,
 ) -> FastSLAMResult:
     """Run FastSLAM over a whole log.
 
@@ -579,9 +589,11 @@ def run_fastslam(
     callback : callable(step, filter) or None
         Called after every step's update, before resampling decisions are
         recorded; use it to take animation frames.
+    filter_class : subclass of FastSLAM or None
+        The filter to run (default :class:`FastSLAM`), e.g. a diagnostic subclass.
     """
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    slam = FastSLAM(config, log.initial_pose, log.alpha, log.Q, rng, max_range=log.max_range, fov=log.fov)
+    slam = (filter_class or FastSLAM)(config, log.initial_pose, log.alpha, log.Q, rng, max_range=log.max_range, fov=log.fov)
     T, M = log.n_steps, config.n_particles
     mean = np.empty((T, 3))
     cov = np.empty((T, 3, 3))

@@ -128,10 +128,10 @@ def test_clutter_created_landmarks_are_removed_while_real_ones_stay():
     assert f.map.exists.sum(axis=1).max() == 2  # the clutter landmark is gone from every particle
 
 
-def _post_and_clutter(margin, clutter_y):
+def _post_and_clutter(margin, clutter_y, cls=FastSLAM):
     """One particle: a confirmed, tight landmark at (6, 0) and a tentative, wide one from clutter at (6, clutter_y)."""
     cfg = FastSLAMConfig(1, association="ml")
-    f = FastSLAM(replace(cfg, da=replace(cfg.da, confirmed_margin=margin)), [0, 0, 0], np.zeros(4), Q,
+    f = cls(replace(cfg, da=replace(cfg.da, confirmed_margin=margin)), [0, 0, 0], np.zeros(4), Q,
                  np.random.default_rng(0), max_range=10.0, fov=np.pi)
     for _ in range(30):
         f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0]]), [-1])
@@ -154,6 +154,31 @@ def test_confirmed_landmarks_are_associated_before_tentative_ones(margin):
     f, post, clutter = _post_and_clutter(5.0, 0.45)
     f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.45]]), [-1])
     assert f.last_slots[0, 0] == clutter
+
+
+class _NoTentative(FastSLAM):
+    """Rules out every pairing with a tentative landmark through the diagnostic hook, once ``block`` is set."""
+
+    block = True
+
+    def _allowed_pairings(self, cand, ll, d2):
+        if not self.block:
+            return ll, d2
+        tentative = (cand >= 0) & (self.map.gather_odds(np.maximum(cand, 0)) < self.config.existence.confirm)
+        return np.where(tentative[:, None, :], -np.inf, ll), np.where(tentative[:, None, :], np.inf, d2)
+
+
+def test_a_subclass_can_rule_pairings_out_and_run_fastslam_runs_it():
+    # The sighting that the tentative landmark takes in the reference (see above) goes to the post instead.
+    f, post, clutter = _post_and_clutter(None, 0.35, cls=type("Later", (_NoTentative,), {"block": False}))
+    f.block = True
+    f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.25]]), [-1])
+    assert f.last_slots[0, 0] == post
+    log = simulate(SyntheticWorld(n_steps=60), rng=2)
+    kinds = set()
+    res = run_fastslam(log, FastSLAMConfig(5, association="ml"), rng=0, filter_class=_NoTentative,
+                       callback=lambda k, slam: kinds.add(type(slam)))
+    assert kinds == {_NoTentative} and np.isfinite(res.path).all()
 
 
 @pytest.mark.parametrize("weigh_tentative", [False, True])
