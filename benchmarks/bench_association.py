@@ -10,6 +10,7 @@ Usage::
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 2 --oracle   # what clutter-begun landmarks cost
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
+    python benchmarks/bench_association.py --part victoria --filter-seeds 3 --confirmed-margin 2
     python benchmarks/bench_association.py --part all
 
 For each seed the ambiguous scenario is recorded (recording seed = filter
@@ -48,7 +49,9 @@ whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
 message when absent), with the loader's noise model and range cut-off and
 the demo's gate; prints the best particle's path RMSE against the GPS (also
 after rigid alignment), dead reckoning's, the run time and the number of
-landmarks in the reported map.
+landmarks in the reported map. ``--filter-seeds K`` runs it K times (filter
+seeds 0, 1000, ...) and ``--confirmed-margin`` applies here too, so that a
+change of the association can be weighed on both worlds.
 """
 
 from __future__ import annotations
@@ -67,7 +70,7 @@ from solutions.association import AssociationConfig
 from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
 
 
-def victoria(particles: int = 100, seed: int = 0) -> None:
+def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None = AssociationConfig().confirmed_margin) -> None:
     """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks."""
     from sim.datasets import MissingDataError, load_dataset
     from solutions.evaluate import score_run
@@ -78,15 +81,28 @@ def victoria(particles: int = 100, seed: int = 0) -> None:
     except MissingDataError as e:
         print(f"Victoria Park skipped: {e}")
         return
-    print(f"Victoria Park, FastSLAM 1.0 with ML association, M={particles}, seed {seed}: {log.n_steps} steps, "
+    print(f"Victoria Park, FastSLAM 1.0 with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}: {log.n_steps} steps, "
           f"{log.n_observations} detections within {log.max_range:g} m", flush=True)
     t0 = time.perf_counter()
-    res = run_fastslam(log, FastSLAMConfig(particles, gate=chi2_gate(0.999), association="ml"), rng=seed)
+    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
+    res = run_fastslam(log, FastSLAMConfig(particles, gate=chi2_gate(0.999), association="ml", da=da), rng=seed)
     secs = time.perf_counter() - t0
     s = score_run(log, res)
     print(f"path RMSE vs GPS {s.path_rmse:.2f} m (rigidly aligned {s.path_rmse_aligned:.2f} m), final {s.path_final:.2f} m; "
           f"dead reckoning {s.dr_rmse:.2f} m (aligned {s.dr_rmse_aligned:.2f} m)")
     print(f"run time {secs:.1f} s, {len(res.landmark_mu)} landmarks mapped")
+
+
+def _margin(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number or 'none', got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must not be negative, got {text!r}")
+    return value
 
 
 def main() -> None:
@@ -95,8 +111,9 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("-M", "--particles", type=int, default=100)
     p.add_argument("--scenario", default="ambiguous")
-    p.add_argument("--confirmed-margin", type=float, default=None,
-                   help="AssociationConfig.confirmed_margin (default: the reference's default, one round)")
+    p.add_argument("--confirmed-margin", type=_margin, default=AssociationConfig().confirmed_margin, metavar="MARGIN",
+                   help="AssociationConfig.confirmed_margin, or 'none' for one round over all landmarks "
+                        f"(default: the reference's, {AssociationConfig().confirmed_margin})")
     p.add_argument("--sample", action="store_true",
                    help="AssociationConfig.sample: draw the associations in proportion to the likelihoods")
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
@@ -113,7 +130,8 @@ def main() -> None:
         ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
                   a.filter_seeds, not a.no_clutter, a.oracle)
     if a.part in ("victoria", "all"):
-        victoria(a.particles)
+        for j in range(a.filter_seeds):
+            victoria(a.particles, 1000 * j, a.confirmed_margin)
 
 
 class ClutterOracle(FastSLAM):
@@ -167,7 +185,7 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
     return slice(max(back - seconds_steps, 0), back)
 
 
-def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = None, sample: bool = False,
+def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = AssociationConfig().confirmed_margin, sample: bool = False,
               filter_seeds: int = 1, clutter: bool = True, oracle: bool = False) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     a = argparse.Namespace(scenario=scenario, particles=particles)

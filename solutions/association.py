@@ -98,10 +98,18 @@ class AssociationConfig:
         next to a confirmed one still gets its own observations. ``None``:
         one round over all landmarks (the default). With a margin of 5 the
         ambiguous world's benchmark (``benchmarks/bench_association.py
-        --confirmed-margin 5``, M=100, seeds 0-19) associated 0.92 of the
-        observations correctly instead of 0.85 in one round, but on the
-        whole Victoria Park run the path ended 12.8-14.5 m from the GPS
-        instead of 7.4-11.6 m (filter seeds 0-2), so it is not the default.
+        --seeds 20 --filter-seeds 2 --confirmed-margin 5``, M=100, 40 runs)
+        associates 0.925 of the real observations correctly against 0.875 in
+        one round, leaves 5 loops open instead of 11, and maps 1.04 instead
+        of 1.09 times the true number of landmarks; on the whole Victoria
+        Park run (``--part victoria --filter-seeds 10``) the path is 11.4 +-
+        1.8 m from the GPS against 12.1 +- 2.3 m (a cost measured earlier on
+        three filter seeds was their noise). It is not the default yet: on
+        the 90 s log of ``tests/test_association.py``'s ambiguous-world test
+        (M=50, filter seeds 0-11) it closed 4 loops against 6. Pairings of
+        real sightings with landmarks that clutter began are what opens the
+        loops: ``--oracle``, which forbids them (it knows the true ids),
+        associates 0.953 and leaves 1 loop of 40 open.
     sample : bool
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
