@@ -106,7 +106,9 @@ class AssociationConfig:
         1.8 m from the GPS against 12.1 +- 2.3 m (a cost measured earlier on
         three filter seeds was their noise). It is not the default yet: on
         the 90 s log of ``tests/test_association.py``'s ambiguous-world test
-        (M=50, filter seeds 0-11) it closed 4 loops against 6. Pairings of
+        (M=50, filter seeds 0-11) only 4 of the 12 runs associated more
+        than 0.9 correctly, against 6 in one round (0.839 against 0.876 on
+        average). Pairings of
         real sightings with landmarks that clutter began are what opens the
         loops: ``--oracle``, which forbids them (it knows the true ids),
         associates 0.953 and leaves 1 loop of 40 open.
