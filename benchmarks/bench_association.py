@@ -188,12 +188,11 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
 def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = AssociationConfig().confirmed_margin, sample: bool = False,
               filter_seeds: int = 1, clutter: bool = True, oracle: bool = False) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
-    a = argparse.Namespace(scenario=scenario, particles=particles)
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
-    sc = load_scenario(a.scenario)
+    sc = load_scenario(scenario)
     cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio",
                                                      "drift ml", "drift known", "nearest ml", "seconds ml")}
-    print(f"{a.scenario} world, FastSLAM 1.0 with M={a.particles}, seeds {seeds.start}-{seeds.stop - 1}"
+    print(f"{scenario} world, FastSLAM 1.0 with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
           f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
           + ("" if clutter else ", false detections removed")
           + (", ClutterOracle (told the true ids: not a filter)" if oracle else ""))
@@ -208,9 +207,9 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
         truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
         for j in range(filter_seeds):
             rng = seed + 1000 * j
-            known = run_fastslam(log, FastSLAMConfig(a.particles, keep_history=True), rng=rng)
+            known = run_fastslam(log, FastSLAMConfig(particles, keep_history=True), rng=rng)
             t0 = time.perf_counter()
-            ml = run_fastslam(log, FastSLAMConfig(a.particles, association="ml", keep_history=True, da=da), rng=rng,
+            ml = run_fastslam(log, FastSLAMConfig(particles, association="ml", keep_history=True, da=da), rng=rng,
                               filter_class=ClutterOracle if oracle else None)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)

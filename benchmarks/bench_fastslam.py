@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +28,6 @@ from solutions.fastslam import FastSLAM, FastSLAMConfig, chi2_gate, run_fastslam
 
 def noisier_odometry(sc, factor: float):
     """``sc`` with ``factor`` times the wheel noise, and the filter's motion noise ``alpha`` scaled to match."""
-    from dataclasses import replace
-
     alpha = np.asarray(sc.alpha) * factor**2  # alpha multiplies variances
     alpha.setflags(write=False)
     return replace(sc, odometry=replace(sc.odometry, sigma_travel=sc.odometry.sigma_travel * factor), alpha=alpha)
