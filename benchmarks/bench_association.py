@@ -5,7 +5,8 @@ Usage::
     python benchmarks/bench_association.py                # 10 seeds, M=100 (a few minutes)
     python benchmarks/bench_association.py --seeds 3 -M 50
     python benchmarks/bench_association.py --first-seed 10     # seeds 10-19
-    python benchmarks/bench_association.py --confirmed-margin 5 --sample
+    python benchmarks/bench_association.py --confirmed-margin none   # one round over all landmarks
+    python benchmarks/bench_association.py --sample   # associations drawn in proportion to the likelihoods
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 2 --oracle   # what clutter-begun landmarks cost

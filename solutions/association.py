@@ -96,22 +96,22 @@ class AssociationConfig:
         the first round only if its log-likelihood is within this margin of
         the observation's best tentative one, so that a newly found post
         next to a confirmed one still gets its own observations. ``None``:
-        one round over all landmarks (the default). With a margin of 5 the
-        ambiguous world's benchmark (``benchmarks/bench_association.py
-        --seeds 20 --filter-seeds 2 --confirmed-margin 5``, M=100, 40 runs)
-        associates 0.925 of the real observations correctly against 0.875 in
-        one round, leaves 5 loops open instead of 11, and maps 1.04 instead
-        of 1.09 times the true number of landmarks; on the whole Victoria
-        Park run (``--part victoria --filter-seeds 10``) the path is 11.4 +-
-        1.8 m from the GPS against 12.1 +- 2.3 m (a cost measured earlier on
-        three filter seeds was their noise). It is not the default yet: on
-        the 90 s log of ``tests/test_association.py``'s ambiguous-world test
-        (M=50, filter seeds 0-11) only 4 of the 12 runs associated more
-        than 0.9 correctly, against 6 in one round (0.839 against 0.876 on
-        average). Pairings of
-        real sightings with landmarks that clutter began are what opens the
-        loops: ``--oracle``, which forbids them (it knows the true ids),
-        associates 0.953 and leaves 1 loop of 40 open.
+        one round over all landmarks. On the ambiguous world
+        (``benchmarks/bench_association.py --seeds 20 --filter-seeds 2``,
+        M=100, worlds 0-19 and, with ``--first-seed 20``, worlds 20-39: 80
+        runs) the default of 5 associates 0.925 and 0.936 of the real
+        observations correctly against 0.875 and 0.884 in one round
+        (``--confirmed-margin none``), leaves 10 loops of 80 open instead of
+        19, and maps 1.04 instead of 1.09-1.10 times the true number of
+        landmarks; paired run by run on worlds 20-39 it is better in 24,
+        worse in 6. With M=50 (worlds 0-19) it is 0.888 against 0.832, 8
+        loops open against 12. On the whole Victoria Park run (``--part
+        victoria --filter-seeds 10``) the path is 11.4 +- 1.8 m from the GPS
+        against 12.1 +- 2.3 m. Margins of 2 and 10 did worse (0.896 and
+        0.898 on worlds 0-19). Pairings of real sightings with landmarks
+        that clutter began are what still opens loops: ``--oracle``, which
+        forbids them (it knows the true ids), associates 0.953 and leaves 1
+        loop of 40 open.
     sample : bool
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
@@ -128,7 +128,7 @@ class AssociationConfig:
     mutual_exclusion: bool = True
     search_margin: float = 2.0
     new_gate: float | None = None
-    confirmed_margin: float | None = None
+    confirmed_margin: float | None = 5.0
     sample: bool = False
 
     def __post_init__(self) -> None:
@@ -138,6 +138,8 @@ class AssociationConfig:
             raise ValueError(f"new_gate must be at least gate ({self.gate}), got {self.new_gate}")
         if not np.isfinite(self.new_log_likelihood):
             raise ValueError("new_log_likelihood must be finite")
+        if self.confirmed_margin is not None and not (np.isfinite(self.confirmed_margin) and self.confirmed_margin >= 0):
+            raise ValueError(f"confirmed_margin must be None or a finite number >= 0, got {self.confirmed_margin}")
 
 
 def candidate_landmarks(

@@ -89,11 +89,11 @@ class ExistenceConfig:
     sighting to the confirmed post, and lives on as a duplicate; at a loop
     closure the copies made from the first sightings of the old place win
     over the particles that recognise it. On the ambiguous world (M=100,
-    ``benchmarks/bench_association.py``, seeds 0-9 and 10-19) leaving
-    tentative landmarks out of the weights raised the share of correctly
-    associated observations from 0.73 and 0.69 to 0.85 and 0.85, the loops
-    closed from 10 to 13 of the 20 runs, and the landmark count came down
-    from 1.31 to 1.10 times the truth.
+    ``benchmarks/bench_association.py``, seeds 0-9 and 10-19, associating in
+    one round: ``confirmed_margin=None``) leaving tentative landmarks out of
+    the weights raised the share of correctly associated observations from
+    0.73 and 0.69 to 0.85 and 0.85, the loops closed from 10 to 13 of the 20
+    runs, and the landmark count came down from 1.31 to 1.10 times the truth.
     """
 
     hit: float = 1.0

@@ -10,6 +10,7 @@ from sim.metrics import association_metrics, ate, map_error
 from sim.synthetic import SyntheticWorld, simulate
 from solutions.association import (
     NEW,
+    AssociationConfig,
     associate,
     association_log_likelihoods,
     association_log_weight,
@@ -156,6 +157,17 @@ def test_confirmed_landmarks_are_associated_before_tentative_ones(margin):
     assert f.last_slots[0, 0] == clutter
 
 
+def test_association_settings_are_checked():
+    assert AssociationConfig().confirmed_margin == 5.0  # confirmed first is the reference's default
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="confirmed_margin"):
+            AssociationConfig(confirmed_margin=bad)
+    with pytest.raises(ValueError, match="new_gate"):
+        AssociationConfig(new_gate=1.0)
+    with pytest.raises(ValueError, match="gate must be positive"):
+        AssociationConfig(gate=0.0)
+
+
 class _NoTentative(FastSLAM):
     """Rules out every pairing with a tentative landmark through the diagnostic hook, once ``block`` is set."""
 
@@ -213,16 +225,18 @@ def ambiguous_log():
 
 def test_association_on_the_ambiguous_world(ambiguous_log):
     # The 90 s log ends just after the first return to the start, where the loop must close. Whether it does
-    # depends on the drift the filter happens to have there (benchmarks/bench_association.py), so this asserts
-    # over four filter seeds (M=50): accurate on average, and in at least half of them a closed loop with the map right.
+    # depends on the drift the filter happens to have there: on this log a run either closes it (0.95-0.99
+    # correct) or does not (about 0.78), about half of them each (benchmarks/bench_association.py measures the
+    # rate over 80 runs). So this asserts over eight filter seeds at the benchmark's M=100: never many wrong
+    # pairings, accurate on average, and a quarter of the runs at least with the loop closed and the map right.
     log = ambiguous_log
     assert np.mean(log.obs_id < 0) > 0.1, "the ambiguous world must have clutter"
     seen = np.unique(log.obs_id[log.obs_id >= 0])
     truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
     correct, closed = [], 0
-    for seed in range(4):
-        known = run_fastslam(log, FastSLAMConfig(50), rng=seed)
-        ml = run_fastslam(log, FastSLAMConfig(50, association="ml"), rng=seed)
+    for seed in range(8):
+        known = run_fastslam(log, FastSLAMConfig(100), rng=seed)
+        ml = run_fastslam(log, FastSLAMConfig(100, association="ml"), rng=seed)
         am = association_metrics(log.obs_id, ml.obs_slot)
         assert am.wrong < 0.08
         correct.append(am.correct)
@@ -230,7 +244,7 @@ def test_association_on_the_ambiguous_world(ambiguous_log):
         me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
         closed += (am.correct > 0.9 and e_ml < 2 * e_known + 0.15
                    and me.n_matched >= 0.9 * len(seen) and me.n_spurious <= 0.2 * len(seen))
-    assert np.mean(correct) > 0.8, correct
+    assert np.mean(correct) > 0.82, correct
     assert closed >= 2, correct
 
 
