@@ -24,7 +24,7 @@ maximum-likelihood association. Reported, as mean +- std over the runs:
 - the final landmark count of the reported map against the true count of
   landmarks seen (spurious landmarks removed by the existence estimate);
 - trajectory RMSE with unknown association against known association (both
-  the final best particle's path);
+  the final best particle's path), per run and as the ratio of the means;
 - "drift": the error of each filter's mean pose in the 10 s before the robot
   first returns to its start, where the loop must close. Unknown association
   closes it only when that drift is well below the 0.6-1.5 m spacing of the
@@ -230,6 +230,9 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
     rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
                               failure_description=lost if k == "correct" else None) for k, v in cols.items()}
     print(format_table(rows, title="\nsummary over runs"))
+    e_ml, e_known = np.mean(cols["RMSE ml"]), np.mean(cols["RMSE known"])
+    print(f"mean trajectory RMSE: {e_ml:.3f} m with unknown association, {e_known:.3f} m with known (ratio of the means"
+          f" {e_ml / e_known:.2f}; the per-run ratio above is dominated by the runs whose known-association RMSE is small)")
 
 
 if __name__ == "__main__":

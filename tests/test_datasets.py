@@ -517,7 +517,8 @@ def test_real_victoria_park_fastslam_prefix_follows_gps():
 
     With the loader's former noise model (Q of 0.1 m, 0.5 degrees; 80 m range)
     the whole run ended 118 m RMSE from the GPS. Measured with the current
-    defaults, M=50: 2.7 m (seed 0), 3.1 m (seed 1); dead reckoning 102 m.
+    defaults (confirmed landmarks first), M=50: 3.2 m (seed 0), 2.7 m
+    (seed 1); associating in one round, 2.7 and 3.1 m; dead reckoning 102 m.
     """
     from solutions.evaluate import score_run
     from solutions.fastslam import FastSLAMConfig, chi2_gate, run_fastslam
