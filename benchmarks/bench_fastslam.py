@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_fastslam.py              # everything (a few minutes)
     python benchmarks/bench_fastslam.py accuracy     # loop world, 10 seeds
     python benchmarks/bench_fastslam.py accuracy --odometry-noise 4   # the same with 4x noisier wheels
+    python benchmarks/bench_fastslam.py accuracy --many-particles 1000   # and 1.0 with M=1000 (slow)
     python benchmarks/bench_fastslam.py real         # MR.CLAM robots 1-5 and Freiburg
     python benchmarks/bench_fastslam.py speed        # time per update vs particles and observations
 
@@ -59,14 +60,26 @@ def proposal_narrowing(log) -> NDArray[np.float64]:
     return np.median(ratios, axis=0)
 
 
-def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.0) -> None:
+def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.0, many_particles: int | None = None) -> None:
+    """Trajectory and map RMSE of 1.0 (M=100, M=10) and 2.0 (M=10) over seeds, against dead reckoning.
+
+    ``many_particles``: also FastSLAM 1.0 with that many particles, to show how far M=100 is from what the
+    data allow (the error left when particles are plentiful).
+    """
     from sim.record import record
     from sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
     if odometry_noise != 1.0:
         sc = noisier_odometry(sc, odometry_noise)
-    rows: dict[str, list] = {"dead reckoning": [], "FastSLAM 1.0, M=100": [], "FastSLAM 2.0, M=10": [], "FastSLAM 1.0, M=10": []}
+    runs = [
+        ("FastSLAM 1.0, M=100", FastSLAMConfig(100, "1.0")),
+        ("FastSLAM 2.0, M=10", FastSLAMConfig(10, "2.0")),
+        ("FastSLAM 1.0, M=10", FastSLAMConfig(10, "1.0")),
+    ]
+    if many_particles:
+        runs.append((f"FastSLAM 1.0, M={many_particles}", FastSLAMConfig(many_particles, "1.0")))
+    rows: dict[str, list] = {"dead reckoning": [], **{name: [] for name, _ in runs}}
     maps: dict[str, list] = {k: [] for k in rows if k != "dead reckoning"}
     t_rec, narrowing = [], []
     for seed in range(seeds):
@@ -74,11 +87,7 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
         log = record(sc, seed=seed)
         t_rec.append(time.perf_counter() - t0)
         narrowing.append(proposal_narrowing(log))
-        for name, cfg in [
-            ("FastSLAM 1.0, M=100", FastSLAMConfig(100, "1.0", keep_history=True)),
-            ("FastSLAM 2.0, M=10", FastSLAMConfig(10, "2.0")),
-            ("FastSLAM 1.0, M=10", FastSLAMConfig(10, "1.0")),
-        ]:
+        for name, cfg in runs:
             s = score_run(log, run_fastslam(log, cfg, rng=seed))
             rows[name].append(s.path_rmse)
             maps[name].append(s.map_rmse)
@@ -169,14 +178,18 @@ def main() -> None:
     p.add_argument("--data-root", default=None)
     p.add_argument("--odometry-noise", type=float, default=1.0, metavar="K",
                    help="accuracy: K times the loop world's wheel noise (and the filter's alpha K^2 times), default 1")
+    p.add_argument("--many-particles", type=int, default=None, metavar="M",
+                   help="accuracy: also FastSLAM 1.0 with M particles (e.g. 1000: the error left when particles are plentiful)")
     a = p.parse_args()
     if not a.odometry_noise > 0:
         p.error(f"--odometry-noise must be positive, got {a.odometry_noise}")
+    if a.many_particles is not None and a.many_particles < 1:
+        p.error(f"--many-particles must be positive, got {a.many_particles}")
     parts = a.parts or ["speed", "accuracy", "real"]
     if "speed" in parts:
         speed()
     if "accuracy" in parts:
-        accuracy(a.seeds, odometry_noise=a.odometry_noise)
+        accuracy(a.seeds, odometry_noise=a.odometry_noise, many_particles=a.many_particles)
     if "real" in parts:
         real(a.data_root)
 
