@@ -102,6 +102,10 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
     fail = 0.1 * dr
     print(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
     print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
+    diff = np.subtract(rows["FastSLAM 2.0, M=10"], rows["FastSLAM 1.0, M=100"])
+    if seeds > 1:
+        print(f"\n2.0 (M=10) minus 1.0 (M=100), paired by seed: trajectory RMSE {diff.mean():+.3f} +- {diff.std(ddof=1) / np.sqrt(seeds):.3f} m"
+              f" (mean +- standard error; 2.0 lower in {np.sum(diff < 0)} of {seeds} seeds)")
 
 
 #: Calibration of the MR.CLAM Dataset 6 records (see :func:`sim.datasets.load_mrclam`): the commands
