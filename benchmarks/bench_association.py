@@ -7,6 +7,7 @@ Usage::
     python benchmarks/bench_association.py --first-seed 10     # seeds 10-19
     python benchmarks/bench_association.py --confirmed-margin none   # one round over all landmarks
     python benchmarks/bench_association.py --sample   # associations drawn in proportion to the likelihoods
+    python benchmarks/bench_association.py --confirm 3 6   # landmarks confirmed at 3 log-odds, capped at 6
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 2 --oracle   # what clutter-begun landmarks cost
@@ -68,10 +69,11 @@ from sim.metrics import association_metrics, ate, format_table, map_error, summa
 from sim.record import record
 from sim.scenario import load_scenario
 from solutions.association import AssociationConfig
-from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
+from solutions.fastslam import ExistenceConfig, FastSLAM, FastSLAMConfig, run_fastslam
 
 
-def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None = AssociationConfig().confirmed_margin) -> None:
+def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None = AssociationConfig().confirmed_margin,
+             existence: ExistenceConfig = ExistenceConfig()) -> None:
     """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks."""
     from sim.datasets import MissingDataError, load_dataset
     from solutions.evaluate import score_run
@@ -82,11 +84,12 @@ def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None
     except MissingDataError as e:
         print(f"Victoria Park skipped: {e}")
         return
-    print(f"Victoria Park, FastSLAM 1.0 with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}: {log.n_steps} steps, "
+    print(f"Victoria Park, FastSLAM 1.0 with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}, "
+          f"confirmed at {existence.confirm:g}: {log.n_steps} steps, "
           f"{log.n_observations} detections within {log.max_range:g} m", flush=True)
     t0 = time.perf_counter()
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
-    res = run_fastslam(log, FastSLAMConfig(particles, gate=chi2_gate(0.999), association="ml", da=da), rng=seed)
+    res = run_fastslam(log, FastSLAMConfig(particles, gate=chi2_gate(0.999), association="ml", da=da, existence=existence), rng=seed)
     secs = time.perf_counter() - t0
     s = score_run(log, res)
     print(f"path RMSE vs GPS {s.path_rmse:.2f} m (rigidly aligned {s.path_rmse_aligned:.2f} m), final {s.path_final:.2f} m; "
@@ -120,6 +123,9 @@ def main() -> None:
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--filter-seeds", type=int, default=1, help="filter seeds per world: seed, seed + 1000, ...")
     p.add_argument("--no-clutter", action="store_true", help="remove the false detections from each recorded log")
+    p.add_argument("--confirm", type=float, nargs=2, metavar=("CONFIRM", "MAX"), default=None,
+                   help="ExistenceConfig.confirm and .max_odds (default: the reference's, "
+                        f"{ExistenceConfig().confirm:g} and {ExistenceConfig().max_odds:g})")
     p.add_argument("--oracle", action="store_true",
                    help="diagnostic: run ClutterOracle, which never lets a real sighting feed a landmark begun by clutter")
     a = p.parse_args()
@@ -127,12 +133,18 @@ def main() -> None:
         p.error("--seeds, --filter-seeds and --particles must be positive")
     if a.first_seed < 0:
         p.error("--first-seed must not be negative")
+    existence = ExistenceConfig()
+    if a.confirm is not None:
+        try:
+            existence = replace(existence, confirm=a.confirm[0], max_odds=a.confirm[1])
+        except ValueError as e:
+            p.error(f"--confirm: {e}")
     if a.part in ("ambiguous", "all"):
         ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
-                  a.filter_seeds, not a.no_clutter, a.oracle)
+                  a.filter_seeds, not a.no_clutter, a.oracle, existence)
     if a.part in ("victoria", "all"):
         for j in range(a.filter_seeds):
-            victoria(a.particles, 1000 * j, a.confirmed_margin)
+            victoria(a.particles, 1000 * j, a.confirmed_margin, existence)
 
 
 class ClutterOracle(FastSLAM):
@@ -187,7 +199,7 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
 
 
 def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = AssociationConfig().confirmed_margin, sample: bool = False,
-              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False) -> None:
+              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False, existence: ExistenceConfig = ExistenceConfig()) -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
     sc = load_scenario(scenario)
@@ -195,6 +207,7 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
                                                      "drift ml", "drift known", "nearest ml", "seconds ml")}
     print(f"{scenario} world, FastSLAM 1.0 with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
           f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
+          f", confirmed at {existence.confirm:g} (capped at {existence.max_odds:g})"
           + ("" if clutter else ", false detections removed")
           + (", ClutterOracle (told the true ids: not a filter)" if oracle else ""))
     print(f"{'seed':>6}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
@@ -210,7 +223,7 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
             rng = seed + 1000 * j
             known = run_fastslam(log, FastSLAMConfig(particles, keep_history=True), rng=rng)
             t0 = time.perf_counter()
-            ml = run_fastslam(log, FastSLAMConfig(particles, association="ml", keep_history=True, da=da), rng=rng,
+            ml = run_fastslam(log, FastSLAMConfig(particles, association="ml", keep_history=True, da=da, existence=existence), rng=rng,
                               filter_class=ClutterOracle if oracle else None)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)

@@ -96,7 +96,9 @@ class AssociationConfig:
         the first round only if its log-likelihood is within this margin of
         the observation's best tentative one, so that a newly found post
         next to a confirmed one still gets its own observations. ``None``:
-        one round over all landmarks. On the ambiguous world
+        one round over all landmarks. Measured while landmarks were confirmed
+        at 3 log-odds (now 6, see :class:`~solutions.fastslam.ExistenceConfig`):
+        on the ambiguous world
         (``benchmarks/bench_association.py --seeds 20 --filter-seeds 2``,
         M=100, worlds 0-19 and, with ``--first-seed 20``, worlds 20-39: 80
         runs) the default of 5 associates 0.925 and 0.936 of the real

@@ -94,19 +94,39 @@ class ExistenceConfig:
     the weights raised the share of correctly associated observations from
     0.73 and 0.69 to 0.85 and 0.85, the loops closed from 10 to 13 of the 20
     runs, and the landmark count came down from 1.31 to 1.10 times the truth.
+
+    A landmark is confirmed at 6 and capped at 8. A real post in view gains
+    about 0.8 per scan and is confirmed in under a second at 10 Hz, and
+    the cap keeps a confirmed post confirmed through 8 scans in view
+    without a sighting. A copy that clutter began beside a post, though,
+    must take five of the post's sightings before it counts in the weights
+    and takes part in the first round of confirmed-first association
+    (:attr:`AssociationConfig.confirmed_margin`); at 3 (capped at 6) two
+    were enough. On the ambiguous world (``benchmarks/bench_association.py``,
+    M=100, 120 runs: worlds 0-19 and 20-39 with ``--filter-seeds 2``, worlds
+    40-79 with one) this associates 0.949, 0.976 and 0.951 of the real
+    observations correctly against 0.925, 0.936 and 0.946, and leaves 7
+    loops of the 120 open against 14 (better in 26 runs, worse in 15); with
+    M=50 (worlds 0-19, 40 runs) 0.915 against 0.888. The final map holds
+    0.98 times the true number of landmarks (1.04 before). On the whole
+    Victoria Park run (``--part victoria --filter-seeds 10``) the path is
+    12.1 +- 3.3 m from the GPS against 11.4 +- 1.8 m, within the spread.
     """
 
     hit: float = 1.0
     miss: float = -0.25
     remove_below: float = 0.0
-    confirm: float = 3.0
-    max_odds: float = 6.0
+    confirm: float = 6.0
+    max_odds: float = 8.0
     range_fraction: float = 0.9  # "should have been seen" within this fraction of max_range
     weigh_tentative: bool = False
 
     def __post_init__(self) -> None:
         if not (self.hit > 0 > self.miss):
             raise ValueError("existence hit must be positive and miss negative")
+        if not (self.remove_below < self.confirm <= self.max_odds):
+            raise ValueError(f"existence thresholds must satisfy remove_below < confirm <= max_odds, got "
+                             f"{self.remove_below}, {self.confirm}, {self.max_odds}")
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from solutions.association import (
     candidate_landmarks,
     sample_association,
 )
-from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
+from solutions.fastslam import ExistenceConfig, FastSLAM, FastSLAMConfig, run_fastslam
 
 Q = np.diag([0.1**2, 0.02**2])
 
@@ -138,7 +138,8 @@ def _post_and_clutter(margin, clutter_y, cls=FastSLAM):
         f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0]]), [-1])
     f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0], [6.0, clutter_y]]), [-1, -1])
     post, clutter = f.last_slots[0]
-    assert f.map.gather_odds(np.array([[post, clutter]]))[0].tolist() == [6.0, 1.0]  # confirmed, tentative
+    ex = f.config.existence
+    assert f.map.gather_odds(np.array([[post, clutter]]))[0].tolist() == [ex.max_odds, ex.hit]  # confirmed, tentative
     return f, post, clutter
 
 
@@ -166,6 +167,9 @@ def test_association_settings_are_checked():
         AssociationConfig(new_gate=1.0)
     with pytest.raises(ValueError, match="gate must be positive"):
         AssociationConfig(gate=0.0)
+    for confirm, max_odds in ((7.0, 6.0), (0.0, 6.0)):
+        with pytest.raises(ValueError, match="remove_below < confirm <= max_odds"):
+            ExistenceConfig(confirm=confirm, max_odds=max_odds)
 
 
 class _NoTentative(FastSLAM):

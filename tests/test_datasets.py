@@ -517,8 +517,9 @@ def test_real_victoria_park_fastslam_prefix_follows_gps():
 
     With the loader's former noise model (Q of 0.1 m, 0.5 degrees; 80 m range)
     the whole run ended 118 m RMSE from the GPS. Measured with the current
-    defaults (confirmed landmarks first), M=50: 3.2 m (seed 0), 2.7 m
-    (seed 1); associating in one round, 2.7 and 3.1 m; dead reckoning 102 m.
+    defaults (confirmed landmarks first, confirmed at 6 log-odds), M=50:
+    1.8 m (seed 0), 2.5 m (seed 1); confirmed at 3, 3.2 and 2.7 m, and in
+    one round 2.7 and 3.1 m; dead reckoning 102 m.
     """
     from solutions.evaluate import score_run
     from solutions.fastslam import FastSLAMConfig, chi2_gate, run_fastslam
