@@ -118,7 +118,7 @@ class AssociationConfig:
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
         the weight factor is then :func:`association_log_weight`. Off by
-        default: on the ambiguous world (one round, seeds 0-19) it associated
+        default: on the ambiguous world (one round, confirmed at 3, seeds 0-19) it associated
         only 0.53 of the observations correctly and mapped 1.8 times the true
         number of landmarks, since it starts a new landmark for about one in
         a hundred sightings that a mapped one explains well, and the
