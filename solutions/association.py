@@ -110,10 +110,12 @@ class AssociationConfig:
         loops open against 12. On the whole Victoria Park run (``--part
         victoria --filter-seeds 10``) the path is 11.4 +- 1.8 m from the GPS
         against 12.1 +- 2.3 m. Margins of 2 and 10 did worse (0.896 and
-        0.898 on worlds 0-19). Pairings of real sightings with landmarks
-        that clutter began are what still opens loops: ``--oracle``, which
-        forbids them (it knows the true ids), associates 0.953 and leaves 1
-        loop of 40 open.
+        0.898 on worlds 0-19). With landmarks confirmed at 6 it still counts
+        (worlds 0-19): 0.949 correct and 3 loops of 40 open, against 0.900
+        and 7 in one round. Pairings of real sightings with landmarks that
+        clutter began are what still opens loops: ``--oracle``, which forbids
+        them (it knows the true ids), associates 0.966 and leaves 2 loops of
+        40 open on the same runs (0.953 and 1 in one round, confirmed at 3).
     sample : bool
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
