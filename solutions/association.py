@@ -180,6 +180,7 @@ def association_log_likelihoods(
     z: NDArray[np.float64],
     Q: ArrayLike,
     gate: float,
+    pose_cov: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Log-likelihood of every observation against every candidate landmark, gated.
 
@@ -191,6 +192,11 @@ def association_log_likelihoods(
     z : (K, 2)
     Q : (2, 2)
     gate : float
+    pose_cov : (M, 3, 3) or None
+        The pose's uncertainty, for FastSLAM 2.0, which associates before it
+        draws the pose: ``pose`` is then the motion model's mean and the
+        innovation covariance gains the pose term, ``S = H_x P H_x^T + H Sigma H^T + Q``.
+        ``None``: the pose is known (FastSLAM 1.0, after sampling).
 
     Returns
     -------
@@ -199,8 +205,10 @@ def association_log_likelihoods(
     """
     Q = np.asarray(Q, dtype=float)
     safe_mu = np.where(valid[..., None], mu, pose[:, None, :2] + 1.0)  # padding: any point off the pose
-    H, _ = measurement_jacobians(pose[:, None, :], safe_mu)
+    H, H_x = measurement_jacobians(pose[:, None, :], safe_mu)
     S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q  # (M, C, 2, 2): the same for every observation
+    if pose_cov is not None:
+        S = S + H_x @ pose_cov[:, None] @ np.swapaxes(H_x, -1, -2)
     S_inv, det = inv2(S)
     nu = innovation(z[None, :, None, :], measurement_model(pose[:, None, None, :], safe_mu[:, None, :, :]))
     n0, n1 = nu[..., 0], nu[..., 1]

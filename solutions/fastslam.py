@@ -1,4 +1,4 @@
-"""Reference FastSLAM 1.0 and 2.0 with known data association.
+"""Reference FastSLAM 1.0 and 2.0, with known or unknown data association.
 
 One core serves both variants; only the proposal differs:
 
@@ -16,6 +16,12 @@ One core serves both variants; only the proposal differs:
 Then both update the landmark EKFs from the drawn pose, add the log-weights,
 and resample (low variance) when the effective sample size falls below a
 threshold. Particles are arrays, vectorised across particles and observations.
+
+With unknown association (``association="ml"``, :mod:`solutions.association`)
+each particle pairs the scan with its own landmarks. FastSLAM 1.0 does so from
+its drawn pose; FastSLAM 2.0 from the motion model's mean, with the pose term
+``H_x R H_x^T`` in the innovation covariance, and then refines its proposal with
+the sightings it paired with confirmed landmarks.
 """
 
 from __future__ import annotations
@@ -46,7 +52,6 @@ from solutions.models import (
     gated_log_likelihood,
     innovation,
     inv2,
-    landmark_init,
     low_variance_resample,
     measurement_jacobians,
     measurement_model,
@@ -202,8 +207,6 @@ class FastSLAMConfig:
             raise ValueError(f"map_backend must be 'dense' or 'tree', got {self.map_backend!r}")
         if self.association not in ("known", "ml"):
             raise ValueError(f"association must be 'known' or 'ml', got {self.association!r}")
-        if self.association == "ml" and self.variant == "2.0":
-            raise ValueError("FastSLAM 2.0 runs with known data association only in this version; use variant='1.0' with association='ml'")
         if self.gate is not None and not self.gate > 0:
             raise ValueError(f"gate must be positive, got {self.gate}")
         if self.gate_tail not in ("huber", "flat"):
@@ -220,7 +223,7 @@ class StepInfo:
 
 
 class FastSLAM:
-    """A FastSLAM filter with known data association (landmark ids given).
+    """A FastSLAM filter (1.0 or 2.0; landmark ids given, or associated per particle: ``config.association``).
 
     Parameters
     ----------
@@ -293,8 +296,7 @@ class FastSLAM:
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         ids = np.asarray(ids).reshape(-1)
         if self.config.association == "ml":
-            self.pose = sample_motion(self.pose, u, self.alpha, self.rng)
-            self.log_w = normalize_log_weights(self.log_w + self._update_unknown(z))
+            self.log_w = normalize_log_weights(self.log_w + self._update_unknown(u, z))
             return len(z) * self.n_particles
         keep = ids >= 0
         z, ids = z[keep], ids[keep]
@@ -378,19 +380,30 @@ class FastSLAM:
             self.map.scatter(s, mu, Sigma)
         return log_lik
 
-    def _update_unknown(self, z: NDArray) -> NDArray[np.float64]:
-        """Associate, update or create landmarks per particle, keep the existence estimate.
+    def _update_unknown(self, u: NDArray, z: NDArray) -> NDArray[np.float64]:
+        """Move the particles, associate, update or create landmarks per particle, keep the existence estimate.
+
+        FastSLAM 1.0 draws the poses from the motion model first and associates from them. FastSLAM 2.0
+        associates from the motion model's mean, with the pose's uncertainty in the likelihoods, then draws
+        each pose from the proposal refined by the sightings of its confirmed landmarks (tentative ones may
+        be clutter, so they neither steer the pose nor weigh), and updates the landmarks from the drawn pose.
 
         Returns the log weight factor of each particle, ``(M,)``.
         """
         M, da = self.n_particles, self.config.da
+        fastslam2 = self.config.variant == "2.0"
+        if fastslam2:
+            pose, P = apply_motion(self.pose, u), motion_covariance(self.pose, u, self.alpha)
+        else:
+            pose, P = sample_motion(self.pose, u, self.alpha, self.rng), None
+            self.pose = pose
         reach = self.max_range + da.search_margin if np.isfinite(self.max_range) else np.inf
         mu_all, exists_all = self.map.all_landmarks()
-        cand = candidate_landmarks(self.pose, mu_all, exists_all, reach)  # (M, C), -1 padded
+        cand = candidate_landmarks(pose, mu_all, exists_all, reach)  # (M, C), -1 padded
         valid = cand >= 0
         cand0 = np.where(valid, cand, 0)
         mu_c, Sigma_c, _ = self.map.gather(cand0)
-        ll, d2 = association_log_likelihoods(self.pose, mu_c, Sigma_c, valid, z, self.Q, da.gate)
+        ll, d2 = association_log_likelihoods(pose, mu_c, Sigma_c, valid, z, self.Q, da.gate, pose_cov=P)
         ll, d2 = self._allowed_pairings(cand, ll, d2)
         ex = self.config.existence
         tentative = None  # (M, C): candidates below the confirmation odds, where needed
@@ -427,12 +440,23 @@ class FastSLAM:
         self.last_slots = slots
         log_lik = unexplained.sum(axis=1) * da.new_log_likelihood
         used = slots >= 0
+        if fastslam2 and not used.any():  # nothing to refine the proposal with: the motion model, as with known ids
+            self.pose = sample_motion(self.pose, u, self.alpha, self.rng)
         if used.any():
             slots0 = np.where(used, slots, 0)
             mu, Sigma, exists = self.map.gather(slots0)
             prior_odds = self.map.gather_odds(slots0) if ex is not None else None
+            if fastslam2:
+                steer = exists & used
+                if ex is not None and not ex.weigh_tentative:
+                    steer &= prior_odds >= ex.confirm
+                mean, P, ll_steer = self._refine_proposal(pose, P, z, mu, Sigma, steer, None)
+                self.pose = _draw(mean, P, self.rng)
             mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
-            if ex is not None and not ex.weigh_tentative and not da.sample:
+            if fastslam2:
+                # The weight is the proposal's predictive likelihood; a tentative landmark's sighting weighs p0.
+                ll_upd = ll_steer + (exists & used & ~steer).sum(axis=1) * da.new_log_likelihood
+            elif ex is not None and not ex.weigh_tentative and not da.sample:
                 # A tentative landmark may be clutter: a sighting it explains weighs like a new landmark. The
                 # update's likelihood of a pairing is its association log-likelihood, taken out again here.
                 on_tentative = exists & used & (prior_odds < ex.confirm)  # (M, K)
@@ -480,23 +504,35 @@ class FastSLAM:
         """Draw poses from the FastSLAM 2.0 proposal; return them and the log-weights ``(M,)``."""
         mean = apply_motion(self.pose, u)
         P = motion_covariance(self.pose, u, self.alpha)
-        log_w = np.zeros(self.n_particles)
-        mu_all, Sigma_all, exists_all = self.map.gather(slots)
-        for j in range(len(slots)):
-            exists = exists_all[:, j]
-            if not exists.any():
+        mu, Sigma, exists = self.map.gather(slots)
+        mean, P, log_w = self._refine_proposal(mean, P, z, mu, Sigma, exists, self.config.gate)
+        return _draw(mean, P, self.rng), log_w
+
+    def _refine_proposal(self, mean: NDArray, P: NDArray, z: NDArray, mu: NDArray, Sigma: NDArray,
+                         use: NDArray[np.bool_], gate: float | None) -> tuple[NDArray, NDArray, NDArray]:
+        """FastSLAM 2.0's proposal: refine the motion Gaussian ``N(mean, P)`` by each observation in turn.
+
+        ``mu (M, K, 2)``, ``Sigma (M, K, 2, 2)``: the landmark that observation ``z[j]`` is paired with in
+        each particle, where ``use[:, j]``. Each pairing updates the pose like an EKF with the innovation
+        covariance ``Z = H_m Sigma H_m^T + Q`` and adds its predictive log-likelihood
+        ``N(z_j; z_hat_j, H_x P H_x^T + Z)`` to the weight; beyond ``gate`` (if not ``None``) it only
+        weighs (:func:`solutions.models.gated_log_likelihood`). Returns the final mean, covariance and the
+        log-weights ``(M,)``.
+        """
+        log_w = np.zeros(len(mean))
+        for j in range(z.shape[0]):
+            ok_j = use[:, j]
+            if not ok_j.any():
                 continue
-            mu, Sigma = mu_all[:, j].copy(), Sigma_all[:, j].copy()
-            if not exists.all():
-                mu[~exists], Sigma[~exists] = landmark_init(mean[~exists], z[j], self.Q)
-            H_m, H_x = measurement_jacobians(mean, mu)
-            Z = H_m @ Sigma @ np.swapaxes(H_m, -1, -2) + self.Q
+            mu_j = np.where(ok_j[:, None], mu[:, j], mean[:, :2] + 1.0)  # unused entries: any point off the pose
+            H_m, H_x = measurement_jacobians(mean, mu_j)
+            Z = H_m @ Sigma[:, j] @ np.swapaxes(H_m, -1, -2) + self.Q
             Hxt = np.swapaxes(H_x, -1, -2)
             S = H_x @ P @ Hxt + Z
             S_inv, det = inv2(S)
-            nu = innovation(z[j], measurement_model(mean, mu))
+            nu = innovation(z[j], measurement_model(mean, mu_j))
             d2 = np.einsum("mi,mij,mj->m", nu, S_inv, nu)
-            ok = exists if self.config.gate is None else exists & (d2 <= self.config.gate)
+            ok = ok_j if gate is None else ok_j & (d2 <= gate)
             K = P @ Hxt @ S_inv
             new_mean = mean + np.einsum("mij,mj->mi", K, nu)
             new_mean[:, 2] = wrap_angle(new_mean[:, 2])
@@ -504,14 +540,19 @@ class FastSLAM:
             new_P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ Z @ np.swapaxes(K, -1, -2)
             mean = np.where(ok[:, None], new_mean, mean)
             P = np.where(ok[:, None, None], 0.5 * (new_P + np.swapaxes(new_P, -1, -2)), P)
-            if self.config.gate is None:
+            if gate is None:
                 ll = -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
             else:
-                ll = gated_log_likelihood(d2, det, self.config.gate, self.config.gate_tail)
-            log_w += np.where(exists, ll, 0.0)
-        pose = mean + np.einsum("mij,mj->mi", _chol_psd(P), self.rng.standard_normal(mean.shape))
-        pose[:, 2] = wrap_angle(pose[:, 2])
-        return pose, log_w
+                ll = gated_log_likelihood(d2, det, gate, self.config.gate_tail)
+            log_w += np.where(ok_j, ll, 0.0)
+        return mean, P, log_w
+
+
+def _draw(mean: NDArray[np.float64], P: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    """One pose from each Gaussian ``N(mean_m, P_m)``, heading wrapped."""
+    pose = mean + np.einsum("mij,mj->mi", _chol_psd(P), rng.standard_normal(mean.shape))
+    pose[:, 2] = wrap_angle(pose[:, 2])
+    return pose
 
 
 def _chol_psd(P: NDArray[np.float64]) -> NDArray[np.float64]:

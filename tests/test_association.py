@@ -112,9 +112,10 @@ def test_candidates_are_the_landmarks_near_each_particle():
     assert sorted(cand[0][cand[0] >= 0]) == [0, 1] and sorted(cand[1][cand[1] >= 0]) == [0, 2]
 
 
-def test_clutter_created_landmarks_are_removed_while_real_ones_stay():
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_clutter_created_landmarks_are_removed_while_real_ones_stay(variant):
     rng = np.random.default_rng(0)
-    f = FastSLAM(FastSLAMConfig(5, association="ml"), [0, 0, 0], np.zeros(4), Q, rng, max_range=10.0, fov=np.pi)
+    f = FastSLAM(FastSLAMConfig(5, variant, association="ml"), [0, 0, 0], np.zeros(4), Q, rng, max_range=10.0, fov=np.pi)
     real = np.array([[4.0, 1.0], [6.0, -2.0]])
     for k in range(12):
         z = range_bearing(np.zeros(3), real) + rng.normal(0, [0.1, 0.02], (2, 2))
@@ -202,7 +203,7 @@ def test_a_sighting_that_a_tentative_landmark_explains_weighs_like_a_new_landmar
     f, post, clutter = _post_and_clutter(None, 0.45)
     f.config = replace(f.config, existence=replace(f.config.existence, weigh_tentative=weigh_tentative))
     z = range_bearing(np.zeros(3), [[6.0, 0.45]])  # right at the tentative landmark, far from the post
-    factor = f._update_unknown(z)
+    factor = f._update_unknown(np.zeros(3), z)
     assert f.last_slots[0, 0] == clutter
     p0 = f.config.da.new_log_likelihood
     if weigh_tentative:
@@ -211,10 +212,11 @@ def test_a_sighting_that_a_tentative_landmark_explains_weighs_like_a_new_landmar
         assert factor[0] == pytest.approx(p0)
 
 
-def test_the_tree_backend_gives_the_same_estimate_with_unknown_association():
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_the_tree_backend_gives_the_same_estimate_with_unknown_association(variant):
     log = simulate(SyntheticWorld(n_steps=200), rng=4)
-    a = run_fastslam(log, FastSLAMConfig(20, association="ml"), rng=1)
-    b = run_fastslam(log, FastSLAMConfig(20, association="ml", map_backend="tree"), rng=1)
+    a = run_fastslam(log, FastSLAMConfig(20, variant, association="ml"), rng=1)
+    b = run_fastslam(log, FastSLAMConfig(20, variant, association="ml", map_backend="tree"), rng=1)
     np.testing.assert_array_equal(a.path, b.path)
     np.testing.assert_array_equal(a.landmark_mu, b.landmark_mu)
 
@@ -266,6 +268,39 @@ def test_association_metrics_on_hand_made_cases():
     assert am.clutter_absorbed == pytest.approx(0.5)
 
 
-def test_fastslam2_with_unknown_association_is_refused_clearly():
-    with pytest.raises(ValueError, match="known data association"):
-        FastSLAMConfig(variant="2.0", association="ml")
+def test_the_pose_uncertainty_widens_the_association_likelihood():
+    # FastSLAM 2.0 associates before it draws the pose: S = H_x P H_x^T + H_m Sigma H_m^T + Q at the motion mean.
+    pose, mu, Sigma, valid = one_particle_map([[5.0, 0.0]])
+    P = np.diag([0.05, 0.02, 0.01])[None]
+    z = range_bearing(pose[0], [[5.3, 0.5]])
+    ll, d2 = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=np.inf, pose_cov=P)
+
+    def h(x, m):  # range and bearing of landmark m from pose x
+        return range_bearing(x, m[None])[0]
+
+    eps = 1e-6
+    x0, m0 = pose[0], mu[0, 0]
+    H_x = np.stack([(h(x0 + eps * e, m0) - h(x0 - eps * e, m0)) / (2 * eps) for e in np.eye(3)], axis=1)
+    H_m = np.stack([(h(x0, m0 + eps * e) - h(x0, m0 - eps * e)) / (2 * eps) for e in np.eye(2)], axis=1)
+    S = H_x @ P[0] @ H_x.T + H_m @ Sigma[0, 0] @ H_m.T + Q
+    nu = z[0] - h(x0, m0)
+    expected_d2 = nu @ np.linalg.solve(S, nu)
+    assert d2[0, 0, 0] == pytest.approx(expected_d2, rel=1e-6)
+    assert ll[0, 0, 0] == pytest.approx(-0.5 * expected_d2 - 0.5 * np.log(np.linalg.det(2 * np.pi * S)), rel=1e-6)
+    _, d2_known = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, gate=np.inf)
+    assert d2_known[0, 0, 0] > 10 * d2[0, 0, 0]  # without the pose term the same sighting is far out of any gate
+
+
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_unambiguous_unknown_association_gives_the_known_association_estimate(variant):
+    # Landmarks metres apart, no clutter, no existence estimate, less than a lap (no loop to close), and a
+    # wide gate with a new-landmark threshold below any pairing within it: every particle then pairs every
+    # sighting as the ids would (the default threshold lets a particle map a landmark it has seen twice anew),
+    # so only the association code differs, and the estimate must be the same, draw for draw.
+    log = simulate(SyntheticWorld(n_steps=140), rng=2)
+    da = AssociationConfig(gate=100.0, new_log_likelihood=-60.0)
+    known = run_fastslam(log, FastSLAMConfig(10, variant), rng=3)
+    ml = run_fastslam(log, FastSLAMConfig(10, variant, association="ml", existence=None, da=da), rng=3)
+    assert association_metrics(log.obs_id, ml.obs_slot).correct == 1.0
+    np.testing.assert_allclose(ml.path, known.path, atol=1e-9)
+    np.testing.assert_allclose(np.sort(ml.landmark_mu, axis=0), np.sort(known.landmark_mu, axis=0), atol=1e-9)
