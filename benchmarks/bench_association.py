@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_association.py                # 10 seeds, M=100 (a few minutes)
     python benchmarks/bench_association.py --seeds 3 -M 50
+    python benchmarks/bench_association.py --variant 2.0   # FastSLAM 2.0, both with known and unknown association
     python benchmarks/bench_association.py --first-seed 10     # seeds 10-19
     python benchmarks/bench_association.py --confirmed-margin none   # one round over all landmarks
     python benchmarks/bench_association.py --sample   # associations drawn in proportion to the likelihoods
@@ -16,7 +17,8 @@ Usage::
     python benchmarks/bench_association.py --part all
 
 For each seed the ambiguous scenario is recorded (recording seed = filter
-seed, unless ``--filter-seeds`` asks for more) and FastSLAM 1.0 runs twice on it: with the known ids and with
+seed, unless ``--filter-seeds`` asks for more) and FastSLAM 1.0 (2.0 with
+``--variant 2.0``) runs twice on it: with the known ids and with
 maximum-likelihood association. Reported, as mean +- std over the runs:
 
 - the share of real observations that the final best particle's lineage
@@ -46,7 +48,7 @@ else, to measure what clutter costs. ``--oracle`` runs :class:`ClutterOracle` in
 told the true ids, it lets no real sighting pair with a landmark that a false detection began, which
 measures how much of that cost comes from such pairings (a diagnostic: no filter knows the ids).
 
-Part ``victoria``: FastSLAM 1.0 with maximum-likelihood association on the
+Part ``victoria``: FastSLAM 1.0 (or 2.0) with maximum-likelihood association on the
 whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
 message when absent), with the loader's noise model and range cut-off and
 the demo's gate; prints the best particle's path RMSE against the GPS (also
@@ -73,7 +75,7 @@ from solutions.fastslam import ExistenceConfig, FastSLAM, FastSLAMConfig, run_fa
 
 
 def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None = AssociationConfig().confirmed_margin,
-             existence: ExistenceConfig = ExistenceConfig()) -> None:
+             existence: ExistenceConfig = ExistenceConfig(), variant: str = "1.0") -> None:
     """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks."""
     from sim.datasets import MissingDataError, load_dataset
     from solutions.evaluate import score_run
@@ -84,12 +86,12 @@ def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None
     except MissingDataError as e:
         print(f"Victoria Park skipped: {e}")
         return
-    print(f"Victoria Park, FastSLAM 1.0 with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}, "
+    print(f"Victoria Park, FastSLAM {variant} with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}, "
           f"confirmed at {existence.confirm:g}: {log.n_steps} steps, "
           f"{log.n_observations} detections within {log.max_range:g} m", flush=True)
     t0 = time.perf_counter()
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
-    res = run_fastslam(log, FastSLAMConfig(particles, gate=chi2_gate(0.999), association="ml", da=da, existence=existence), rng=seed)
+    res = run_fastslam(log, FastSLAMConfig(particles, variant, gate=chi2_gate(0.999), association="ml", da=da, existence=existence), rng=seed)
     secs = time.perf_counter() - t0
     s = score_run(log, res)
     print(f"path RMSE vs GPS {s.path_rmse:.2f} m (rigidly aligned {s.path_rmse_aligned:.2f} m), final {s.path_final:.2f} m; "
@@ -114,6 +116,7 @@ def main() -> None:
     p.add_argument("--part", choices=["ambiguous", "victoria", "all"], default="ambiguous")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("-M", "--particles", type=int, default=100)
+    p.add_argument("--variant", choices=["1.0", "2.0"], default="1.0", help="FastSLAM 1.0 or 2.0, for both filters (default: 1.0)")
     p.add_argument("--scenario", default="ambiguous")
     p.add_argument("--confirmed-margin", type=_margin, default=AssociationConfig().confirmed_margin, metavar="MARGIN",
                    help="AssociationConfig.confirmed_margin, or 'none' for one round over all landmarks "
@@ -141,10 +144,10 @@ def main() -> None:
             p.error(f"--confirm: {e}")
     if a.part in ("ambiguous", "all"):
         ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
-                  a.filter_seeds, not a.no_clutter, a.oracle, existence)
+                  a.filter_seeds, not a.no_clutter, a.oracle, existence, a.variant)
     if a.part in ("victoria", "all"):
         for j in range(a.filter_seeds):
-            victoria(a.particles, 1000 * j, a.confirmed_margin, existence)
+            victoria(a.particles, 1000 * j, a.confirmed_margin, existence, a.variant)
 
 
 class ClutterOracle(FastSLAM):
@@ -199,13 +202,14 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
 
 
 def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = AssociationConfig().confirmed_margin, sample: bool = False,
-              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False, existence: ExistenceConfig = ExistenceConfig()) -> None:
+              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False, existence: ExistenceConfig = ExistenceConfig(),
+              variant: str = "1.0") -> None:
     """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
     da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
     sc = load_scenario(scenario)
     cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio",
                                                      "drift ml", "drift known", "nearest ml", "seconds ml")}
-    print(f"{scenario} world, FastSLAM 1.0 with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
+    print(f"{scenario} world, FastSLAM {variant} with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
           f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
           f", confirmed at {existence.confirm:g} (capped at {existence.max_odds:g})"
           + ("" if clutter else ", false detections removed")
@@ -221,9 +225,9 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
         truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
         for j in range(filter_seeds):
             rng = seed + 1000 * j
-            known = run_fastslam(log, FastSLAMConfig(particles, keep_history=True), rng=rng)
+            known = run_fastslam(log, FastSLAMConfig(particles, variant, keep_history=True), rng=rng)
             t0 = time.perf_counter()
-            ml = run_fastslam(log, FastSLAMConfig(particles, association="ml", keep_history=True, da=da, existence=existence), rng=rng,
+            ml = run_fastslam(log, FastSLAMConfig(particles, variant, association="ml", keep_history=True, da=da, existence=existence), rng=rng,
                               filter_class=ClutterOracle if oracle else None)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)

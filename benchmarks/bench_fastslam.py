@@ -61,7 +61,7 @@ def proposal_narrowing(log) -> NDArray[np.float64]:
 
 
 def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.0, many_particles: int | None = None) -> None:
-    """Trajectory and map RMSE of 1.0 (M=100, M=10) and 2.0 (M=10) over seeds, against dead reckoning.
+    """Trajectory and map RMSE of 1.0 and 2.0 (M=100 and M=10) over seeds, against dead reckoning.
 
     ``many_particles``: also FastSLAM 1.0 with that many particles, to show how far M=100 is from what the
     data allow (the error left when particles are plentiful).
@@ -76,6 +76,7 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
         ("FastSLAM 1.0, M=100", FastSLAMConfig(100, "1.0")),
         ("FastSLAM 2.0, M=10", FastSLAMConfig(10, "2.0")),
         ("FastSLAM 1.0, M=10", FastSLAMConfig(10, "1.0")),
+        ("FastSLAM 2.0, M=100", FastSLAMConfig(100, "2.0")),
     ]
     if many_particles:
         runs.append((f"FastSLAM 1.0, M={many_particles}", FastSLAMConfig(many_particles, "1.0")))
@@ -102,10 +103,12 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
     fail = 0.1 * dr
     print(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
     print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
-    diff = np.subtract(rows["FastSLAM 2.0, M=10"], rows["FastSLAM 1.0, M=100"])
     if seeds > 1:
-        print(f"\n2.0 (M=10) minus 1.0 (M=100), paired by seed: trajectory RMSE {diff.mean():+.3f} +- {diff.std(ddof=1) / np.sqrt(seeds):.3f} m"
-              f" (mean +- standard error; 2.0 lower in {np.sum(diff < 0)} of {seeds} seeds)")
+        print()
+        for m in (10, 100):
+            diff = np.subtract(rows[f"FastSLAM 2.0, M={m}"], rows["FastSLAM 1.0, M=100"])
+            print(f"2.0 (M={m}) minus 1.0 (M=100), paired by seed: trajectory RMSE {diff.mean():+.3f} +- {diff.std(ddof=1) / np.sqrt(seeds):.3f} m"
+                  f" (mean +- standard error; 2.0 lower in {np.sum(diff < 0)} of {seeds} seeds)")
 
 
 #: Calibration of the MR.CLAM Dataset 6 records (see :func:`sim.datasets.load_mrclam`): the commands
