@@ -229,20 +229,24 @@ def ambiguous_log():
     return record(load_scenario("ambiguous"), seed=0, duration=90.0)
 
 
-def test_association_on_the_ambiguous_world(ambiguous_log):
+@pytest.mark.parametrize("variant, mean_correct", [("1.0", 0.82), ("2.0", 0.90)])
+def test_association_on_the_ambiguous_world(ambiguous_log, variant, mean_correct):
     # The 90 s log ends just after the first return to the start, where the loop must close. Whether it does
     # depends on the drift the filter happens to have there: on this log a run either closes it (0.95-0.99
     # correct) or does not (about 0.78), about half of them each (benchmarks/bench_association.py measures the
     # rate over 80 runs). So this asserts over eight filter seeds at the benchmark's M=100: never many wrong
     # pairings, accurate on average, and a quarter of the runs at least with the loop closed and the map right.
+    # Measured: FastSLAM 1.0 0.908 correct on average, 5 of 8 closed; 2.0, whose particles pair the scan with
+    # the pose's uncertainty in the likelihoods and steer their proposal by it, 0.955 and 4 of 8 closed (two
+    # more associate 0.99 correctly but end with three landmarks over a metre from any post).
     log = ambiguous_log
     assert np.mean(log.obs_id < 0) > 0.1, "the ambiguous world must have clutter"
     seen = np.unique(log.obs_id[log.obs_id >= 0])
     truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
     correct, closed = [], 0
     for seed in range(8):
-        known = run_fastslam(log, FastSLAMConfig(100), rng=seed)
-        ml = run_fastslam(log, FastSLAMConfig(100, association="ml"), rng=seed)
+        known = run_fastslam(log, FastSLAMConfig(100, variant), rng=seed)
+        ml = run_fastslam(log, FastSLAMConfig(100, variant, association="ml"), rng=seed)
         am = association_metrics(log.obs_id, ml.obs_slot)
         assert am.wrong < 0.08
         correct.append(am.correct)
@@ -250,7 +254,7 @@ def test_association_on_the_ambiguous_world(ambiguous_log):
         me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
         closed += (am.correct > 0.9 and e_ml < 2 * e_known + 0.15
                    and me.n_matched >= 0.9 * len(seen) and me.n_spurious <= 0.2 * len(seen))
-    assert np.mean(correct) > 0.82, correct
+    assert np.mean(correct) > mean_correct, correct
     assert closed >= 2, correct
 
 

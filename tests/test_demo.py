@@ -52,6 +52,15 @@ def test_demo_tree_backend_gives_the_same_estimate(short_log, tmp_path):
     assert scores[0]["path_rmse"] == scores[1]["path_rmse"]
 
 
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_demo_runs_unknown_association(short_log, tmp_path, variant):
+    out = tmp_path / f"ml{variant}"
+    args = ["demo", "--log", str(short_log), "--out", str(out), "--no-animation", "--no-progress", "-M", "20"]
+    assert main(args + ["--association", "ml", "--variant", variant]) == 0
+    score = json.loads((out / "metrics.json").read_text())["score"]
+    assert score["path_rmse"] < 0.4 * score["dr_rmse"]  # measured: 0.21 (1.0) and 0.10 (2.0) of it
+
+
 def test_demo_never_writes_into_a_folder_it_did_not_make(short_log, tmp_path, capsys):
     out = tmp_path / "mine"
     out.mkdir()
