@@ -86,7 +86,8 @@ class ExistenceConfig:
     per scan.
 
     Unless ``weigh_tentative``, a sighting that a tentative landmark explains
-    weighs the particle like a new landmark (``p0``), not by its likelihood.
+    weighs the particle like a new landmark (``p0``), not by its likelihood
+    (and, in FastSLAM 2.0, does not steer the particle's proposal).
     A tentative landmark may be clutter, or a copy of a post begun by a
     sighting that fell just outside the post's gate. Weighted by its
     likelihood, such a copy, still wide and so explaining the next sighting
