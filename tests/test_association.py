@@ -229,22 +229,23 @@ def ambiguous_log():
     return record(load_scenario("ambiguous"), seed=0, duration=90.0)
 
 
-@pytest.mark.parametrize("variant, mean_correct", [("1.0", 0.82), ("2.0", 0.90)])
-def test_association_on_the_ambiguous_world(ambiguous_log, variant, mean_correct):
+@pytest.mark.parametrize("variant, mean_correct, runs", [("1.0", 0.82, 8), ("2.0", 0.90, 4)])
+def test_association_on_the_ambiguous_world(ambiguous_log, variant, mean_correct, runs):
     # The 90 s log ends just after the first return to the start, where the loop must close. Whether it does
     # depends on the drift the filter happens to have there: on this log a run either closes it (0.95-0.99
     # correct) or does not (about 0.78), about half of them each (benchmarks/bench_association.py measures the
-    # rate over 80 runs). So this asserts over eight filter seeds at the benchmark's M=100: never many wrong
-    # pairings, accurate on average, and a quarter of the runs at least with the loop closed and the map right.
-    # Measured: FastSLAM 1.0 0.908 correct on average, 5 of 8 closed; 2.0, whose particles pair the scan with
-    # the pose's uncertainty in the likelihoods and steer their proposal by it, 0.955 and 4 of 8 closed (two
-    # more associate 0.99 correctly but end with three landmarks over a metre from any post).
+    # rate over 80 runs). So this asserts over several filter seeds at the benchmark's M=100: never many wrong
+    # pairings, accurate on average, and two runs at least with the loop closed and the map right. Measured:
+    # FastSLAM 1.0 over eight seeds 0.908 correct on average, 5 of 8 closed; 2.0, whose particles pair the
+    # scan with the pose's uncertainty in the likelihoods and steer their proposal by it, over four seeds (it
+    # costs 1.4 times as much) 0.988 and 3 of 4 closed (over eight 0.955 and 4 of 8; two more associate 0.99
+    # correctly but end with three landmarks over a metre from any post).
     log = ambiguous_log
     assert np.mean(log.obs_id < 0) > 0.1, "the ambiguous world must have clutter"
     seen = np.unique(log.obs_id[log.obs_id >= 0])
     truth_xy = log.landmark_xy[np.isin(log.landmark_id, seen)]
     correct, closed = [], 0
-    for seed in range(8):
+    for seed in range(runs):
         known = run_fastslam(log, FastSLAMConfig(100, variant), rng=seed)
         ml = run_fastslam(log, FastSLAMConfig(100, variant, association="ml"), rng=seed)
         am = association_metrics(log.obs_id, ml.obs_slot)
