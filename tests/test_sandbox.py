@@ -80,12 +80,18 @@ def test_a_cell_over_its_time_limit_is_stopped_and_the_process_restarts_cleanly(
     s.close()
 
 
-def test_cpu_and_memory_limits_stop_the_code_with_a_message(session):
-    out = run(session, "x = bytearray(4 * 2**30)")
-    assert out["error"]["type"] == "MemoryError" and out["error"]["memory"]
-    with pytest.raises(WorkerDied) as e:
-        run(session, "while True:\n    pass")  # 3 s of CPU come before the cell's 5 s
-    assert e.value.limit == "cpu" and "CPU time limit of 3 s" in e.value.reason
+def test_cpu_and_memory_limits_stop_the_code_with_a_message(zygote, tmp_path):
+    # The cell may take 60 s of wall time, so that its 3 s of CPU come first even on a busy machine (with the
+    # other tests' 5 s, a loaded run once reached the cell's limit first).
+    session = zygote.spawn(tmp_path, Limits(cell_seconds=60, call_seconds=3, cpu_seconds=3, memory_mib=512, output_kib=16))
+    try:
+        out = run(session, "x = bytearray(4 * 2**30)")
+        assert out["error"]["type"] == "MemoryError" and out["error"]["memory"]
+        with pytest.raises(WorkerDied) as e:
+            run(session, "while True:\n    pass")
+        assert e.value.limit == "cpu" and "CPU time limit of 3 s" in e.value.reason
+    finally:
+        session.close()
 
 
 def test_output_is_capped(session):
