@@ -19,6 +19,7 @@ schema name and version; :func:`load_log` checks all of it and raises
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 import zlib
 from dataclasses import dataclass, field, replace
@@ -236,8 +237,44 @@ def _shape(name: str, a: np.ndarray, shape: tuple[int | None, ...]) -> None:
     _check(ok, f"field '{name}' has shape {a.shape}, expected {want}")
 
 
+def _numeric(name: str, a: np.ndarray, integer: bool = False) -> None:
+    kinds = "iu" if integer else "iuf"
+    what = "integers" if integer else "real numbers"
+    _check(isinstance(a, np.ndarray) and a.dtype.kind in kinds, f"field '{name}' must hold {what}, got dtype {getattr(a, 'dtype', type(a).__name__)}")
+
+
+#: Largest plausible magnitude of each float field: seconds (Unix times fit), metres and radians
+#: (10 000 km), noise parameters. Beyond these a filter overflows.
+_MAGNITUDE = {"t": 1e12, "u": 1e7, "initial_pose": 1e7, "truth": 1e7, "obs_z": 1e7, "landmark_xy": 1e7, "alpha": 1e6, "Q": 1e6}
+
+
+def _check_world(world: Any, n_landmarks: int) -> None:
+    """Check the plotting geometry of ``Log.world``: walls ``(W, 4)``, boxes ``(B, 5)``, landmark radii."""
+    _check(isinstance(world, dict), "world must be a dict (JSON object)")
+    for key, cols, what in (("walls", 4, "[x0, y0, x1, y1]"), ("boxes", 5, "[cx, cy, sx, sy, yaw]")):
+        if key not in world:
+            continue
+        try:
+            a = np.asarray(world[key], dtype=float)
+        except (TypeError, ValueError):
+            raise LogError(f"world '{key}' must be a list of {what} numbers") from None
+        _check(a.size == 0 or (a.ndim == 2 and a.shape[1] == cols), f"world '{key}' must be a list of {what}, got shape {a.shape}")
+        _check(bool(np.isfinite(a).all()), f"world '{key}' holds nan or inf values")
+    if world.get("landmark_radius") is not None:
+        try:
+            r = np.asarray(world["landmark_radius"], dtype=float)
+        except (TypeError, ValueError):
+            raise LogError("world 'landmark_radius' must be a number or a list of numbers") from None
+        _check(r.ndim == 0 or r.shape == (n_landmarks,), f"world 'landmark_radius' must be one value or {n_landmarks} values, got shape {r.shape}")
+        _check(bool(np.isfinite(r).all() and np.all(r > 0)), "world 'landmark_radius' must be positive and finite")
+
+
 def validate(log: Log) -> None:
     """Check shapes, dtypes and consistency of a log; raise :class:`LogError`."""
+    for name in ("t", "u", "initial_pose", "truth", "obs_z", "landmark_xy", "alpha", "Q"):
+        _numeric(name, getattr(log, name))
+    for name in ("obs_index", "obs_id", "landmark_id"):
+        _numeric(name, getattr(log, name), integer=True)
     T = log.t.shape[0] if log.t.ndim == 1 else -1
     _shape("t", log.t, (None,))
     _check(T >= 1, "a log needs at least one step")
@@ -252,26 +289,38 @@ def validate(log: Log) -> None:
     _shape("landmark_xy", log.landmark_xy, (log.landmark_id.shape[0], 2))
     _shape("alpha", log.alpha, (4,))
     _shape("Q", log.Q, (2, 2))
-    for name in ("obs_index", "obs_id", "landmark_id"):
-        _check(np.issubdtype(getattr(log, name).dtype, np.integer), f"field '{name}' must hold integers")
     for name in ("t", "u", "initial_pose", "obs_z", "landmark_xy", "alpha", "Q"):
         _check(np.isfinite(getattr(log, name)).all(), f"field '{name}' holds nan or inf values")
+    _check(not np.isinf(log.truth).any(), "field 'truth' holds inf values (unknown truth is nan)")
+    for name, bound in _MAGNITUDE.items():
+        a = getattr(log, name)
+        big = np.abs(a[np.isfinite(a)]) > bound if a.size else np.zeros(0, bool)
+        _check(not big.any(), f"field '{name}' holds absurd values (beyond +-{bound:g}), e.g. {float(a[np.isfinite(a)][big][0]):g}" if big.any() else "")
     _check(bool(np.all(np.diff(log.t) >= 0)), "times 't' must be non-decreasing")
     _check(log.obs_index[0] == 0 and log.obs_index[-1] == K, f"obs_index must run from 0 to the number of observations ({K})")
     _check(bool(np.all(np.diff(log.obs_index) >= 0)), "obs_index must be non-decreasing")
     _check(bool(np.all(log.obs_z[:, 0] >= 0)), "observed ranges must be non-negative")
+    _check(bool(np.all(log.obs_id >= UNKNOWN_ID)), f"observation ids must be landmark ids (>= 0) or {UNKNOWN_ID} (unknown), found {int(log.obs_id.min()) if K else 0}")
+    _check(bool(np.all(log.landmark_id >= 0)), "landmark ids must be non-negative")
     _check(bool(np.all(log.u[:, 1] >= 0)), "odometry translations must be non-negative")
     _check(bool(np.all(log.alpha >= 0)), "motion noise 'alpha' must be non-negative")
     _check(np.allclose(log.Q, log.Q.T) and bool(np.all(np.linalg.eigvalsh(log.Q) > 0)), "Q must be symmetric positive definite")
     _check(len(np.unique(log.landmark_id)) == len(log.landmark_id), "landmark ids must be unique")
-    _check(log.max_range > 0 and log.fov > 0, "max_range and fov must be positive")
+    _check(isinstance(log.max_range, (int, float)) and log.max_range > 0, f"max_range must be positive (or inf), got {log.max_range}")
+    _check(isinstance(log.fov, (int, float)) and 0 < log.fov <= 2.0 * np.pi + 1e-9, f"fov must be in (0, 2 pi] rad, got {log.fov}")
+    _check_world(log.world, log.landmark_id.shape[0])
     _check(isinstance(log.obs_extra, dict), "obs_extra must be a dict of per-observation arrays")
     for name, a in log.obs_extra.items():
         _check(isinstance(name, str) and name != "", "obs_extra names must be non-empty strings")
-        _check(isinstance(a, np.ndarray) and np.issubdtype(a.dtype, np.number), f"obs_extra '{name}' must be a numeric array")
+        _check(isinstance(a, np.ndarray) and a.dtype.kind in "iuf", f"obs_extra '{name}' must be a numeric array")
         _shape(f"obs_extra.{name}", a, (K,))
+        _check(bool(np.isfinite(a).all()), f"obs_extra '{name}' holds nan or inf values")
     s = log.scans
     if s is not None:
+        _numeric("scans.step", s.step, integer=True)
+        _numeric("scans.hit_id", s.hit_id, integer=True)
+        _numeric("scans.angles", s.angles)
+        _numeric("scans.ranges", s.ranges)
         S, B = s.ranges.shape if s.ranges.ndim == 2 else (-1, -1)
         _shape("scans.ranges", s.ranges, (None, None))
         _shape("scans.step", s.step, (S,))
@@ -279,6 +328,11 @@ def validate(log: Log) -> None:
         _shape("scans.hit_id", s.hit_id, (S, B))
         _check(bool(np.all((s.step >= 0) & (s.step < T))), "scan steps must index the log's steps")
         _check(bool(np.all(np.diff(s.step) > 0)), "scan steps must be increasing")
+        _check(bool(np.isfinite(s.angles).all()), "field 'scans.angles' holds nan or inf values")
+        _check(not bool(np.isnan(s.ranges).any()) and bool(np.all(s.ranges >= 0)), "scan ranges must be non-negative (inf where nothing was hit)")
+        for name in ("max_range", "min_range", "sigma"):
+            v = getattr(s, name)
+            _check(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0, f"scans.{name} must be a finite non-negative number, got {v}")
 
 
 # ---------------------------------------------------------------------- I/O
@@ -286,11 +340,63 @@ _ARRAYS = ("t", "u", "initial_pose", "truth", "obs_index", "obs_z", "obs_id", "l
 _SCAN_ARRAYS = ("step", "angles", "ranges", "hit_id")
 
 
+#: Upper bounds on what a log file may declare, checked from the array headers
+#: before anything is read (a small file can declare arrays of terabytes).
+#: The landmark bound is the scenarios' own (:mod:`sim.scenario`), the beam
+#: bound the lidar's.
+LIMITS = {"steps": 5_000_000, "observations": 50_000_000, "landmarks": 100_000, "scans": 1_000_000, "beams": 16_384}
+
+
+def memory_available() -> int:
+    """Bytes of memory available to a new allocation.
+
+    ``MemAvailable`` of ``/proc/meminfo`` (else the physical memory), or
+    less where a control group (a container's memory limit) allows less.
+    """
+    available = None
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    available = int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    if available is None:
+        try:
+            available = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+        except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+            available = 8 * 1024**3
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            with open(limit_file, encoding="ascii") as f:
+                limit = f.read().strip()
+            with open(usage_file, encoding="ascii") as f:
+                usage = int(f.read().strip())
+        except (OSError, ValueError):
+            continue
+        if limit.isdigit():
+            available = min(available, max(int(limit) - usage, 0))
+        break
+    return available
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as a short plain number with a unit (``"1.2 GB"``)."""
+    n = float(n)
+    for unit in ("bytes", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return f"{n:.1f} PB"  # pragma: no cover
+
+
 def save_log(log: Log, path: str | Path, *, overwrite: bool = False) -> Path:
     """Write ``log`` to ``path`` (``.npz``); refuse to replace a file unless ``overwrite``.
 
-    The file is written to a temporary name first and renamed, so an
-    interrupted save never leaves a truncated log under the final name.
+    The file is written to a temporary name in the same folder first and
+    renamed, so an interrupted or failed save never leaves a truncated log
+    under the final name, nor the temporary file.
     """
     path = Path(path)
     if path.suffix != ".npz":
@@ -316,67 +422,171 @@ def save_log(log: Log, path: str | Path, *, overwrite: bool = False) -> Path:
     for name, a in log.obs_extra.items():
         arrays["obs_extra." + name] = a
     arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    tmp = path.with_name(path.name + ".part")
+    tmp = path.with_name(f".{path.name}.part-{os.getpid()}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    tmp.replace(path)
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        if path.exists() and not overwrite:  # appeared while we wrote
+            raise FileExistsError(f"{path} exists; pass overwrite=True (or --force) to replace it")
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+
+
+def _not_an_archive(path: Path, head: bytes) -> str:
+    """Why a file that does not start like a zip archive is not a log (what it looks like instead)."""
+    if not head:
+        return f"{path} is empty (0 bytes), not a fastslam-kit log"
+    if head.startswith(b"\x93NUMPY"):
+        return f"{path} is a single NumPy array (.npy), not a fastslam-kit log (an .npz archive)"
+    if head.startswith(b"\x1f\x8b"):
+        return f"{path} is gzip-compressed, not a fastslam-kit log (an .npz archive)"
+    if head.startswith((b"\x80", b"\x89PNG", b"%PDF", b"GIF8")) or b"\x00" in head:
+        return f"{path} is not a fastslam-kit log: it is not an .npz archive (binary data of another format)"
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return f"{path} is not a fastslam-kit log: it is not an .npz archive (binary data of another format)"
+    return f"{path} is not a fastslam-kit log: it is a text file, not an .npz archive"
+
+
+def _declared_arrays(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Shape and dtype of every array of an ``.npz`` file, read from the array headers only."""
+    declared: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                raise LogError(f"{path} is not a fastslam-kit log (it holds {info.filename!r}, which is not a NumPy array)")
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+                else:
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+            name = info.filename[: -len(".npy")]
+            if dtype.hasobject:
+                raise LogError(f"{path}: array '{name}' holds Python objects (pickled data), which a fastslam-kit log never does")
+            declared[name] = (tuple(int(d) for d in shape), dtype)
+    return declared
+
+
+def _check_declared(path: Path, declared: dict[str, tuple[tuple[int, ...], np.dtype]]) -> None:
+    """Refuse a log whose arrays declare more than :data:`LIMITS` or than the memory available."""
+
+    def dim(name: str, axis: int) -> int:
+        shape = declared.get(name, ((0,), None))[0]
+        return shape[axis] if len(shape) > axis else 0
+
+    counts = {
+        "steps": dim("t", 0),
+        "observations": dim("obs_z", 0),
+        "landmarks": max(dim("landmark_id", 0), dim("landmark_xy", 0)),
+        "scans": dim("scans.ranges", 0),
+        "beams": dim("scans.ranges", 1),
+    }
+    for what, n in counts.items():
+        if n > LIMITS[what]:
+            raise LogError(f"{path} declares {n} {what}; a log may hold at most {LIMITS[what]}")
+    total = sum(int(np.prod(shape, dtype=object)) * dtype.itemsize for shape, dtype in declared.values())
+    available = memory_available()
+    if total > available // 2:
+        big = max(declared, key=lambda n: int(np.prod(declared[n][0], dtype=object)) * declared[n][1].itemsize)
+        raise LogError(
+            f"{path} declares {format_bytes(total)} of arrays ('{big}' has shape {declared[big][0]}); "
+            f"reading it needs more than the {format_bytes(available)} of memory available"
+        )
 
 
 def load_log(path: str | Path) -> Log:
     """Read a log written by :func:`save_log`, checking its schema and contents.
+
+    The arrays' declared shapes are checked against :data:`LIMITS` and the
+    available memory before any array is read.
 
     Raises
     ------
     FileNotFoundError
         If ``path`` does not exist.
     LogError
-        If the file is not a kit log, is truncated or corrupt, has another
-        schema version, or its contents are inconsistent.
+        If the file is not a kit log (a folder, empty, a text file, another
+        kind of file), is truncated or corrupt, has another schema version,
+        declares absurd sizes, or its contents are inconsistent.
     """
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise LogError(f"{path} is a folder, not a log file")
+    if not path.exists():
         raise FileNotFoundError(f"no log file at {path}")
+    if not path.is_file():
+        raise LogError(f"{path} is not a regular file, not a log file")
     try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError as e:
+        raise LogError(f"cannot read {path}: {e.strerror or e}") from None
+    if not head.startswith(_ZIP_MAGIC):
+        raise LogError(_not_an_archive(path, head))
+    try:
+        declared = _declared_arrays(path)
+        if "__header__" not in declared:
+            raise LogError(f"{path} is not a fastslam-kit log (no header)")
+        _check_declared(path, declared)
         with np.load(path, allow_pickle=False) as npz:
-            names = set(npz.files)
-            if "__header__" not in names:
-                raise LogError(f"{path} is not a fastslam-kit log (no header)")
-            data = {name: npz[name] for name in names}
+            data = {name: npz[name] for name in npz.files}
     except LogError:
         raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zlib.error) as e:
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zlib.error, NotImplementedError) as e:
         raise LogError(f"{path} is not a readable fastslam-kit log (truncated or corrupt file?): {e}") from None
     try:
         header = json.loads(data.pop("__header__").tobytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise LogError(f"{path}: the log header is not valid JSON: {e}") from None
     if not isinstance(header, dict) or header.get("schema") != SCHEMA:
-        raise LogError(f"{path} is not a fastslam-kit log (schema {header.get('schema') if isinstance(header, dict) else None!r})")
-    if header.get("version") != SCHEMA_VERSION:
-        raise LogError(f"{path} has log schema version {header.get('version')!r}; this kit reads version {SCHEMA_VERSION}")
+        schema = header.get("schema") if isinstance(header, dict) else None
+        raise LogError(f"{path} is not a fastslam-kit log (schema {json.dumps(schema)}, expected {json.dumps(SCHEMA)})")
+    version = header.get("version")
+    if version != SCHEMA_VERSION or isinstance(version, bool):
+        if isinstance(version, int) and not isinstance(version, bool) and version > SCHEMA_VERSION:
+            raise LogError(f"{path} has log schema version {version}, written by a newer kit; this kit reads version {SCHEMA_VERSION}: update the kit")
+        raise LogError(f"{path} has log schema version {json.dumps(version)}; this kit reads version {SCHEMA_VERSION}")
     missing = [n for n in _ARRAYS if n not in data]
     if missing:
         raise LogError(f"{path}: the log lacks the fields {', '.join(missing)}")
-    scans = None
-    if header.get("scans") is not None:
-        missing = [n for n in _SCAN_ARRAYS if "scans." + n not in data]
-        if missing:
-            raise LogError(f"{path}: the lidar scans lack the fields {', '.join(missing)}")
-        sh = header["scans"]
-        scans = LidarScans(**{n: data["scans." + n] for n in _SCAN_ARRAYS}, **{k: float(sh[k]) for k in ("max_range", "min_range", "sigma")})
-    extra_names = header.get("obs_extra") or []
-    if not isinstance(extra_names, list) or not all(isinstance(n, str) for n in extra_names):
-        raise LogError(f"{path}: malformed log header (obs_extra must list names)")
-    missing = [n for n in extra_names if "obs_extra." + n not in data]
-    if missing:
-        raise LogError(f"{path}: the log lacks the per-observation fields {', '.join(missing)}")
     try:
+        scans = None
+        if header.get("scans") is not None:
+            missing = [n for n in _SCAN_ARRAYS if "scans." + n not in data]
+            if missing:
+                raise LogError(f"the lidar scans lack the fields {', '.join(missing)}")
+            sh = header["scans"]
+            scans = LidarScans(**{n: data["scans." + n] for n in _SCAN_ARRAYS}, **{k: float(sh[k]) for k in ("max_range", "min_range", "sigma")})
+        extra_names = header.get("obs_extra") or []
+        if not isinstance(extra_names, list) or not all(isinstance(n, str) for n in extra_names):
+            raise LogError("malformed log header (obs_extra must list names)")
+        missing = [n for n in extra_names if "obs_extra." + n not in data]
+        if missing:
+            raise LogError(f"the log lacks the per-observation fields {', '.join(missing)}")
+        for key in ("world", "meta"):
+            if not isinstance(header.get(key) or {}, dict):
+                raise LogError(f"malformed log header ('{key}' must be a JSON object)")
+        if not isinstance(header["source"], str):
+            raise LogError("malformed log header ('source' must be a string)")
+        for key in ("max_range", "fov"):
+            v = header[key]
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) or v == "inf"):
+                raise LogError(f"malformed log header ('{key}' must be a number, got {json.dumps(v)})")
         max_range = float(header["max_range"])
         fov = float(header["fov"])
+        if np.isnan(max_range) or not np.isfinite(fov):
+            raise LogError(f"malformed log header (max_range {max_range}, fov {fov})")
         return Log(
-            source=str(header["source"]),
+            source=header["source"],
             **{n: data[n] for n in _ARRAYS},
             max_range=max_range,
             fov=fov,
@@ -387,7 +597,9 @@ def load_log(path: str | Path) -> Log:
         )
     except LogError as e:
         raise LogError(f"{path}: {e}") from None
-    except (KeyError, TypeError, ValueError) as e:
+    except KeyError as e:
+        raise LogError(f"{path}: malformed log header (no {e})") from None
+    except (TypeError, ValueError) as e:
         raise LogError(f"{path}: malformed log header ({e})") from None
 
 
@@ -436,4 +648,4 @@ def make_log(
     )
 
 
-__all__ += ["make_log", "validate", "UNKNOWN_ID"]
+__all__ += ["make_log", "validate", "UNKNOWN_ID", "LIMITS", "memory_available", "format_bytes"]

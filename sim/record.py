@@ -33,7 +33,7 @@ from sim.scenario import Scenario
 from sim.sensors import WheelOdometry, beam_angles, lidar_scan, observe_landmarks
 from sim.world import Husky, PurePursuit, World, WorldError
 
-__all__ = ["record", "build_world", "render_scenario", "SETTLE_TIME"]
+__all__ = ["record", "recording_memory", "build_world", "render_scenario", "SETTLE_TIME"]
 
 #: Time [s] the robot stands still after being placed, before the first step.
 SETTLE_TIME = 0.5
@@ -108,6 +108,27 @@ def world_description(scenario: Scenario) -> dict[str, Any]:
         "path_closed": scenario.path_closed,
         "bounds": list(scenario.bounds()),
     }
+
+
+def recording_memory(scenario: Scenario, duration: float | None = None) -> int:
+    """An upper estimate of the memory [bytes] that :func:`record` needs for ``scenario``.
+
+    Counts the per-step arrays and lists (truth, odometry, observations of at
+    most every landmark in range, about 200 bytes of list overhead a step),
+    the lidar scans twice (the list and the stacked arrays) and the log made
+    from them; used to refuse a recording that cannot fit before it starts.
+    """
+    duration = scenario.duration if duration is None else float(duration)
+    T = int(math.floor(duration * scenario.sensing_rate + 1e-9)) + 1
+    per_obs = 2 * 8 + 8 + 8  # z, id, step
+    seen = min(scenario.n_landmarks, 200)  # at most every landmark, and the sensor sees a neighbourhood
+    per_step = 3 * 3 * 8 + 200 + seen * per_obs * 2
+    lidar = scenario.lidar
+    scans = 0
+    if lidar is not None:
+        n_scans = T // max(1, round(scenario.sensing_rate / lidar.rate)) + 1
+        scans = 2 * n_scans * lidar.beams * (4 + 4)
+    return int(2 * T * per_step + scans)
 
 
 def record(

@@ -786,6 +786,10 @@ def parse_scenario(text: str, *, source: str = "<string>", name: str | None = No
     return scenario_from_dict(data, source=source, text=text, name=name)
 
 
+#: Largest scenario file read [bytes] (the shipped ones have 2-4 kB).
+MAX_SCENARIO_BYTES = 1_000_000
+
+
 def read_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file.
 
@@ -795,6 +799,10 @@ def read_scenario(path: str | Path) -> Scenario:
         If the file is missing, unreadable or invalid.
     """
     path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise ScenarioError(f"{path}: not a regular file (a scenario is a .toml text file)")
+    if path.is_file() and path.stat().st_size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: {path.stat().st_size} bytes; a scenario file has at most {MAX_SCENARIO_BYTES}")
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -251,7 +251,7 @@ def test_mrclam_calibration_options(tmp_path):
         with pytest.raises(ValueError, match="range_scale|odometry_scale"):
             load_mrclam(mrclam_folder(tmp_path / "c"), **bad)
     behind = HEADER + "100.5 63 2.0 1.8\n"
-    with pytest.raises(DatasetError, match=r"bearing beyond.*row 1"):
+    with pytest.raises(DatasetError, match=r"Measurement.dat, line 5: bearing beyond"):
         load_mrclam(mrclam_folder(tmp_path / "d", **{"Robot1_Measurement.dat": behind}), range_is_depth=True)
 
 def test_mrclam_estimates_noise_from_residuals(tmp_path):

@@ -65,19 +65,85 @@ def test_demo_never_writes_into_a_folder_it_did_not_make(short_log, tmp_path, ca
     out = tmp_path / "mine"
     out.mkdir()
     (out / "thesis.tex").write_text("precious")
-    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress"]) == 2
+    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress"]) == 1
     assert "did not write" in capsys.readouterr().err
     assert (out / "thesis.tex").read_text() == "precious" and len(list(out.iterdir())) == 1
 
 
 def test_demo_reports_bad_input_clearly(tmp_path, capsys):
-    assert main(["demo", "--log", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["demo", "--log", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "o")]) == 1
     assert "missing.npz" in capsys.readouterr().err
     bad = tmp_path / "bad.npz"
     bad.write_bytes(np.random.default_rng(0).bytes(300))
-    assert main(["demo", "--log", str(bad), "--out", str(tmp_path / "o2")]) == 2
+    assert main(["demo", "--log", str(bad), "--out", str(tmp_path / "o2")]) == 1
     assert "not a" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and not (tmp_path / "o2").exists()
     with pytest.raises(SystemExit) as e:
         main(["demo", "--particles", "0"])
     assert e.value.code == 2
+
+
+# ------------------------------------------------- the output folder is whole or as it was
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_a_rerun_replaces_the_earlier_run_and_lists_its_files(short_log, tmp_path):
+    out = tmp_path / "demo"
+    args = ["demo", "--log", str(short_log), "--out", str(out), "--no-progress", "-M", "5"]
+    assert main(args + ["--frames", "4"]) == 0
+    assert (out / "animation.gif").exists()
+    assert main(args + ["--no-animation"]) == 0
+    assert not (out / "animation.gif").exists()  # the earlier run's animation does not stay beside the new metrics
+    manifest = json.loads((out / ".fastslam-demo").read_text())
+    assert manifest["complete"] and sorted(manifest["files"]) == ["estimate.png", "metrics.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".fastslam-demo", "estimate.png", "metrics.json"]
+
+
+def test_the_input_log_inside_the_output_folder_is_kept(short_log, tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress", "-M", "5", "--no-animation"]) == 0
+    (out / "log.npz").write_bytes(short_log.read_bytes())
+    assert main(["demo", "--log", str(out / "log.npz"), "--out", str(out), "--no-progress", "-M", "5", "--no-animation"]) == 0
+    assert (out / "log.npz").read_bytes() == short_log.read_bytes()
+
+
+@pytest.mark.parametrize("fault", ["interrupt", "oserror"])
+def test_an_interrupted_or_failed_run_leaves_the_folder_as_it_was(short_log, tmp_path, monkeypatch, capsys, fault):
+    out = tmp_path / "demo"
+    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress", "-M", "5", "--frames", "4"]) == 0
+    before = _files(out)
+    capsys.readouterr()
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt if fault == "interrupt" else PermissionError(13, "Permission denied", str(out / "estimate.png"))
+
+    monkeypatch.setattr("solutions.demo._write_figures", broken)  # after the metrics were written into the staging folder
+    rc = main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress", "-M", "5", "--no-animation"])
+    err = capsys.readouterr().err.strip().splitlines()
+    if fault == "interrupt":
+        assert rc == 130 and err[-1] == f"fastslam demo: interrupted; {out} was left as it was"
+    else:
+        assert rc == 1 and err[-1].startswith("fastslam demo: ") and "Permission denied" in err[-1]
+    assert _files(out) == before and sorted(p.name for p in out.iterdir()) == sorted(before)
+    assert [p.name for p in tmp_path.iterdir()] == ["demo"]  # no staging folder left beside it
+
+
+def test_a_new_folder_appears_only_when_the_run_finished(short_log, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("solutions.demo.run_fastslam", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    out = tmp_path / "a" / "b" / "demo"
+    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-progress", "-M", "5"]) == 130
+    assert "nothing was written" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # not even the folders above it
+
+
+def test_the_memory_estimate_bounds_the_particles(short_log, tmp_path, capsys):
+    from solutions.demo import demo_memory
+
+    small, big = demo_memory(100, 10, 20, 5), demo_memory(100, 1000, 20, 5)
+    assert big["maps"] == 100 * small["maps"] and big["total"] > 80 * small["total"]  # linear in M
+    assert demo_memory(100, 10, 20, 5, association="ml")["update"] > small["update"]
+    assert main(["demo", "--log", str(short_log), "--out", str(tmp_path / "o"), "-M", "1000000000"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "would need about" in err and "use at most about" in err and "np." not in err
+    assert not (tmp_path / "o").exists()

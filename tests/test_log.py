@@ -216,3 +216,49 @@ def test_header_with_a_missing_field(tmp_path: Path) -> None:
     with pytest.raises(LogError, match="obs_z"):
         load_log(bad)
     assert os.path.getsize(bad) > 0
+
+
+def test_files_of_another_kind_are_named_for_what_they_are(tmp_path: Path) -> None:
+    text = tmp_path / "notes.npz"
+    text.write_text("my notes\n")
+    with pytest.raises(LogError, match="it is a text file, not an .npz archive"):
+        load_log(text)
+    npy = tmp_path / "one.npy"
+    np.save(npy, np.arange(3))
+    with pytest.raises(LogError, match=r"single NumPy array \(.npy\)"):
+        load_log(npy)
+    with pytest.raises(LogError, match="is a folder"):
+        load_log(tmp_path)
+
+
+def test_absurd_declared_sizes_are_refused_before_reading(tmp_path: Path) -> None:
+    import struct
+    import zipfile
+
+    path = save_log(small_log(), tmp_path / "run.npz")
+    with np.load(path, allow_pickle=False) as npz:
+        data = {k: npz[k] for k in npz.files}
+    text = repr({"descr": "<f8", "fortran_order": False, "shape": (25_000_000, 2)}).encode()
+    text += b" " * (64 - (10 + len(text) + 1) % 64) + b"\n"
+    bomb = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(bomb, "w") as zf:
+        for k, v in data.items():
+            if k != "landmark_xy":
+                with zf.open(k + ".npy", "w") as f:
+                    np.lib.format.write_array(f, v)
+        zf.writestr("landmark_xy.npy", b"\x93NUMPY\x01\x00" + struct.pack("<H", len(text)) + text)
+    assert bomb.stat().st_size < 100_000
+    with pytest.raises(LogError, match="declares 25000000 landmarks; a log may hold at most 100000"):
+        load_log(bomb)
+
+
+def test_implausible_values_are_refused() -> None:
+    from dataclasses import replace
+
+    log = small_log()
+    with pytest.raises(LogError, match="absurd values"):
+        replace(log, u=log.u + 1e9)
+    with pytest.raises(LogError, match="observation ids"):
+        replace(log, obs_id=log.obs_id - 5)
+    with pytest.raises(LogError, match="world 'walls'"):
+        replace(log, world={"walls": [[0, 1]]})

@@ -194,7 +194,13 @@ def test_cli_record_show_and_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["show", str(out), "--out", str(png), "--step", "5"]) == 0
     assert png.stat().st_size > 1000
     capsys.readouterr()
-    assert main(["show", str(out), "--out", str(png), "--step", "99"]) == 1
+    # show refuses to replace a picture without --force, and leaves it as it was
+    before = png.read_bytes()
+    assert main(["show", str(out), "--out", str(png), "--step", "3"]) == 1
+    assert "exists; pass --force" in _err_lines(capsys)[0] and png.read_bytes() == before
+    assert main(["show", str(out), "--out", str(png), "--step", "3", "--force"]) == 0
+    capsys.readouterr()
+    assert main(["show", str(out), "--out", str(png), "--step", "99", "--force"]) == 1
     assert "--step must be in 0..10" in _err_lines(capsys)[0]
 
 

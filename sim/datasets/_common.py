@@ -27,6 +27,7 @@ __all__ = [
     "read_table",
     "check_time",
     "data_line_numbers",
+    "data_line",
     "integrate_unicycle",
     "increments",
     "interpolate_poses",
@@ -57,6 +58,10 @@ def require_folder(folder: str | Path, what: str) -> Path:
 def require_file(folder: Path, name: str, what: str) -> Path:
     """``folder / name``, or a :class:`MissingDataError` saying which file of which data set is missing."""
     path = Path(folder) / name
+    if path.is_dir():
+        raise DatasetError(f"{what}: {path} is a folder, not a data file")
+    if path.exists() and not path.is_file():
+        raise DatasetError(f"{what}: {path} is not a regular file")
     if not path.is_file():
         raise MissingDataError(f"{what}: missing file {path}")
     return path
@@ -131,8 +136,15 @@ def read_table(path: Path, ncols: int, *, what: str, min_rows: int = 0, comments
         raise DatasetError(f"{what}: {path}, {_first_bad_line(path, ncols, comments)}")
     table = table.reshape(-1, ncols)
     if table.shape[0] < min_rows:
+        if table.shape[0] == 0:
+            raise DatasetError(f"{what}: {path} has no data lines (an empty file?); it needs at least {min_rows}")
         raise DatasetError(f"{what}: {path} has {table.shape[0]} data lines, needs at least {min_rows}")
     return table
+
+
+def data_line(path: Path, row: int, comments: str = "#") -> int:
+    """The 1-based line number of data row ``row`` (0-based) of a text table."""
+    return data_line_numbers(path, comments)[int(row)]
 
 
 def check_time(t: NDArray[np.float64], path: Path, *, what: str, comments: str = "#") -> None:
@@ -145,7 +157,9 @@ def check_time(t: NDArray[np.float64], path: Path, *, what: str, comments: str =
     if bad.size:
         i = int(bad[0]) + 1
         line = data_line_numbers(path, comments)[i]
-        raise DatasetError(f"{what}: {path}, line {line}: time {t[i]!r} is earlier than the previous record's {t[i - 1]!r} (times must not decrease)")
+        raise DatasetError(
+            f"{what}: {path}, line {line}: time {float(t[i])!r} is earlier than the previous record's {float(t[i - 1])!r} (times must not decrease)"
+        )
 
 
 def integrate_unicycle(

@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.datasets._common import DatasetError, read_table, require_file, require_folder
+from sim.datasets._common import DatasetError, data_line, read_table, require_file, require_folder
 from sim.geometry import wrap_angle
 from sim.log import Log, make_log
 
@@ -101,11 +101,14 @@ def load_freiburg(folder: str | Path) -> Log:
     f_sensor = require_file(folder, "sensor_data.dat", _WHAT)
 
     world = read_table(f_world, 3, what=_WHAT, min_rows=1)
+    bad = np.flatnonzero((world[:, 0] != np.round(world[:, 0])) | (world[:, 0] < 0) | (world[:, 0] >= 2**62))
+    if bad.size:
+        raise DatasetError(f"{_WHAT}: {f_world}, line {data_line(f_world, bad[0])}: landmark id {float(world[bad[0], 0])!r} is not an integer >= 0")
     landmark_id = world[:, 0].astype(np.int64)
-    if not np.array_equal(landmark_id, world[:, 0]):
-        raise DatasetError(f"{_WHAT}: {f_world}: landmark ids must be integers")
-    if len(np.unique(landmark_id)) != len(landmark_id):
-        raise DatasetError(f"{_WHAT}: {f_world}: a landmark id is listed twice")
+    _, first = np.unique(landmark_id, return_index=True)
+    if len(first) != len(landmark_id):
+        row = int(np.setdiff1d(np.arange(len(landmark_id)), first)[0])
+        raise DatasetError(f"{_WHAT}: {f_world}, line {data_line(f_world, row)}: landmark id {int(landmark_id[row])} is listed twice")
 
     u: list[tuple[float, float, float]] = []
     obs_step: list[int] = []
@@ -138,8 +141,8 @@ def load_freiburg(folder: str | Path) -> Log:
             else:
                 if not u:
                     raise DatasetError(f"{where}: SENSOR line before the first ODOMETRY line")
-                if a != int(a):
-                    raise DatasetError(f"{where}: landmark id {fields[1]!r} is not an integer")
+                if not (0 <= a < 2**62 and float(a).is_integer()):
+                    raise DatasetError(f"{where}: landmark id {fields[1]!r} is not an integer >= 0")
                 if b < 0:  # the same point, seen the other way round
                     b, c = -b, c + np.pi
                     negative_ranges += 1

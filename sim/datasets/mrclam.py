@@ -88,6 +88,7 @@ from numpy.typing import ArrayLike, NDArray
 from sim.datasets._common import (
     DatasetError,
     check_time,
+    data_line,
     fit_alpha,
     increments,
     integrate_unicycle,
@@ -217,22 +218,29 @@ def load_mrclam(
     f_gt = require_file(folder, f"Robot{robot}_Groundtruth.dat", _WHAT)
 
     barcodes = read_table(f_bar, 2, what=_WHAT, min_rows=1)
-    lm = read_table(f_lm, 5, what=_WHAT)
+    lm = read_table(f_lm, 5, what=_WHAT, min_rows=1)
     odo = read_table(f_odo, 3, what=_WHAT, min_rows=2)
-    meas = read_table(f_meas, 4, what=_WHAT)
+    meas = read_table(f_meas, 4, what=_WHAT, min_rows=1)
     gt = read_table(f_gt, 4, what=_WHAT, min_rows=1)
     for table, path in ((odo, f_odo), (meas, f_meas), (gt, f_gt)):
         check_time(table[:, 0], path, what=_WHAT)
 
     # barcode -> subject
+    for table, path, cols in ((barcodes, f_bar, (0, 1)), (lm, f_lm, (0,)), (meas, f_meas, (1,))):
+        v = table[:, cols]
+        frac = np.flatnonzero(((v != np.round(v)) | (np.abs(v) >= 2**31)).any(axis=1))
+        if frac.size:
+            raise DatasetError(f"{_WHAT}: {path}, line {data_line(path, frac[0])}: subject and barcode numbers must be integers (below 2^31)")
     code_to_subject: dict[int, int] = {}
-    for subject, code in barcodes.astype(np.int64):
+    for row, (subject, code) in enumerate(barcodes.astype(np.int64)):
         if int(code) in code_to_subject:
-            raise DatasetError(f"{_WHAT}: {f_bar}: barcode {int(code)} is listed twice")
+            raise DatasetError(f"{_WHAT}: {f_bar}, line {data_line(f_bar, row)}: barcode {int(code)} is listed twice")
         code_to_subject[int(code)] = int(subject)
     landmark_id = lm[:, 0].astype(np.int64)
-    if len(np.unique(landmark_id)) != len(landmark_id):
-        raise DatasetError(f"{_WHAT}: {f_lm}: a landmark subject is listed twice")
+    _, first = np.unique(landmark_id, return_index=True)
+    if len(first) != len(landmark_id):
+        row = int(np.setdiff1d(np.arange(len(landmark_id)), first)[0])
+        raise DatasetError(f"{_WHAT}: {f_lm}, line {data_line(f_lm, row)}: landmark subject {int(landmark_id[row])} is listed twice")
 
     odo[:, 0] += command_delay
     odo[:, 1] *= k_v
@@ -260,12 +268,12 @@ def load_mrclam(
     obs_id = subject[keep]
     if np.any(obs_z[:, 0] < 0):
         i = int(np.flatnonzero(keep)[np.flatnonzero(obs_z[:, 0] < 0)[0]])
-        raise DatasetError(f"{_WHAT}: {f_meas}: negative range on data row {i + 1}")
+        raise DatasetError(f"{_WHAT}: {f_meas}, line {data_line(f_meas, i)}: negative range {float(meas[i, 2])}")
     if range_is_depth:
         behind = np.abs(obs_z[:, 1]) >= 0.5 * np.pi
         if behind.any():
             i = int(np.flatnonzero(keep)[np.flatnonzero(behind)[0]])
-            raise DatasetError(f"{_WHAT}: {f_meas}: bearing beyond +-pi/2 on data row {i + 1}; a depth needs the landmark in front of the camera")
+            raise DatasetError(f"{_WHAT}: {f_meas}, line {data_line(f_meas, i)}: bearing beyond +-pi/2; a depth needs the landmark in front of the camera")
         obs_z[:, 0] /= np.cos(obs_z[:, 1])
     obs_z[:, 0] /= range_scale
 

@@ -306,7 +306,7 @@ def load_victoria_park(
     f_meas = require_file(folder, "measurements.dat", _WHAT)
     f_inp = require_file(folder, "inputs.dat", _WHAT)
     f_gps = require_file(folder, "gps.dat", _WHAT)
-    meas = read_table(f_meas, 4, what=_WHAT)
+    meas = read_table(f_meas, 4, what=_WHAT, min_rows=1)
     inp = read_table(f_inp, 3, what=_WHAT, min_rows=2)
     gps = read_table(f_gps, 3, what=_WHAT)
     for table, path in ((meas, f_meas), (inp, f_inp), (gps, f_gps)):
