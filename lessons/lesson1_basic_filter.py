@@ -608,8 +608,12 @@ if result is not None and not grading():
 # the filter assumes a much too small or much too large $Q$? Explain why.
 
 # %% [markdown] kind="answer" grade_id="q3_experiment" points=1
-# With one or a few particles the filter degenerates to (noisy) dead reckoning: there are not enough
-# path hypotheses to choose from, and the error approaches the odometry drift. A too small Q makes the
-# weights extremely peaked: N_eff collapses every step, almost all particles are discarded and the map
-# becomes overconfident. A too large Q makes all particles look alike, so the measurements barely
-# correct the pose and the estimate drifts like dead reckoning.
+# With one particle there is nothing to select: the filter is the odometry plus its own sampled motion
+# noise, a random walk that no measurement corrects, and here it ends up even worse than plain dead
+# reckoning. Already three particles let the measurements choose the path, and the error falls to a
+# small fraction of the drift; more particles keep improving it. A too small Q makes the weights
+# extremely peaked: N_eff collapses and the filter resamples in almost every step, so a few particles
+# take over (depletion) and the map is overconfident; it is no more accurate. A too large Q does not
+# make the filter drift: the measurements still decide which particles survive, only with flatter
+# weights (it rarely resamples), so the path stays as accurate (here even a little better, as more
+# particles stay diverse), but its landmark covariances are far too large: the filter is underconfident.

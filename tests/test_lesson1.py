@@ -154,3 +154,33 @@ def test_public_self_checks_catch_typical_mistakes_with_a_message(mistake):
         getattr(checks, check)(ns[name])
     assert len(str(info.value)) > 30 and "Traceback" not in str(info.value)
     assert info.value._render_traceback_()[0].count("\n") == 0
+
+
+@pytest.mark.slow
+def test_the_model_answer_of_q3_is_what_the_closing_experiment_shows(course):
+    """Each claim of the Q3 model answer, on the lesson's log and seeds, with the reference filter."""
+    from dataclasses import replace
+
+    from sim.log import load_log
+
+    log = load_log(course / "source" / LESSON / "data" / "loop.npz")
+    seeds = (0, 1)  # the notebook's
+    drift = ate(log.dead_reckoning(), log.truth).rmse_xy
+
+    def run(M: int, q: float = 1.0):
+        runs = [lesson1.run_filter(replace(log, Q=log.Q * q), M, np.random.default_rng(s)) for s in seeds]
+        error = np.mean([ate(est, log.truth).rmse_xy for est, _, _ in runs])
+        resampled = np.mean([np.mean(n_eff < 0.5 * M) for _, n_eff, _ in runs])
+        spread = np.mean([np.trace(final[3][final[4]], axis1=-2, axis2=-1).mean() for _, _, final in runs])
+        return error, resampled, spread
+
+    one, three, sixty = run(1)[0], run(3)[0], run(60)[0]
+    assert one > drift                  # one particle: worse than plain dead reckoning
+    assert three < drift / 5            # three particles: a small fraction of the drift
+    assert sixty < three                # more particles keep improving it
+    small, right, large = run(30, 0.1), run(30, 1.0), run(30, 10.0)
+    assert small[1] > 0.75 and small[1] > 2 * right[1]  # too small Q: resamples in almost every step
+    assert small[0] >= 0.9 * right[0]                   # ... and is no more accurate
+    assert large[1] < 0.5 * right[1]                    # too large Q: rarely resamples
+    assert large[0] < drift / 5 and large[0] < right[0]  # no drift; here even a little better
+    assert large[2] > 3 * right[2]                      # landmark covariances far too large
