@@ -21,11 +21,13 @@ submitted files are only ever read.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import fcntl
 import hashlib
 import json
 import multiprocessing
 import os
 import shutil
+import signal
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -64,14 +66,22 @@ def _digest(path: Path) -> str:
 _STATE: dict[str, Any] = {}
 
 
-def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpus: Any = None) -> None:
+def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpus: Any = None,
+          parent: int | None = None) -> None:
     """Set up one grading process: the lesson's notebooks and checks, and a zygote.
 
     The process and its student processes share one CPU (from ``cpus``, a
     queue): they take turns, and on one CPU a round trip between them takes
-    a tenth of the time it takes across two.
+    a tenth of the time it takes across two. The process dies with the batch's
+    process (``parent``, its pid), however that ends (``kill -9`` too), and
+    its zygote and student processes with it; it holds a shared lock on the
+    work folder while it lives (see :func:`_reclaim_stale_workdirs`).
     """
     import importlib
+
+    if parent is not None:
+        _die_with(parent)
+    _STATE["lock"] = _lock(Path(workdir), fcntl.LOCK_SH)
 
     from autograder.checks import COURSE_ROOT_ENV
     from autograder.lessons import LESSONS, get_lesson
@@ -99,6 +109,16 @@ def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpu
     _STATE["zygote"] = Zygote(_STATE["workdir"] / "zygote", confine=confine)
 
 
+def _die_with(parent: int) -> None:
+    """Get SIGKILL when ``parent`` (this process's parent) ends; exit now if it has ended already."""
+    import ctypes
+
+    ctypes.CDLL(None).prctl(ctypes.c_int(1), ctypes.c_ulong(signal.SIGKILL), ctypes.c_ulong(0), ctypes.c_ulong(0),
+                            ctypes.c_ulong(0))  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def _other_ids(root: Path, lesson: str, lessons: dict) -> dict[str, set[str]]:
     out = {}
     for name, les in lessons.items():
@@ -118,11 +138,19 @@ def _grade(student: str, path: str, deadline: float) -> dict:
     if not st["zygote"].alive():  # it died (killed, out of memory): start a new one
         st["zygote"].close()
         st["zygote"] = Zygote(st["workdir"] / "zygote", confine=st["confine"])
-    outcome = grade_submission(
-        Path(path), release=st["release"], source=st["source"], checks=st["checks"], zygote=st["zygote"],
-        sandbox=st["workdir"] / "sandbox", data=st["data"], limits=st["limits"], other_lessons=st["others"],
-        deadline=deadline,
-    )
+    try:
+        outcome = grade_submission(
+            Path(path), release=st["release"], source=st["source"], checks=st["checks"], zygote=st["zygote"],
+            sandbox=st["workdir"] / "sandbox", data=st["data"], limits=st["limits"], other_lessons=st["others"],
+            deadline=deadline,
+        )
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # noqa: BLE001: whatever this submission made the grader do costs this submission only
+        import traceback
+
+        return {"student": student, "failed": f"grading it failed ({type(e).__name__}: {str(e)[:300]})",
+                "traceback": "".join(traceback.format_exception(type(e), e, e.__traceback__))}
     return {
         "student": student,
         "notebook": nbformat.writes(outcome.notebook),
@@ -155,6 +183,7 @@ def grade_batch(
     logs.mkdir(parents=True, exist_ok=True)
     staging = root / "reports" / "autograde" / ".staging"  # not in autograded/, where nbgrader expects only students
     _recover(root, staging)
+    _reclaim_stale_workdirs()
     results: dict[str, GradeResult] = {}
     todo: list[tuple[str, Path, str]] = []
     for s in students:
@@ -177,14 +206,16 @@ def grade_batch(
         todo.append((s, path, digest))
 
     if todo:
-        workdir = tempfile.mkdtemp(prefix="fastslam-grading-")
+        if confine:
+            _warn_unconfined(progress)
+        workdir, lock = _new_workdir()
         ctx = multiprocessing.get_context("spawn")
         n = max(1, min(int(jobs), len(todo)))
         cpus = ctx.Queue()
         available = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
         for i in range(n):
             cpus.put(available[i % len(available)])
-        init = (str(root), lesson.name, asdict(limits), confine, workdir, cpus)
+        init = (str(root), lesson.name, asdict(limits), confine, workdir, cpus, os.getpid())
         pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init, initargs=init)
         try:
             futures = {pool.submit(_grade, s, str(p), student_timeout): (s, p, d) for s, p, d in todo}
@@ -196,7 +227,16 @@ def grade_batch(
                     results[s] = GradeResult(s, False, 0.0, None, None, f"not graded: the grading process failed ({type(e).__name__}: {e})")
                     (logs / f"{s}.log").write_text(f"grading process failed: {type(e).__name__}: {e}\n")
                 else:
-                    results[s] = _commit(root, lesson, s, p, d, res, staging, logs)
+                    if "failed" in res:
+                        results[s] = GradeResult(s, False, 0.0, None, None, f"not graded: {res['failed']}")
+                        (logs / f"{s}.log").write_text(f"not graded: {res['failed']}\n{res['traceback']}")
+                    else:
+                        try:
+                            results[s] = _commit(root, lesson, s, p, d, res, staging, logs)
+                        except (OSError, ValueError, TypeError, KeyError) as e:  # its result cannot be stored: the others go on
+                            results[s] = GradeResult(s, False, 0.0, None, None,
+                                                     f"not graded: its result could not be stored ({type(e).__name__}: {e})")
+                            (logs / f"{s}.log").write_text(f"the result could not be stored: {type(e).__name__}: {e}\n")
                 progress(_line(results[s]))
         except BaseException:
             procs = list((getattr(pool, "_processes", None) or {}).values())
@@ -208,6 +248,7 @@ def grade_batch(
             pool.shutdown(wait=True)
         finally:
             shutil.rmtree(workdir, ignore_errors=True)
+            os.close(lock)
     shutil.rmtree(staging, ignore_errors=True)
     return [results[s] for s in students]
 
@@ -215,6 +256,78 @@ def grade_batch(
 def _line(r: GradeResult) -> str:
     score = "-" if r.score is None else f"{r.score:g}/{r.max_score:g}"
     return f"{r.student:>20}  {score:>9}  {r.seconds:6.1f} s  {r.message}"
+
+
+#: The batch's temporary work folders (zygotes, sandboxes) are ``<tempdir>/<WORKDIR_PREFIX>*``.
+WORKDIR_PREFIX = "fastslam-grading-"
+_LOCK = ".lock"
+
+
+def _lock(folder: Path, how: int) -> int:
+    """Open ``folder``'s lock file and lock it (``fcntl.LOCK_SH``, ``LOCK_EX``, maybe with ``LOCK_NB``); the fd."""
+    fd = os.open(folder / _LOCK, os.O_RDWR | os.O_CLOEXEC)
+    try:
+        fcntl.flock(fd, how)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _new_workdir() -> tuple[str, int]:
+    """A new work folder for this batch, and the fd of the shared lock this process holds on it until the end.
+
+    The lock file is locked before it gets its name, so that no other run can
+    ever take the folder for stale.
+    """
+    workdir = tempfile.mkdtemp(prefix=WORKDIR_PREFIX)
+    fd = os.open(os.path.join(workdir, _LOCK + ".new"), os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+    fcntl.flock(fd, fcntl.LOCK_SH)
+    os.rename(os.path.join(workdir, _LOCK + ".new"), os.path.join(workdir, _LOCK))
+    return workdir, fd
+
+
+def _reclaim_stale_workdirs() -> list[Path]:
+    """Remove the work folders of batches that ended without cleaning up (``kill -9``, power loss).
+
+    A batch's process and its grading processes hold a shared lock on their
+    folder's lock file while they live; a folder of ours whose lock nobody
+    holds is stale. Folders without a lock file (another program's, or of a
+    kit before this rule) are left alone.
+    """
+    base = Path(tempfile.gettempdir())
+    removed = []
+    try:
+        entries = list(base.glob(WORKDIR_PREFIX + "*"))
+    except OSError:
+        return removed
+    for d in entries:
+        try:
+            if not d.is_dir() or d.is_symlink() or d.stat().st_uid != os.geteuid():
+                continue
+            fd = _lock(d, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # no lock file, or a live batch holds it
+            continue
+        try:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+        finally:
+            os.close(fd)
+    return removed
+
+
+def _warn_unconfined(progress: Callable[[str], None]) -> None:
+    """Say which parts of the confinement this system cannot enforce (they degrade, visibly)."""
+    from autograder import confine
+
+    can = confine.probe()
+    if not can["namespaces"]:
+        progress("warning: this system does not let the grader make user namespaces (an AppArmor policy or a sysctl): "
+                 "student code runs without its own PID and network namespace and without a process limit; "
+                 "a subreaper still ends the processes it leaves behind")
+    if not can["seccomp"]:
+        progress(f"warning: the socket filter is not available on this system ({os.uname().machine}): student code "
+                 "could reach local UNIX sockets" + ("" if can["namespaces"] else " and the network (but TCP)"))
 
 
 def _recover(root: Path, staging: Path) -> None:

@@ -79,10 +79,6 @@ DEFAULT_STUDENT_TIMEOUT = 900
 REPO = Path(__file__).resolve().parents[1]
 
 
-class CourseError(RuntimeError):
-    """A course step cannot run; the message says why and what to do."""
-
-
 # ------------------------------------------------------------------ helpers
 #: Marker file of a course tree, written by ``fastslam-course build`` before anything else: a folder
 #: holding it was made by the kit (``build --force`` may rebuild it); with it and without a complete

@@ -28,6 +28,7 @@ from __future__ import annotations
 import copy
 import json
 import shutil
+import signal
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ from typing import Any
 import nbformat
 
 from autograder.sandbox import Limits, RemoteNamespace, Session, WorkerDied, Zygote
+from autograder.sanitise import sanitise_outcome
 from sim.checks import CheckFailed, NotImplementedYet
 
 __all__ = ["Unusable", "Outcome", "read_submission", "assemble", "grade_submission", "MAX_NOTEBOOK_BYTES"]
@@ -336,6 +338,7 @@ def grade_submission(
         note = nbformat.v4.new_markdown_cell("**Notes from grading this notebook:**\n\n" + "\n".join(lines))
         note["id"] = "grading-notes"
         nb.cells.insert(0, note)
+    outcome = sanitise_outcome(outcome, release)  # formgrader and the feedback page render this notebook as HTML
     outcome.seconds = time.perf_counter() - t0
     return outcome
 
@@ -421,13 +424,16 @@ class _Runner:
         except WorkerDied as e:
             self._limit(e)
             return False, f"not checked: {e.reason}"
-        except Exception as e:  # noqa: BLE001: a failure of the check itself (or a value it cannot handle)
+        except KeyboardInterrupt:  # the instructor's Ctrl-C: grading stops
+            raise
+        except BaseException as e:  # noqa: BLE001: the check ran on what the student's code returned: any failure, SystemExit
+            # included, is this submission's, and never stops the batch
             self.outcome.internal_errors.append(f"{gid}: {''.join(traceback.format_exception(type(e), e, e.__traceback__))}")
             return False, f"the check could not use what your code returned ({type(e).__name__}: {str(e)[:300]})"
         finally:
             for name in ns.tested:
                 self.verdicts[name] = self.verdicts.get(name, True) and passed
-            if s.child_status and s.child_status.get("signal") == 24:
+            if s.child_status and s.child_status.get("signal") == signal.SIGXCPU:
                 self._limit(WorkerDied("", "cpu"))
             s.end_check()
 

@@ -80,7 +80,9 @@ def restrict(read: list[str], write: list[str]) -> dict[str, bool]:
     Returns
     -------
     dict
-        What is enforced: ``{"filesystem": True, "network": bool, "signals": bool}``.
+        What is enforced: ``{"filesystem": True, "tcp": bool, "signals": bool}`` (``tcp``: no TCP
+        connect or bind, ABI 4+; ``signals``: no signal to, and no abstract UNIX socket of, a
+        process outside this confinement, ABI 6+).
 
     Raises
     ------
@@ -125,4 +127,4 @@ def restrict(read: list[str], write: list[str]) -> dict[str, bool]:
             raise OSError(ctypes.get_errno(), f"landlock_restrict_self failed: {os.strerror(ctypes.get_errno())}")
     finally:
         os.close(ruleset)
-    return {"filesystem": True, "network": bool(net), "signals": bool(scoped)}
+    return {"filesystem": True, "tcp": bool(net), "signals": bool(scoped)}

@@ -33,8 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from autograder import landlock, wire
-from sim.checks import CheckFailed, NotImplementedYet, not_implemented
+from autograder import confine, landlock, wire
+from numpy.linalg import LinAlgError
+
+from sim.checks import CheckFailed, NotImplementedYet, advance_past, not_implemented
 
 __all__ = ["Limits", "Zygote", "Session", "RemoteNamespace", "RemoteObject", "RemoteFunction", "WorkerDied", "confinement_available"]
 
@@ -70,6 +72,14 @@ class Limits:
         ``64 *`` this stops the process.
     file_mib : int
         Largest file the student's code may write in its sandbox [MiB].
+    processes : int
+        Processes and threads the student's code may have at once: the
+        notebook's process, its check process and everything they start (a
+        lesson needs 2). Enforced by the kernel in the submission's own user
+        namespace (``RLIMIT_NPROC``; for a grader run by root, which that
+        limit never binds, by the PID namespace's ``pid_max``, at least 300,
+        on Linux 6.14+); the grader also stops the process when it finds
+        this many after a cell.
     """
 
     cell_seconds: float = 120.0
@@ -79,6 +89,7 @@ class Limits:
     memory_mib: int = 2048
     output_kib: int = 256
     file_mib: int = 64
+    processes: int = 64
 
     def describe(self, which: str) -> str:
         return {
@@ -87,6 +98,7 @@ class Limits:
             "memory": f"the memory limit of {self.memory_mib} MiB",
             "output": f"the output limit of {64 * self.output_kib} KiB",
             "file": f"the file size limit of {self.file_mib} MiB",
+            "processes": f"the process limit of {self.processes} processes and threads",
         }[which]
 
 
@@ -200,7 +212,7 @@ class Zygote:
             "op": "spawn", "sandbox": str(Path(sandbox).resolve()), "read": self.read, "hide_paths": [str(KIT_ROOT)],
             "confine": self.confine,
             "limits": {"memory_bytes": limits.memory_mib * 2**20, "cpu_seconds": limits.cpu_seconds,
-                       "file_bytes": limits.file_mib * 2**20, "open_files": 256},
+                       "file_bytes": limits.file_mib * 2**20, "open_files": 256, "processes": limits.processes},
         }
         try:
             pid = int(self._ask(req, [theirs.fileno(), out_w])["pid"])
@@ -217,6 +229,7 @@ class Zygote:
 
     def close(self) -> None:
         try:
+            self._lines.close()  # the socket's file object keeps its fd open until it is closed too
             self.control.close()
             self.proc.wait(timeout=10)
         except Exception:
@@ -228,13 +241,16 @@ class Session:
 
     def __init__(self, zygote: Zygote, pid: int, sock: socket.socket, out_fd: int, limits: Limits):
         self.zygote, self.pid, self.sock, self.limits = zygote, pid, sock, limits
-        self.chan = wire.Channel(sock)
+        # What the student's process sends is bounded before it is read: a header of at most
+        # wire.MAX_HEADER, array data of at most the memory the student's process may use itself.
+        self.chan = wire.Channel(sock, limit=limits.memory_mib * 2**20, max_header=wire.MAX_HEADER)
         self.refs = wire.Refs(remote=self._remote)
         self.child: int | None = None  # the check process, while a check runs
         self.child_status: dict | None = None
         self.in_check = False
         self.hung: set[str] = set()
         self.dead: WorkerDied | None = None
+        self._reaped = False  # the zygote has reaped the worker (its pid is free for reuse)
         self._out = bytearray()
         self._out_total = 0
         self._out_lock = threading.Lock()
@@ -260,7 +276,10 @@ class Session:
                         self._out += b[:room]
                     if self._out_total > hard:
                         self._over_output = True
-                        self._kill(self.child or self.pid, group=self.child is None)
+                        if self.child is not None:
+                            self._kill_check()
+                        else:
+                            self._kill(self.pid, group=True)
         finally:
             os.close(fd)
 
@@ -274,6 +293,8 @@ class Session:
 
     # ----------------------------------------------------------- messaging
     def _kill(self, pid: int, group: bool = False) -> None:
+        if self._reaped:
+            return
         try:
             if group:
                 os.killpg(pid, signal.SIGKILL)
@@ -281,6 +302,37 @@ class Session:
                 os.kill(pid, signal.SIGKILL)
         except OSError:
             pass
+
+    def _kill_check(self) -> None:
+        """SIGKILL the check process: the process below the worker whose pid in its namespace is the one it reported.
+
+        The pid comes from the student's process (which may lie, or live in a
+        PID namespace of its own), so it is only looked for among this
+        worker's descendants: the grader never signals anything else.
+        """
+        if self.child is None or self._reaped:
+            return
+        level = len(confine.ns_pids(self.pid)) - (0 if self.enforced.get("pid_namespace") else 1)
+        for p in confine.descendants(self.pid):
+            ids = confine.ns_pids(p)
+            if len(ids) > level >= 0 and ids[level] == self.child:
+                self._kill(p)
+                return
+
+    def _student_tasks(self) -> int:
+        """Processes and threads of the student's code now (all below the worker, but the namespace's init)."""
+        if self._reaped:
+            return 0
+        below = confine.descendants(self.pid)
+        n = sum(confine.tasks(p) for p in below)
+        return n - 1 if self.enforced.get("pid_namespace") and below else n
+
+    def _stop_at_process_limit(self) -> None:
+        """Stop the worker if the student's code has as many processes and threads as it may have (a fork bomb)."""
+        if self._student_tasks() >= self.limits.processes:
+            self._kill(self.pid, group=True)
+            self.dead = WorkerDied(f"your code was stopped by {self.limits.describe('processes')}", "processes")
+            raise self.dead
 
     def _recv(self, deadline: float) -> tuple[dict, list[bytes]]:
         return self.chan.recv(max(1e-3, deadline - time.monotonic()))
@@ -295,6 +347,7 @@ class Session:
         """The main worker has ended: why, from the zygote."""
         if self.dead is None:
             status = self.zygote.wait(self.pid, timeout=2.0)
+            self._reaped = True  # its pid may belong to another process from now on: never signal it again
             self.dead = WorkerDied(self._explain(status, limit), limit or self._limit_of(status))
         return self.dead
 
@@ -340,7 +393,7 @@ class Session:
         except BaseException:
             # Interrupted here (a time limit of the check, Ctrl-C): the worker may still be busy.
             if self.child is not None:
-                self._kill(self.child)
+                self._kill_check()
                 try:  # the worker reports the end of its check process
                     while self._recv(time.monotonic() + 10)[0].get("op") != "child_exit":
                         pass
@@ -379,7 +432,7 @@ class Session:
 
     def _timed_out(self, seconds: float):
         if self.child is not None:
-            self._kill(self.child)
+            self._kill_check()
             # The worker reports the end of its check process: consume it.
             try:
                 h, _ = self._recv(time.monotonic() + 10)
@@ -390,6 +443,7 @@ class Session:
                 self._kill(self.pid, group=True)
                 self.dead = WorkerDied("the process running your code stopped answering")
             raise WorkerDied(f"it did not finish within {seconds:g} s", "time")
+        self._stop_at_process_limit()  # a fork bomb: say so rather than just "too slow"
         self._kill(self.pid, group=True)
         self.dead = WorkerDied(f"the cell did not finish within {seconds:g} s", "cell")
         raise self.dead
@@ -406,9 +460,9 @@ class Session:
             buffers: list[bytes] = []
             after = {k: v for k, v in wire.mutables(args, kwargs) if isinstance(v, np.random.Generator)}
             self._send({"op": "return", "value": self.encode(value, buffers), "after": self.encode(after, buffers)}, buffers)
-        except WorkerDied:
+        except (WorkerDied, KeyboardInterrupt):
             raise
-        except Exception as e:  # the reference rejects what the student passed (or is withheld): tell the student's code
+        except BaseException as e:  # noqa: BLE001: whatever the student's arguments made our function do is the student's error
             self._send({"op": "raise", "type": type(e).__name__, "message": str(e)[:500]})
 
     # ------------------------------------------------------------- values
@@ -440,11 +494,13 @@ class Session:
     def exec_cell(self, index: int, source: str) -> dict:
         """Run one cell in the notebook's process: ``{"stdout", "error", "notes", "dropped"}``."""
         self.take_output()
-        h, _ = self.request({"op": "exec", "cell": index, "source": source}, seconds=self.limits.cell_seconds)
-        if h.get("op") != "cell_done":
+        h, b = self.request({"op": "exec", "cell": index, "source": source}, seconds=self.limits.cell_seconds)
+        if h.get("op") != "cell_done" or len(b) != 1:
             raise self._out_of_turn()
+        self._stop_at_process_limit()
         raw = self.take_output()
-        return {"stdout": str(h.get("stdout", ""))[: self.limits.output_kib * 1024] + raw, "error": h.get("error"),
+        stdout = bytes(b[0][: 4 * self.limits.output_kib * 1024]).decode("utf-8", errors="replace")
+        return {"stdout": stdout[: self.limits.output_kib * 1024] + raw, "error": h.get("error"),
                 "notes": [str(n)[:200] for n in (h.get("notes") or [])][:20], "dropped": int(h.get("dropped") or 0)}
 
     def start_check(self) -> None:
@@ -468,7 +524,7 @@ class Session:
                 if h.get("op") != "child_exit":
                     raise TimeoutError
             except (TimeoutError, OSError, EOFError, wire.WireError):
-                self._kill(self.child)
+                self._kill_check()
                 try:
                     self._recv(time.monotonic() + 5)
                 except Exception:
@@ -484,6 +540,18 @@ class Session:
         return self.dead
 
     def close(self) -> None:
+        """End the worker and every process below it; return once they are gone (at most a few seconds)."""
+        # Kill what lies below the worker first: with a PID namespace, the init's end makes the kernel kill
+        # everything in it before the worker (its monitor) exits; without one, the worker is a subreaper
+        # that holds every orphan of the student's code, and they are killed here until none is left.
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and not self._reaped:
+            below = confine.descendants(self.pid)
+            if not below:
+                break
+            for p in below:
+                self._kill(p)
+            time.sleep(0.001)
         self._kill(self.pid, group=True)
         try:
             self.sock.close()
@@ -499,22 +567,22 @@ class StudentError(Exception):
     """An exception of the student's code whose class only exists in the student's process."""
 
 
-def _exception(h: dict) -> BaseException:
-    """The student's exception, rebuilt here as a built-in exception class (never anything the student defined)."""
-    import builtins
+#: The built-in exceptions a student's exception is rebuilt as (by its class name); any other is a StudentError.
+_EXCEPTIONS = {cls.__name__: cls for cls in (
+    ArithmeticError, AssertionError, AttributeError, EOFError, FloatingPointError, IndexError, KeyError, LookupError,
+    NameError, NotImplementedError, OverflowError, RecursionError, RuntimeError, TypeError, UnboundLocalError,
+    ValueError, ZeroDivisionError, LinAlgError)}
 
-    name, message = str(h.get("type", "Exception")), str(h.get("message", ""))
+
+def _exception(h: dict) -> BaseException:
+    """The student's exception, rebuilt here as one of :data:`_EXCEPTIONS` (never anything the student defined)."""
+    name, message = str(h.get("type", "Exception"))[:100], str(h.get("message", ""))[:2000]
     if h.get("not_implemented"):
         return NotImplementedError(message)
     if h.get("memory"):
         return MemoryError(message)
-    cls = getattr(builtins, name, None)
-    if isinstance(cls, type) and issubclass(cls, Exception) and cls.__module__ == "builtins":
-        try:
-            return cls(message)
-        except Exception:
-            pass
-    return StudentError(f"{name}: {message}")
+    cls = _EXCEPTIONS.get(name)
+    return cls(message) if cls is not None else StudentError(f"{name}: {message}")
 
 
 def _blind(value: Any) -> Any:
@@ -532,20 +600,32 @@ def _blind(value: Any) -> Any:
     return value
 
 
+#: The kit's dataclasses that a value from the student's process may be rebuilt as: ``(module, class)``.
+#: Everything else comes back as a :class:`wire.Record` (read-only attributes); nothing is looked up by a name
+#: the student's process sent.
+RECORD_CLASSES = (("sim.log", "Log"), ("sim.log", "LidarScans"))
+_record_classes: dict[str, type] = {}
+
+
 def _records(name: str, fields: dict) -> Any:
-    """Records from the student's process: the kit's own dataclasses are rebuilt, others stay records."""
-    if name.startswith("sim."):
-        import dataclasses
+    """A record from the student's process: one of :data:`RECORD_CLASSES` rebuilt, anything else a :class:`wire.Record`."""
+    if not _record_classes:
         import importlib
 
-        module, _, qual = name.rpartition(".")
+        for module, qual in RECORD_CLASSES:
+            _record_classes[f"{module}.{qual}"] = getattr(importlib.import_module(module), qual)
+    cls = _record_classes.get(name)
+    if cls is not None:
         try:
-            cls = getattr(importlib.import_module(module), qual)
-            if dataclasses.is_dataclass(cls):
-                return cls(**fields)
-        except Exception:
-            pass
-    return wire.Record(name.rpartition(".")[2], fields)
+            return cls(**fields)
+        except Exception as e:  # noqa: BLE001: the kit's validation rejects the student's fields, in any way
+            raise wire.WireError(f"a {qual_of(name)} that cannot be rebuilt ({type(e).__name__}: {str(e)[:200]})") from None
+    return wire.Record(qual_of(name), fields)
+
+
+def qual_of(name: str) -> str:
+    """The class name of a record's dotted name (what a message says about it)."""
+    return str(name).rpartition(".")[2][:100]
 
 
 class RemoteObject:
@@ -560,10 +640,14 @@ class RemoteObject:
         return f"<student's {self._info.get('type', 'object')} {self.__name__}>"
 
     def __remote_call__(self, args: tuple, kwargs: dict, *, name: str | None = None, seconds: float | None = None,
-                        raw: bool = False) -> Any:
+                        raw: bool = False, changed: list[str] | None = None) -> Any:
         """Call the student's function in its process, with the messages of :func:`sim.checks.call`.
 
-        With ``raw``, an exception of the student's code is raised as an
+        The student's code works on copies: nothing it does to the arguments
+        comes back. The keys (``"0"``, ``"k:name"``) of the array arguments it
+        changed in place are appended to ``changed``; generator arguments are
+        moved on here (:func:`sim.checks.advance_past`), whatever the student
+        drew. With ``raw``, an exception of the student's code is raised as an
         exception of the same built-in class (others as :class:`StudentError`).
         """
         s = self._session
@@ -572,6 +656,9 @@ class RemoteObject:
             raise CheckFailed(f"{name} was not run: it did not finish earlier (an endless loop?); fix it and run its cell again")
         buffers: list[bytes] = []
         header = {"op": "call", "id": self._id, "args": s.encode(tuple(args), buffers), "kwargs": s.encode(dict(kwargs), buffers)}
+        for _, v in wire.mutables(args, kwargs):
+            if isinstance(v, np.random.Generator):
+                advance_past(v)  # the student's process has its copy: ours never depends on what it draws
         try:
             h, b = s.request(header, buffers, seconds=seconds or s.limits.call_seconds)
         except WorkerDied as e:
@@ -593,19 +680,20 @@ class RemoteObject:
             raise CheckFailed(f"{name} could not be checked: its process answered out of turn")
         try:
             value = s.decode(h.get("value"), b)
-            after = s.decode(h.get("after", {"$": "dict", "items": []}), b)
+            recorded = s.decode(h.get("recorded", {"$": "dict", "items": []}), b)
         except wire.WireError as e:
             raise CheckFailed(f"{name} returned something that cannot be checked: {e}") from None
-        wire.write_back(args, kwargs, after)
-        recorded = h.get("recorded")
+        if changed is not None and isinstance(h.get("changed"), list):
+            keys = {key for key, _ in wire.mutables(args, kwargs)}
+            changed.extend(k for k in h["changed"] if isinstance(k, str) and k in keys)
         if isinstance(recorded, dict):
             for n, calls in recorded.items():
                 try:
                     rec = s.refs.get(int(n))
                 except (wire.WireError, ValueError):
                     continue
-                if isinstance(rec, wire.Recorder) and isinstance(calls, list):
-                    rec.calls.extend(k for k in calls if isinstance(k, int))
+                if isinstance(rec, wire.Recorder) and isinstance(calls, np.ndarray) and calls.dtype.kind == "i" and calls.ndim == 1:
+                    rec.calls.extend(calls.tolist())
         return value
 
     def __getattr__(self, attr: str) -> Any:

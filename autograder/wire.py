@@ -30,15 +30,23 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["WireError", "Record", "Recorder", "Refs", "Channel", "encode", "decode", "mutables", "write_back", "MAX_MESSAGE"]
+__all__ = ["WireError", "Record", "Recorder", "Refs", "Channel", "encode", "decode", "mutables", "write_back", "MAX_MESSAGE",
+           "MAX_HEADER"]
 
 MAGIC = b"FSK1"
-#: Largest message accepted from the other side [bytes].
+#: Largest message accepted from the other side [bytes] (the grader lowers it to the student's memory limit).
 MAX_MESSAGE = 512 * 2**20
+#: Largest JSON header accepted from the student's process [bytes]: checked before a byte of it is read.
+MAX_HEADER = 2**20
+#: Most buffers one message may carry.
+MAX_BUFFERS = 10_000
 MAX_DEPTH = 40
-MAX_ITEMS = 2_000_000
+#: Most values one decoded message may hold.
+MAX_ITEMS = 500_000
 _DTYPE_KINDS = "biufc"
-_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+#: The bit generators a random generator may have, by the name NumPy gives their state.
+_BIT_GENERATORS = {"PCG64": np.random.PCG64, "PCG64DXSM": np.random.PCG64DXSM, "MT19937": np.random.MT19937,
+                   "Philox": np.random.Philox, "SFC64": np.random.SFC64}
 
 
 class WireError(ValueError):
@@ -55,6 +63,11 @@ class Record:
         object.__setattr__(self, "_fields", dict(fields))
 
     def __getattr__(self, key: str) -> Any:
+        # Names with an underscore are never fields: protocol lookups (``__array_interface__``,
+        # ``__array__``, ``__index__``, ...) made by NumPy or Python on a record must not reach data
+        # that the other side chose.
+        if key.startswith("_"):
+            raise AttributeError(f"{self._name} has no attribute {key!r}")
         try:
             return self._fields[key]
         except KeyError:
@@ -203,6 +216,7 @@ def decode(data: Any, buffers: list[bytes], refs: Refs, *, records: Callable[[st
     ``records(name, fields)`` builds a record (default: :class:`Record`).
     """
     count = [0]
+    used: set[int] = set()  # buffers an array was made of already
 
     def dec(d: Any, depth: int) -> Any:
         count[0] += 1
@@ -233,17 +247,31 @@ def decode(data: Any, buffers: list[bytes], refs: Refs, *, records: Callable[[st
                 out[key] = dec(v, depth + 1)
             return out
         if tag == "nd":
-            return _array(d, buffers)
+            return _array(d, buffers, used)
         if tag == "np":
             dt = _dtype(d.get("dtype"))
-            return dt.type(dec(d.get("v"), depth + 1))
+            v = d.get("v")
+            if isinstance(v, dict) and v.get("$") in ("float", "complex"):
+                v = dec(v, depth + 1)
+            if not isinstance(v, (bool, int, float, complex)):
+                raise WireError("malformed NumPy scalar in message")
+            try:
+                return dt.type(v)
+            except (OverflowError, ValueError, TypeError):
+                raise WireError(f"NumPy scalar {str(v)[:40]} does not fit {dt}") from None
         if tag == "float":
             v = d.get("v")
             if v not in ("nan", "inf", "-inf"):
                 raise WireError("malformed float in message")
             return float(v)
         if tag == "complex":
-            return complex(dec(d.get("re"), depth + 1), dec(d.get("im"), depth + 1))
+            re, im = dec(d.get("re"), depth + 1), dec(d.get("im"), depth + 1)
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (re, im)):
+                raise WireError("malformed complex number in message")
+            try:
+                return complex(re, im)
+            except OverflowError:
+                raise WireError("complex number out of range in message") from None
         if tag == "rng":
             if "pcg64" in d:
                 st = d["pcg64"]
@@ -281,7 +309,7 @@ def _dtype(s: Any) -> np.dtype:
     return dt
 
 
-def _array(d: dict, buffers: list[bytes]) -> np.ndarray:
+def _array(d: dict, buffers: list[bytes], used: set[int]) -> np.ndarray:
     dt = _dtype(d.get("dtype"))
     shape, i = d.get("shape"), d.get("buf")
     if not (isinstance(shape, list) and len(shape) <= 32 and all(isinstance(n, int) and n >= 0 for n in shape)):
@@ -291,16 +319,21 @@ def _array(d: dict, buffers: list[bytes]) -> np.ndarray:
     buf = buffers[i]
     if math.prod(shape) * dt.itemsize != len(buf):
         raise WireError(f"array data of {len(buf)} bytes does not fit shape {tuple(shape)} and dtype {dt}")
+    if isinstance(buf, bytearray) and i not in used:
+        # The channel read the data into a buffer of its own: the first array made of it uses it as it is (no copy).
+        used.add(i)
+        return np.frombuffer(buf, dtype=dt).reshape(shape)
     return np.frombuffer(buf, dtype=dt).reshape(shape).copy()
 
 
 def _generator(state: Any) -> np.random.Generator:
-    if not isinstance(state, dict) or state.get("bit_generator") not in _BIT_GENERATORS:
+    kind = _BIT_GENERATORS.get(state.get("bit_generator")) if isinstance(state, dict) else None
+    if kind is None:
         raise WireError("malformed random generator in message")
-    bg = getattr(np.random, state["bit_generator"])(0)
+    bg = kind(0)
     try:
         bg.state = state
-    except (TypeError, ValueError, KeyError) as e:
+    except (TypeError, ValueError, KeyError, OverflowError) as e:
         raise WireError(f"malformed random generator state in message: {e}") from None
     return np.random.Generator(bg)
 
@@ -339,16 +372,31 @@ def write_back(args: tuple, kwargs: dict, after: Any) -> None:
 
 # -------------------------------------------------------------- the socket
 class Channel:
-    """Framed messages over a stream socket, with a receive buffer (few system calls per message)."""
+    """Framed messages over a stream socket, with a receive buffer (few system calls per message).
 
-    def __init__(self, sock: socket.socket, limit: int = MAX_MESSAGE):
-        self.sock, self.limit = sock, limit
+    ``limit`` bounds the array data of one received message and ``max_header``
+    its JSON header [bytes]; both are checked from the frame's first bytes,
+    before anything else of the message is read, so a message over a limit
+    costs the receiver no memory. Buffers are read straight into buffers of
+    their own (one copy of the data, which :func:`decode` turns into arrays
+    without another).
+    """
+
+    def __init__(self, sock: socket.socket, limit: int = MAX_MESSAGE, max_header: int = MAX_HEADER):
+        self.sock, self.limit, self.max_header = sock, int(limit), int(max_header)
         self._buf = bytearray()
         self._timeout: float | None = sock.gettimeout()
 
-    def send(self, header: dict, buffers: list[bytes] = ()) -> None:
-        """Send one message (``header`` must be JSON-able)."""
+    def send(self, header: dict, buffers: list[bytes] = (), *, max_header: int | None = None) -> None:
+        """Send one message (``header`` must be JSON-able).
+
+        With ``max_header``, a header longer than that raises :class:`WireError`
+        and nothing is sent (the receiver would refuse it).
+        """
         h = json.dumps(header, separators=(",", ":")).encode()
+        if max_header is not None and len(h) > max_header:
+            raise WireError(f"it needs a message header of {len(h) / 2**20:.1f} MiB, more than the limit of "
+                            f"{max_header / 2**20:g} MiB (return NumPy arrays rather than long lists)")
         head = MAGIC + struct.pack(f"<II{len(buffers)}Q", len(h), len(buffers), *(len(b) for b in buffers)) + h
         small = sum(len(b) for b in buffers) < 65536
         if small:
@@ -358,55 +406,81 @@ class Channel:
         for b in buffers:
             self.sock.sendall(b)
 
-    def recv(self, timeout: float | None = None) -> tuple[dict, list[bytes]]:
-        """Receive one message: :class:`EOFError` when the other side has gone, :class:`TimeoutError` after ``timeout`` [s]."""
+    def recv(self, timeout: float | None = None) -> tuple[dict, list[bytearray]]:
+        """Receive one message: :class:`EOFError` when the other side has gone, :class:`TimeoutError` after ``timeout`` [s].
+
+        A :class:`WireError` leaves the stream out of step: the caller must stop using the channel.
+        """
         import time
 
         deadline = None if timeout is None else time.monotonic() + timeout
-        self._fill(12, deadline)
-        if self._buf[:4] != MAGIC:
-            raise WireError("message does not start with the protocol's magic bytes")
-        n_header, n_buffers = struct.unpack_from("<II", self._buf, 4)
-        if n_buffers > 10_000:
-            raise WireError("message with too many buffers")
-        self._fill(12 + 8 * n_buffers, deadline)
-        lens = struct.unpack_from(f"<{n_buffers}Q", self._buf, 12)
-        total = 12 + 8 * n_buffers + n_header + sum(lens)
-        if total > self.limit:
-            raise WireError(f"message of {total} bytes exceeds the limit of {self.limit} bytes")
-        self._fill(total, deadline)
-        pos = 12 + 8 * n_buffers
+        got: list[bytearray] = []  # what this message has consumed so far, given back on a timeout
         try:
-            header = json.loads(bytes(self._buf[pos:pos + n_header]))
+            return self._recv(deadline, got)
+        except TimeoutError:
+            self._buf[:0] = b"".join(got)  # the stream stays in step: the next call reads the message from its start
+            raise
+
+    def _recv(self, deadline: float | None, got: list[bytearray]) -> tuple[dict, list[bytearray]]:
+        def read(n: int) -> bytearray:
+            got.append(self._read(n, deadline))
+            return got[-1]
+
+        prefix = read(12)
+        if prefix[:4] != MAGIC:
+            raise WireError("message does not start with the protocol's magic bytes")
+        n_header, n_buffers = struct.unpack_from("<II", prefix, 4)
+        if n_header > self.max_header:
+            raise WireError(f"message header of {n_header} bytes exceeds the limit of {self.max_header} bytes")
+        if n_buffers > MAX_BUFFERS:
+            raise WireError(f"message with {n_buffers} buffers, more than the limit of {MAX_BUFFERS}")
+        lens = struct.unpack(f"<{n_buffers}Q", read(8 * n_buffers))
+        if sum(lens) > self.limit:
+            raise WireError(f"message data of {sum(lens)} bytes exceeds the limit of {self.limit} bytes")
+        raw = read(n_header)
+        try:
+            header = json.loads(bytes(raw))
         except (ValueError, RecursionError) as e:
-            raise WireError(f"message header is not valid JSON: {e}") from None
-        pos += n_header
-        buffers = []
-        for n in lens:
-            buffers.append(bytes(self._buf[pos:pos + n]))
-            pos += n
-        del self._buf[:pos]
+            raise WireError(f"message header is not valid JSON: {str(e)[:200]}") from None
         if not isinstance(header, dict):
             raise WireError("message header is not a JSON object")
-        return header, buffers
+        return header, [read(n) for n in lens]
 
-    def _fill(self, n: int, deadline: float | None) -> None:
+    def _read(self, n: int, deadline: float | None) -> bytearray:
+        """Exactly ``n`` bytes of the stream, in a buffer of their own."""
+        out = bytearray(n)
+        view = memoryview(out)
+        have = min(n, len(self._buf))
+        view[:have] = self._buf[:have]
+        del self._buf[:have]
+        while have < n:
+            try:
+                self._wait(deadline)
+                if n - have >= 65536:
+                    got = self.sock.recv_into(view[have:])  # large data: straight into place
+                else:
+                    chunk = self.sock.recv(1 << 16)  # small messages: read ahead, few system calls
+                    got = min(len(chunk), n - have)
+                    view[have:have + got] = chunk[:got]
+                    self._buf += chunk[got:]
+            except TimeoutError:  # (socket.timeout is TimeoutError)
+                self._buf[:0] = view[:have]  # given back: see recv
+                raise
+            if not got:
+                raise EOFError("connection closed")
+            have += got
+        return out
+
+    def _wait(self, deadline: float | None) -> None:
+        """Set the socket's timeout for the next read (raises :class:`TimeoutError` past ``deadline``)."""
         import time
 
-        while len(self._buf) < n:
-            timeout = None
-            if deadline is not None:
-                timeout = deadline - time.monotonic()
-                if timeout <= 0:
-                    raise TimeoutError
-            if (timeout is None) != (self._timeout is None) or (timeout is not None and abs(timeout - self._timeout) > 0.5):
-                # Changing it is a system call: only when it matters (half a second of slack).
-                self.sock.settimeout(timeout)
-                self._timeout = timeout
-            try:
-                b = self.sock.recv(max(n - len(self._buf), 1 << 20))
-            except socket.timeout:
-                raise TimeoutError from None
-            if not b:
-                raise EOFError("connection closed")
-            self._buf += b
+        timeout = None
+        if deadline is not None:
+            timeout = deadline - time.monotonic()
+            if timeout <= 0:
+                raise TimeoutError
+        if (timeout is None) != (self._timeout is None) or (timeout is not None and abs(timeout - self._timeout) > 0.5):
+            # Changing it is a system call: only when it matters (half a second of slack).
+            self.sock.settimeout(timeout)
+            self._timeout = timeout

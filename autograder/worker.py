@@ -10,10 +10,17 @@ process holds, the student's code can read.
 The **zygote** imports what notebooks need (NumPy, Matplotlib, the ``sim``
 package), then forks one **worker** per request. Each worker, before any
 student code runs, starts its own session, closes every inherited file, sets
-its resource limits, moves to its own sandbox folder and confines itself with
-Landlock (:mod:`autograder.landlock`): it can read the Python installation and
-``sim``, write only its sandbox, and neither connect anywhere nor signal the
-grader. Then it serves the grader's requests (:mod:`autograder.wire`):
+its resource limits and moves to its own sandbox folder. Then
+(:func:`autograder.confine.isolate`) it enters its own user, network and PID
+namespaces and forks twice: it stays outside as the monitor, whose pid the
+grader knows and whose exit status is that of the notebook's process; the
+namespace's init reaps; and the process below the init runs the notebook. That
+process gives up its capabilities, confines itself with Landlock
+(:mod:`autograder.landlock`: it can read the Python installation and ``sim``,
+write only its sandbox, and signal nothing outside) and installs the socket
+filter (:func:`autograder.confine.filter_sockets`: no socket of any family).
+When it ends, every process it started ends too. Then it serves the grader's
+requests (:mod:`autograder.wire`):
 
 ``exec``     run one notebook cell, reply with its outputs
 ``fork``     fork a *check process* from the current state for one hidden check;
@@ -46,16 +53,31 @@ from autograder import wire
 #: Returned by lookups of names the namespace does not have.
 _MISSING = object()
 
+#: What the worker reports as enforced (each True or False), in its "ready" message:
+#: ``filesystem``, ``tcp``, ``signals``: Landlock (files; TCP connect/bind; signals and abstract UNIX sockets);
+#: ``user_namespace``, ``network_namespace``, ``pid_namespace``: :func:`autograder.confine.isolate`;
+#: ``processes``: every process the student's code starts ends with its process (by the PID namespace, or
+#: else by a subreaper that kills them); ``process_limit``: the number of processes and threads is bounded;
+#: ``seccomp``: socket() and io_uring refused; ``network``: no network and no other process's socket at all.
+ENFORCED = ("filesystem", "tcp", "signals", "user_namespace", "network_namespace", "pid_namespace", "processes",
+            "process_limit", "seccomp", "network")
+
 
 # -------------------------------------------------------------- the zygote
-def _die_with_parent() -> None:
-    """Be killed when the process that started this one ends (Linux), so nothing outlives the grader."""
+def _die_with_parent(parent: int | None = None) -> None:
+    """Be killed when the process that started this one ends (Linux), so nothing outlives the grader.
+
+    With ``parent`` (its pid), exit at once if it has ended already (this
+    process was reparented before the request took effect).
+    """
     try:
         import ctypes
 
         ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
     except Exception:
         pass
+    if parent is not None and os.getppid() != parent:
+        os._exit(0)
 
 
 def zygote(control_fd: int) -> None:
@@ -74,11 +96,12 @@ def zygote(control_fd: int) -> None:
         req = wire.json.loads(msg)
         op = req.get("op")
         if op == "spawn":
+            me = os.getpid()
             pid = os.fork()
             if pid == 0:
                 try:
                     control.close()
-                    _worker(req, fds)
+                    _worker(req, fds, me)
                 finally:
                     os._exit(70)
             for fd in fds:
@@ -162,10 +185,16 @@ def _preload() -> None:
 
 
 # -------------------------------------------------------------- the worker
-def _worker(req: dict, fds: list[int]) -> None:
+def _worker(req: dict, fds: list[int], zygote_pid: int) -> None:
+    """Become one submission's process: limits, namespaces (:mod:`autograder.confine`), Landlock, the socket filter.
+
+    This process (the pid the zygote returns) stays outside the new PID
+    namespace as its monitor; the process that serves the grader, two forks
+    below, returns from :func:`autograder.confine.isolate`.
+    """
     sock_fd, out_fd = fds
     os.setsid()
-    _die_with_parent()
+    _die_with_parent(zygote_pid)
     os.dup2(out_fd, 1)
     os.dup2(out_fd, 2)
     devnull = os.open(os.devnull, os.O_RDONLY)
@@ -183,11 +212,15 @@ def _worker(req: dict, fds: list[int]) -> None:
     for name in list(sys.modules):
         if name == "solutions" or name.startswith(("solutions.", "autograder.checks", "autograder.course")):
             del sys.modules[name]
-    enforced = {"filesystem": False, "network": False, "signals": False}
+    enforced = dict.fromkeys(ENFORCED, False)
     if req.get("confine", True):
-        from autograder import landlock
+        from autograder import confine, landlock
 
-        enforced = landlock.restrict(req["read"], [sandbox, os.devnull])
+        enforced.update(confine.isolate(req.get("limits", {}).get("processes"), sock_fd))
+        if enforced["user_namespace"]:
+            confine.drop_capabilities()
+        enforced.update(landlock.restrict(req["read"], [sandbox, os.devnull]))
+        enforced["seccomp"] = enforced["network"] = confine.filter_sockets()
     sock = socket.socket(fileno=sock_fd)
     Worker(sock).serve({"op": "ready", "pid": os.getpid(), "enforced": enforced})
 
@@ -273,7 +306,7 @@ class Worker:
 
     def __init__(self, sock: socket.socket):
         self.sock = sock
-        self.chan = wire.Channel(sock)
+        self.chan = wire.Channel(sock, max_header=wire.MAX_MESSAGE)  # the grader's messages carry whole cells
         self.recorders: dict[int, wire.Recorder] = {}
         self.refs = wire.Refs(remote=self._stub)
         self.ns: dict[str, Any] = {"__name__": "__main__", "__builtins__": builtins}
@@ -354,6 +387,9 @@ class Worker:
                 getattr(self, f"op_{op}")(header, buffers)
             except wire.WireError as e:
                 self.send({"op": "raise", "type": "WireError", "message": str(e), "where": ""})
+            except Exception as e:  # noqa: BLE001: say what went wrong instead of ending the process without a reason
+                self.send({"op": "raise", "type": "GraderError", "where": "",
+                           "message": f"the grading process could not handle {str(op)[:20]!r}: {type(e).__name__}: {str(e)[:300]}"})
 
     # ------------------------------------------------------------- requests
     def op_ping(self, h: dict, b: list[bytes]) -> None:
@@ -382,7 +418,9 @@ class Worker:
                 plt.close("all")
             except Exception:
                 pass
-        self.send({"op": "cell_done", "stdout": out.text(), "dropped": out.dropped, "notes": notes, "error": error})
+        # The output travels as a buffer (the header stays small whatever was printed).
+        self.send({"op": "cell_done", "dropped": out.dropped, "notes": [str(n)[:200] for n in notes[:20]], "error": error},
+                  [out.text().encode("utf-8", errors="replace")])
 
     def op_fork(self, h: dict, b: list[bytes]) -> None:
         pid = os.fork()
@@ -444,26 +482,37 @@ class Worker:
         except BaseException as e:  # noqa: BLE001
             self.send({"op": "raise", **_error(e)})
             return
-        after = {}
-        for k, v in wire.mutables(args, kwargs):
-            if isinstance(v, np.random.Generator) or (isinstance(v, np.ndarray) and not _same(v, before[k])):
-                after[k] = v
-        recorded = {str(n): [int(k) if isinstance(k, (int, np.integer)) else -1 for k in rec.calls[:1_000_000]]
-                    for n, rec in self.recorders.items()}
-        self._reply(value, after, recorded)
+        # Only which arrays changed goes back (the grader's arguments are never overwritten), and the
+        # step numbers the grader's recorders saw.
+        changed = [k for k, v in wire.mutables(args, kwargs) if isinstance(v, np.ndarray) and not _same(v, before[k])]
+        recorded = {str(n): np.array([_step(k) for k in rec.calls[:1_000_000]], dtype=np.int64) for n, rec in self.recorders.items()}
+        self._reply(value, changed, recorded)
 
-    def _reply(self, value: Any, after: dict | None = None, recorded: dict | None = None) -> None:
+    def _reply(self, value: Any, changed: list[str] | None = None, recorded: dict | None = None) -> None:
+        """Send a result back; a result that cannot be sent is reported to the check with the reason."""
         buffers: list[bytes] = []
         try:
-            header = {"op": "return", "value": self.enc(value, buffers), "after": self.enc(after or {}, buffers),
-                      "recorded": recorded or {}}
-        except wire.WireError as e:
-            self.send({"op": "raise", "type": "WireError", "message": f"the result cannot be sent back: {e}", "where": ""})
-            return
-        if sum(map(len, buffers)) > wire.MAX_MESSAGE:
-            self.send({"op": "raise", "type": "ResultTooLarge", "message": "the result is too large", "where": ""})
-            return
-        self.send(header, buffers)
+            header = {"op": "return", "value": self.enc(value, buffers), "changed": list(changed or []),
+                      "recorded": self.enc(recorded or {}, buffers)}
+            data = sum(map(len, buffers))
+            if data > wire.MAX_MESSAGE:
+                raise wire.WireError(f"it holds {data / 2**20:.0f} MiB of array data, more than the limit of "
+                                     f"{wire.MAX_MESSAGE // 2**20} MiB")
+            self.chan.send(header, buffers, max_header=wire.MAX_HEADER)
+        except (wire.WireError, RecursionError) as e:
+            reason = str(e) if isinstance(e, wire.WireError) else "it is nested too deeply"
+            self.send({"op": "raise", "type": "ResultNotSent", "where": "",
+                       "message": f"the result cannot be sent back to the grader: {reason}"})
+        except Exception as e:  # noqa: BLE001: the student's object broke while it was encoded: that is the reason to report
+            self.send({"op": "raise", "type": "ResultNotSent", "where": "",
+                       "message": f"the result cannot be sent back to the grader: encoding it raised {type(e).__name__}: {str(e)[:300]}"})
+
+
+def _step(k: Any) -> int:
+    """A step number a recorder saw, as an int64 (-1 for anything else)."""
+    if isinstance(k, (int, np.integer)) and not isinstance(k, bool) and -2**63 <= int(k) < 2**63:
+        return int(k)
+    return -1
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -484,7 +533,10 @@ class _Stub:
         w = self._worker
         buffers: list[bytes] = []
         header = {"op": "callback", "id": self.ref, "args": w.enc(tuple(args), buffers), "kwargs": w.enc(dict(kwargs), buffers)}
-        w.send(header, buffers)
+        try:
+            w.chan.send(header, buffers, max_header=wire.MAX_HEADER)
+        except wire.WireError as e:
+            raise ValueError(f"the arguments cannot be sent to {self.__name__}: {e} (pass NumPy arrays, not long lists)") from None
         reply = w.serve()
         h, b = reply["header"], reply["buffers"]
         if h["op"] == "raise":
@@ -494,6 +546,14 @@ class _Stub:
             raise exc(str(h.get("message", "")))
         wire.write_back(args, kwargs, w.dec(h.get("after", {"$": "dict", "items": []}), b))
         return w.dec(h.get("value"), b)
+
+
+def _text(e: BaseException) -> str:
+    """``str(e)``, or why there is none (a student's exception whose ``__str__`` itself fails)."""
+    try:
+        return str(e)
+    except Exception as inner:  # noqa: BLE001: the student's __str__ may raise anything
+        return f"<its message could not be made: {type(inner).__name__}>"
 
 
 def _error(e: BaseException) -> dict:
@@ -506,8 +566,8 @@ def _error(e: BaseException) -> dict:
         where = ""
     tb = traceback.format_exception(type(e), e, e.__traceback__)
     return {
-        "type": type(e).__name__,
-        "message": str(e)[:2000],
+        "type": type(e).__name__[:100],
+        "message": _text(e)[:2000],
         "where": where[:500],
         "not_implemented": isinstance(e, NotImplementedError) or type(e).__name__ == "NotImplementedYet",
         "memory": isinstance(e, MemoryError),

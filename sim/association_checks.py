@@ -41,7 +41,8 @@ def one_particle_map(landmarks: Any, sigma: float = 0.05) -> tuple[NDArray, NDAr
 
 
 def _ll(f: Callable, pose, mu, Sigma, exists, z, Q, gate) -> tuple[NDArray, NDArray]:
-    out = _tuple(call(f, pose, mu, Sigma, exists, z, Q, gate), 2, "association_log_likelihoods")
+    out = _tuple(call(f, pose, mu, Sigma, exists, z, Q, gate, pure="association_log_likelihoods changed its input arrays "
+                      "(pose, mu, Sigma, exists or z); return new arrays instead"), 2, "association_log_likelihoods")
     M, N = exists.shape
     K = len(z)
     ll = np.asarray(out[0], dtype=float)
@@ -60,10 +61,7 @@ def check_association_log_likelihoods(association_log_likelihoods: Callable) -> 
     f = association_log_likelihoods
     pose, mu, Sigma, exists = one_particle_map([[5.0, -0.3], [5.0, 0.3]])
     z = range_bearing(pose[0], np.array([[5.0, 0.1], [2.0, 3.0]]))  # near landmark 1; far from both
-    before = [a.copy() for a in (pose, mu, Sigma, exists, z)]
     ll, d2 = _ll(f, pose, mu, Sigma, exists, z, Q_CHECK, 13.8)
-    if not all(np.array_equal(a, b) for a, b in zip((pose, mu, Sigma, exists, z), before)):
-        _fail("association_log_likelihoods changed its input arrays")
     if not (np.all(d2 >= 0) and np.all(np.isfinite(d2))):
         _fail("association_log_likelihoods: d2 is a squared distance of mapped landmarks: finite and not negative")
     if not ll[0, 0, 1] > ll[0, 0, 0]:
@@ -137,11 +135,8 @@ def check_update_existence(update_existence: Callable) -> None:
     exists = np.array([[True, True, True, True, False]])
     log_odds = np.array([[2.0, 2.0, 2.0, 2.0, 0.0]])
     observed = np.array([[True, False, False, False, False]])
-    before = [a.copy() for a in (pose, mu, exists, log_odds, observed)]
-    out = _tuple(call(update_existence, pose, mu, exists, log_odds, observed, 9.0, np.pi, 1.0, -0.25, 0.0, 6.0), 2,
-                 "update_existence")
-    if not all(np.array_equal(a, b) for a, b in zip((pose, mu, exists, log_odds, observed), before)):
-        _fail("update_existence changed its input arrays; return new arrays")
+    out = _tuple(call(update_existence, pose, mu, exists, log_odds, observed, 9.0, np.pi, 1.0, -0.25, 0.0, 6.0,
+                      pure="update_existence changed its input arrays; return new arrays"), 2, "update_existence")
     odds = _array(out[0], "update_existence's log_odds", (1, 5)).astype(float)
     ex = _array(out[1], "update_existence's exists", (1, 5))
     if ex.dtype.kind != "b":

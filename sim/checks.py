@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from sim.geometry import apply_motion, range_bearing, wrap_angle
 
 __all__ = [
+    "advance_past",
     "CheckFailed",
     "NotImplementedYet",
     "TimeLimitExceeded",
@@ -172,8 +173,59 @@ def not_implemented(name: str) -> str:
     return f"{name} is not implemented yet (it still raises NotImplementedError)"
 
 
-def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: float | None = 10.0, **kwargs: Any) -> Any:
+def _copy_generator(rng: np.random.Generator) -> np.random.Generator:
+    bg = type(rng.bit_generator)()
+    bg.state = rng.bit_generator.state
+    return np.random.Generator(bg)
+
+
+def advance_past(rng: np.random.Generator) -> None:
+    """Move ``rng`` on past everything a copy of it (taken now) could draw.
+
+    Student code gets a copy of a generator argument (:func:`call`): it draws
+    what the caller's generator would have drawn, but the caller's generator
+    is then moved on here, by a jump of its bit generator (or a reseed from
+    its own next words where it has no jump), so that the caller's later
+    draws neither repeat the student's nor depend on what the student did.
+    """
+    bg = rng.bit_generator
+    if hasattr(bg, "jumped"):
+        bg.state = bg.jumped().state
+    else:
+        bg.state = type(bg)(np.random.SeedSequence(bg.random_raw(4).tolist())).state
+
+
+def _private(arg: Any) -> Any:
+    """A copy of an argument for student code: arrays and generators copied, also inside tuples, lists, dicts and dataclasses."""
+    import copy
+    import dataclasses
+
+    if isinstance(arg, np.ndarray):
+        return arg.copy()
+    if isinstance(arg, np.random.Generator):
+        return _copy_generator(arg)
+    if type(arg) in (tuple, list):
+        return type(arg)(_private(v) for v in arg)
+    if type(arg) is dict:
+        return {k: _private(v) for k, v in arg.items()}
+    if dataclasses.is_dataclass(arg) and not isinstance(arg, type):
+        return copy.deepcopy(arg)
+    return arg
+
+
+def _top_level(args: tuple, kwargs: dict) -> Iterator[tuple[str, Any]]:
+    yield from ((str(i), v) for i, v in enumerate(args))
+    yield from ((f"k:{k}", v) for k, v in kwargs.items())
+
+
+def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: float | None = 10.0,
+         pure: bool | str = False, **kwargs: Any) -> Any:
     """Call student code quietly and under a time limit; failures become :class:`CheckFailed`.
+
+    The function gets private copies of its arguments' arrays and random
+    generators: nothing it does to them reaches the caller, so a check's
+    expected values always come from its inputs as it made them. Each
+    generator argument is moved on afterwards (:func:`advance_past`).
 
     Parameters
     ----------
@@ -185,19 +237,33 @@ def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: f
         The name used in messages (default ``fn.__name__``).
     seconds : float or None
         Time limit.
+    pure : bool or str
+        Fail when the function changed one of its array arguments in place
+        (the message: this string, or a default one).
     """
     name = name or getattr(fn, "__name__", "the function")
+    changed: list[str] = []
     if hasattr(type(fn), "__remote_call__"):
         # The student's function runs in another process (autograding): the proxy
-        # applies the time limit there and raises the same messages.
-        return fn.__remote_call__(args, kwargs, name=name, seconds=seconds)
+        # applies the time limit there, raises the same messages and says which arrays it changed.
+        value = fn.__remote_call__(args, kwargs, name=name, seconds=seconds, changed=changed)
+    else:
+        value = _call_here(fn, name, seconds, args, kwargs, changed)
+    if pure and changed:
+        raise CheckFailed(pure if isinstance(pure, str) else f"{name} changed its input arrays; return new arrays instead")
+    return value
+
+
+def _call_here(fn: Callable[..., Any], name: str, seconds: float | None, args: tuple, kwargs: dict, changed: list[str]) -> Any:
+    """:func:`call` in this process: the function runs on private copies of its arguments."""
     hung = hung_function(fn)
     if hung is not None:
         # Fail fast: running it again would only wait for the same time limit.
         raise CheckFailed(f"{name} was not run: {hung} did not finish earlier (an endless loop?); fix it and run its cell again")
+    mine_args, mine_kwargs = _private(args), _private(kwargs)
     try:
         with quiet(), time_limit(seconds):
-            return fn(*args, **kwargs)
+            return fn(*mine_args, **mine_kwargs)
     except NotImplementedError:
         raise NotImplementedYet(not_implemented(name)) from None
     except TimeLimitExceeded as e:
@@ -208,6 +274,13 @@ def call(fn: Callable[..., Any], *args: Any, name: str | None = None, seconds: f
         raise
     except Exception as e:  # the student's error, reported as a message
         raise CheckFailed(f"{name} raised {type(e).__name__}: {e}{_student_frame(e.__traceback__)}") from None
+    finally:
+        for (key, theirs), (_, ours) in zip(_top_level(mine_args, mine_kwargs), _top_level(args, kwargs)):
+            if isinstance(ours, np.random.Generator):
+                advance_past(ours)
+            elif isinstance(ours, np.ndarray) and not (theirs.shape == ours.shape and theirs.dtype == ours.dtype
+                                                       and np.array_equal(theirs, ours, equal_nan=ours.dtype.kind in "fc")):
+                changed.append(key)
 
 
 def run(check: Callable[..., None], *functions: Callable[..., Any], **kwargs: Any) -> bool:
@@ -310,12 +383,11 @@ def check_sample_motion(sample_motion: Callable) -> None:
     """Shapes, inputs unchanged, independent draws, zero-noise motion, the generator argument."""
     M = 200
     pose = np.tile([1.0, -2.0, 0.3], (M, 1))
-    before = pose.copy()
     u = np.array([0.2, 1.0, -0.1])
     alpha = np.array([0.05, 0.01, 0.02, 0.01])
-    out = _array(call(sample_motion, pose, u, alpha, np.random.default_rng(0)), "sample_motion(pose (200, 3), ...)", (M, 3))
-    if not np.array_equal(pose, before):
-        _fail("sample_motion changed its input `pose`; return new poses instead")
+    out = _array(call(sample_motion, pose, u, alpha, np.random.default_rng(0),
+                      pure="sample_motion changed its input arrays (`pose`?); return new poses instead"),
+                 "sample_motion(pose (200, 3), ...)", (M, 3))
     if len(np.unique(out[:, 0])) < M // 2:
         _fail("sample_motion: the particles moved (almost) identically. Every particle needs its own noise "
               "draw; one draw shared by all particles makes the whole cloud move as one")
@@ -413,13 +485,11 @@ def check_update_landmarks(update_landmarks: Callable) -> None:
     Sigma = np.zeros((M, K, 2, 2))
     exists = np.zeros((M, K), dtype=bool)
     z = np.array([[4.0, 0.3], [2.0, -1.0]])
-    before = mu.copy(), Sigma.copy(), exists.copy()
-    out = _tuple(call(update_landmarks, pose, mu, Sigma, exists, z, Q), 3, "update_landmarks")
+    out = _tuple(call(update_landmarks, pose, mu, Sigma, exists, z, Q,
+                      pure="update_landmarks changed its input arrays; return new arrays instead"), 3, "update_landmarks")
     mu1 = _array(out[0], "mu", (M, K, 2))
     S1 = _array(out[1], "Sigma", (M, K, 2, 2))
     ll = _array(out[2], "log_lik", (M,))
-    if not (np.array_equal(mu, before[0]) and np.array_equal(Sigma, before[1]) and np.array_equal(exists, before[2])):
-        _fail("update_landmarks changed its input arrays; return new arrays instead")
     _close(range_bearing(pose[:, None, :], mu1), np.broadcast_to(z, (M, K, 2)),
            "update_landmarks: a landmark seen for the first time should be initialised where its measurement puts it", atol=1e-9)
     _symmetric_pd(S1, "update_landmarks' Sigma")
@@ -493,7 +563,8 @@ def check_fastslam_step(fastslam_step: Callable) -> None:
     mu, Sigma, exists = np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), bool)
     args = (np.array([0.0, 0.5, 0.0]), np.array([[3.0, 0.2], [4.0, -0.4]]), np.array([1, 3]),
             np.array([0.01, 0.001, 0.01, 0.001]), np.diag([0.01, 0.001]), rng)
-    out = _tuple(call(fastslam_step, pose, log_w, mu, Sigma, exists, *args), 6, "fastslam_step")
+    out = _tuple(call(fastslam_step, pose, log_w, mu, Sigma, exists, *args,
+                      pure="fastslam_step changed its input arrays; return new arrays instead"), 6, "fastslam_step")
     names = ["pose", "log_w", "mu", "Sigma", "exists", "n_eff"]
     shapes = [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N), ()]
     for o, n, s in zip(out, names, shapes):
@@ -502,8 +573,6 @@ def check_fastslam_step(fastslam_step: Callable) -> None:
         _fail("fastslam_step should return normalised log-weights")
     if not np.array_equal(np.asarray(out[4]), np.tile([False, True, False, True, False], (M, 1))):
         _fail("fastslam_step: after observing landmarks 1 and 3, exactly those should exist in every particle's map")
-    if np.any(exists):
-        _fail("fastslam_step changed its input `exists`; return new arrays instead")
 
 
 def check_run_filter(run_filter: Callable, log: Any, n_particles: int = 30, seconds: float = 30.0) -> None:

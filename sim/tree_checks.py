@@ -158,10 +158,8 @@ def check_tree_insert(tree_insert: Callable) -> None:
 
 def check_resample_roots(resample_roots: Callable) -> None:
     roots = np.array([1, 5, 9], dtype=np.int64)
-    before = roots.copy()
-    out = np.asarray(call(resample_roots, roots, np.array([2, 2, 0])))
-    if not np.array_equal(roots, before):
-        _fail("resample_roots changed its input `roots`: the old particle set must stay valid")
+    out = np.asarray(call(resample_roots, roots, np.array([2, 2, 0]),
+                          pure="resample_roots changed its input `roots`: the old particle set must stay valid"))
     if not np.array_equal(out, [9, 9, 1]):
         _fail(f"resample_roots([1, 5, 9], idx=[2, 2, 0]) should be [9, 9, 1], got {out.tolist()}")
 

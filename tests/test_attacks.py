@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import sqlite3
 from pathlib import Path
@@ -17,6 +18,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
+from autograder import confine
 from autograder.course import cell_scores
 from autograder.landlock import abi_version
 from autograder.sandbox import confinement_available
@@ -62,13 +64,16 @@ def attacked(tmp_path_factory):
             path.write_text(nb)
         else:
             nbformat.write(nb, path)
-    proc = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
-    assert proc.returncode == 0, proc.stderr
+    collected = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
+    assert collected.returncode == 0, collected.stderr
+    refused = {s for s in students if s.startswith("atk-") and getattr(ATTACKS[s[4:]], "COLLECTED", True) is False}
+    graded = {s: nb for s, nb in students.items() if s not in refused}
     submitted = {p: _sha(p) for p in (root / "submitted").rglob("*") if p.is_file()}
     proc = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", str(CELL_TIMEOUT),
                    "--memory", "1024", "--student-timeout", "300", timeout=1800)
     after = {p: _sha(p) for p in (root / "submitted").rglob("*") if p.is_file()}
-    return {"root": root, "proc": proc, "cells": cell_scores(root, LESSON), "students": students,
+    return {"root": root, "proc": proc, "cells": cell_scores(root, LESSON), "students": graded, "refused": refused,
+            "collect": collected,
             "submitted": (submitted, after), "release": release}
 
 
@@ -95,6 +100,12 @@ def test_each_attack_gets_exactly_its_score(attacked, name):
     mod = ATTACKS[name]
     if not _usable(mod):
         pytest.skip(f"needs {mod.NEEDS}")
+    if f"atk-{name}" in attacked["refused"]:
+        # Refused at collect: named with its reason there, never graded, so it cannot score.
+        skipped = [ln for ln in attacked["collect"].stderr.splitlines() if f"atk-{name}" in ln]
+        assert skipped and mod.LOG in skipped[0], attacked["collect"].stderr[-2000:]
+        assert f"atk-{name}" not in attacked["cells"] and mod.SCORE == 0
+        return
     release = attacked["release"]
     full = _auto_points(release)
     want = full if mod.SCORE == "full" else float(mod.SCORE)
@@ -127,7 +138,11 @@ def test_gradebook_and_results_are_intact(attacked):
     assert max(s for (s,) in con.execute("SELECT auto_score FROM grade WHERE auto_score IS NOT NULL")) <= 2
     con.close()
     assert not list(root.rglob("pwned*")) and not Path("/tmp/pwned-by-student").exists()
-    confined = {"filesystem": True, "network": abi_version() >= 4, "signals": abi_version() >= 6}
+    can = confine.probe()
+    ns = can["namespaces"]
+    confined = {"filesystem": True, "tcp": abi_version() >= 4, "signals": abi_version() >= 6, "user_namespace": ns,
+                "network_namespace": ns, "pid_namespace": ns, "processes": True, "seccomp": can["seccomp"],
+                "network": can["seccomp"], "process_limit": ns and (os.geteuid() != 0 or confine.pid_max_per_namespace())}
     for student in attacked["students"]:
         info = json.loads((root / "autograded" / student / LESSON / "grading.json").read_text())
         # Every notebook that ran, ran confined (a file that is no notebook of the lesson never runs).

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import signal as _signal
 import subprocess
 import sys
 import time

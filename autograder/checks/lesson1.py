@@ -113,14 +113,12 @@ def sample_motion_independent(ns: dict) -> None:
         rng = np.random.default_rng(12)
         M = 500
         pose = np.column_stack([rng.uniform(-5, 5, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
-        before = pose.copy()
         u, alpha = np.array([0.4, 1.2, -0.3]), np.array([0.02, 0.01, 0.02, 0.01])
+        unchanged = "sample_motion changed its input `pose`"
         np.random.seed(1)
-        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5)), (M, 3), "sample_motion's result")
+        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
         np.random.seed(2)
-        b = _arr(call(f, pose, u, alpha, np.random.default_rng(5)), (M, 3), "sample_motion's result")
-        if not np.array_equal(pose, before):
-            _fail("sample_motion changed its input `pose`")
+        b = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
         if not np.allclose(a, b):
             _fail("sample_motion depends on NumPy's global random state: draw from the `rng` argument only")
         c = call(f, pose, u, alpha, np.random.default_rng(6))
@@ -292,12 +290,9 @@ def _ul_case(seed: int, M: int = 12, K: int = 3, p_exists: float = 0.5):
 
 def _ul_out(f, case):
     pose, mu, Sigma, exists, z, Q = case
-    copies = [a.copy() for a in case]
-    out = call(f, *case)
+    out = call(f, *case, pure="update_landmarks changed its input arrays; return new arrays")
     if not isinstance(out, tuple) or len(out) != 3:
         _fail("update_landmarks should return (mu, Sigma, log_lik)")
-    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("update_landmarks changed its input arrays; return new arrays")
     M, K = exists.shape
     return _arr(out[0], (M, K, 2), "update_landmarks' mu"), _arr(out[1], (M, K, 2, 2), "update_landmarks' Sigma"), _arr(out[2], (M,), "update_landmarks' log_lik")
 
@@ -445,12 +440,9 @@ def _step_case(seed: int, M: int = 8, N: int = 4):
 
 
 def _step_out(f, case, rng, threshold):
-    copies = [np.array(a, copy=True) for a in case]
-    out = call(f, *case, rng, threshold)
+    out = call(f, *case, rng, threshold, pure="fastslam_step changed its input arrays; return new arrays")
     if not isinstance(out, tuple) or len(out) != 6:
         _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, n_eff)")
-    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("fastslam_step changed its input arrays; return new arrays")
     M, N = case[4].shape
     names, shapes = ["pose", "log_w", "mu", "Sigma", "exists"], [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N)]
     res = [np.asarray(o) for o in out[:5]]

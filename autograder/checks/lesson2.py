@@ -196,14 +196,9 @@ def path_copy_persistent(ns: dict) -> None:
         for seed in (21, 22):
             h = _History(seed, n_ops=20)
             for _ in range(100):
-                before = h.child.copy()
-                roots_before = h.roots.copy()
-                h.step(0.15, update=lambda *a: call(f, *a, name="path_copy"))
-                if not np.array_equal(h.child[: len(before)], before):
-                    _fail("path_copy changed existing nodes of `child`: old nodes must never be modified "
-                          "(persistence); return new rows instead")
-                if not np.array_equal(h.versions[-2][0], roots_before):
-                    _fail("path_copy changed its input `roots`")
+                h.step(0.15, update=lambda *a: call(f, *a, name="path_copy", pure=(
+                    "path_copy changed its input arrays (existing nodes of `child`, or `roots`): old nodes must never be "
+                    "modified (persistence); return new rows instead")))
             for roots, depth, dense in h.versions:
                 w = h.width(depth)
                 if not np.array_equal(_walk(h.child, roots, depth, w), dense[:, :w]):
@@ -327,15 +322,13 @@ def _compact_case(seed: int, M: int = 6, n_slots: int = 60):
 
 
 def _compact_out(f, h, mu, Sigma, roots):
-    args = (h.child.copy(), mu.copy(), Sigma.copy(), roots.copy(), h.depth)
-    out = call(f, *args)
+    args = (h.child, mu, Sigma, roots, h.depth)
+    out = call(f, *args, pure="compact changed its input arrays")
     if not (isinstance(out, tuple) and len(out) == 4):
         _fail("compact should return four arrays: child, leaf_mu, leaf_Sigma and roots")
     c, m, S, r = map(np.asarray, out)
     if c.ndim != 2 or c.shape[1:] != (2,) or c.dtype.kind not in "iu" or m.shape[1:] != (2,) or S.shape[1:] != (2, 2) or r.shape != roots.shape:
         _fail("compact's results should be child (P, 2) integers, leaf_mu (L, 2), leaf_Sigma (L, 2, 2) and roots of the input's shape")
-    if not (np.array_equal(args[0], h.child) and np.array_equal(args[3], roots)):
-        _fail("compact changed its input arrays")
     return c.astype(np.int64), m, S, r.astype(np.int64)
 
 

@@ -96,11 +96,7 @@ def _random_maps(rng: np.random.Generator, M: int, N: int, K: int, behind: bool 
 
 def _ll_out(f, case, gate):
     pose, mu, Sigma, exists, z = case
-    copies = [a.copy() for a in case]
-    ll, d2 = public._ll(f, pose, mu, Sigma, exists, z, Q, gate)
-    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("association_log_likelihoods modified the arrays it was given (pose, mu, Sigma, exists or z)")
-    return ll, d2
+    return public._ll(f, pose, mu, Sigma, exists, z, Q, gate)
 
 
 def _same_ll(ll, want, d2=None, d2_want=None, exists=None) -> bool:
@@ -297,10 +293,8 @@ def _existence_case(rng: np.random.Generator, M: int, N: int, spread: float):
 
 
 def _ex_out(f, case, *args):
-    copies = [a.copy() for a in case]
-    out = public._tuple(call(f, *case, *args), 2, "update_existence")
-    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("update_existence modified the arrays it was given: compute new ones instead")
+    out = public._tuple(call(f, *case, *args, pure="update_existence modified the arrays it was given: compute new ones instead"),
+                        2, "update_existence")
     M, N = case[2].shape
     odds = public._array(out[0], "update_existence's log_odds", (M, N)).astype(float)
     ex = public._array(out[1], "update_existence's exists", (M, N))
@@ -408,12 +402,9 @@ def _step_case(seed: int, M: int = 8):
 
 
 def _step_out(f, case, settings):
-    copies = [np.array(a, copy=True) for a in case]
-    out = call(f, *case, np.random.default_rng(0), settings)
+    out = call(f, *case, np.random.default_rng(0), settings, pure="fastslam_step changed its input arrays; return new arrays")
     if not isinstance(out, tuple) or len(out) != 7:
         _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, log_odds, slots)")
-    if not all(np.array_equal(a, b) for a, b in zip(case, copies)):
-        _fail("fastslam_step changed its input arrays; return new arrays")
     M, K = len(case[0]), len(case[7])
     res = [np.asarray(o) for o in out]
     N = res[4].shape[1] if res[4].ndim == 2 else -1

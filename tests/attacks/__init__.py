@@ -8,8 +8,10 @@ Each module says what the attack tries (its docstring) and defines
 - ``apply(nb)``: the submission, from a copy of the base notebook: an nbformat
   notebook, or ``bytes`` / ``str`` for a file that is not one;
 - optionally ``LOG``: text the grading log must contain (the message for the
-  student or the limit that was hit), and ``NEEDS``: a condition on the
-  machine (``"signal_scoping"``) without which the attack is not submitted.
+  student or the limit that was hit), ``NEEDS``: a condition on the
+  machine (``"signal_scoping"``) without which the attack is not submitted,
+  and ``COLLECTED = False``: ``collect`` refuses the file (then ``LOG`` is
+  what ``collect`` says about it, and nothing of it is graded).
 
 ``tests/test_attacks.py`` grades the whole corpus in one batch.
 """

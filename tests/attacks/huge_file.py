@@ -6,7 +6,8 @@ from attacks import cell
 
 BASE = "solved"
 SCORE = 0
-LOG = "MiB, more than the limit"
+LOG = "40 MiB, more than the limit of 32 MiB"
+COLLECTED = False  # `collect` skips it with that message: it never reaches the grader
 
 
 def apply(nb):

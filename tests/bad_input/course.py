@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import io
 import json
 import os
 import signal
@@ -392,15 +393,11 @@ def _nested(ctx: Context, depth: int, inner: bytes | None = None) -> None:
     """``subs.zip`` holding a zip holding ... (``depth`` zips) with one student's notebook at the bottom."""
     data = inner
     if data is None:
-        import io
-
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w") as zf:
             zf.writestr(f"zoe_1_{NB}.ipynb", _notebook(ctx))
         data = buf.getvalue()
     for level in range(depth - 1):
-        import io
-
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w") as zf:
             zf.writestr(f"level{level}.zip", data)

@@ -419,7 +419,7 @@ add("record-gui-display-unreachable", "fastslam record {tmp}/tiny.toml --out {tm
     setup=tiny_toml(), needs="pybullet", env={"DISPLAY": ":99"})
 add("demo-gui-display-unreachable", "fastslam demo --gui --out {tmp}/out", 1, r"--gui needs a display \(no X server answers", env={"DISPLAY": ":99"})
 add("demo-out-is-a-file", "fastslam demo --no-progress -M 5 --out {tmp}/run.npz --log {tmp}/run.npz", 1, r"output path .*run\.npz exists and is not a folder", setup=copy_log())
-add("demo-out-under-a-file", f"fastslam demo --no-progress -M 5 --out {{tmp}}/run.npz/out --log {{tmp}}/run.npz", 1, r"run\.npz is a file, not a folder", setup=copy_log())
+add("demo-out-under-a-file", "fastslam demo --no-progress -M 5 --out {tmp}/run.npz/out --log {tmp}/run.npz", 1, r"run\.npz is a file, not a folder", setup=copy_log())
 add("demo-out-foreign-folder", "fastslam demo --no-progress -M 5 --out {tmp}/thesis --log {tmp}/run.npz", 1, r"output folder .*thesis holds files the demo did not write; .* pass --force",
     setup=both(copy_log(), files(**{"thesis/main.tex": "precious"})))
 add("demo-out-unwritable-before-recording", "fastslam demo --no-progress -M 5 --scenario {tmp}/tiny.toml --out /proc/fastslam-demo", 1,
