@@ -130,10 +130,8 @@ def check_find_breaks(find_breaks: Callable, config: Any) -> None:
     step = 0.5 * (thr(2.0) + thr(9.0))  # a break at 2 m, none at 9 m
     r = np.array([2.0, 2.0 + step, 9.0, 9.0 + step, np.inf, 3.0, 3.0, 3.0])
     for circular in (True, False):
-        before = r.copy()
-        out = np.asarray(call(find_breaks, r, config, circular=circular, name="find_breaks"))
-        if not np.array_equal(r, before):
-            _fail("find_breaks changed the ranges it was given")
+        out = np.asarray(call(find_breaks, r, config, circular=circular, name="find_breaks",
+                              pure="find_breaks changed the ranges it was given"))
         if out.shape != r.shape or out.dtype != bool:
             _fail(f"find_breaks should return a bool array of shape {r.shape}, got {out.shape} {out.dtype}")
         if not (out[0] and out[1]):
@@ -178,7 +176,8 @@ def check_segment_scan(segment_scan: Callable, config: Any) -> None:
 
 # ------------------------------------------------------------------ circle fits
 def _fit(f: Callable, points) -> tuple[NDArray, NDArray]:
-    out = _tuple(call(f, np.array(points, dtype=float), name="fit_circle_algebraic"), 2, "fit_circle_algebraic")
+    out = _tuple(call(f, np.array(points, dtype=float), name="fit_circle_algebraic",
+                      pure="fit_circle_algebraic changed the points it was given"), 2, "fit_circle_algebraic")
     lead = np.shape(points)[:-2]
     return _array(out[0], "fit_circle_algebraic's centre", lead + (2,)), _array(out[1], "fit_circle_algebraic's radius", lead)
 
@@ -187,10 +186,7 @@ def check_fit_circle_algebraic(fit_circle_algebraic: Callable) -> None:
     """Exact on noise-free arcs (long and short), a stack of arcs at once, inputs unchanged."""
     for centre, R, span in (((3.0, 1.0), 0.5, 1.2), ((-4.0, 6.0), 0.2, 0.5), ((0.0, -2.0), 1.5, 3.0)):
         p = arc_points(centre, R, span, 9)
-        before = p.copy()
         c, r = _fit(fit_circle_algebraic, p)
-        if not np.array_equal(p, before):
-            _fail("fit_circle_algebraic changed the points it was given")
         if np.allclose(c, p.mean(axis=0), atol=1e-3):
             _fail("fit_circle_algebraic returned the points' centroid: the centre of a circle through an arc lies "
                   "behind the arc")

@@ -104,12 +104,10 @@ def check_tree_lookup(tree_lookup: Callable) -> None:
 
 def check_path_copy(path_copy: Callable) -> None:
     child, root, depth = small_tree()
-    before = child.copy()
     roots = np.array([root, root])
-    new_roots, rows = _new_version(call(path_copy, child, roots, 2, np.array([4, 5]), depth, len(child)), 2,
-                                   "path_copy", len(child))
-    if not np.array_equal(child, before):
-        _fail("path_copy changed `child`: nodes must never change once written (return new rows instead)")
+    new_roots, rows = _new_version(call(path_copy, child, roots, 2, np.array([4, 5]), depth, len(child), pure=(
+        "path_copy changed its input arrays (`child` or `roots`): nodes must never change once written (return new rows "
+        "instead)")), 2, "path_copy", len(child))
     if len(rows) != depth * 2:
         _fail(f"path_copy should create exactly one new node per level and particle ({depth * 2} here), created {len(rows)}")
     full = np.concatenate([child, rows])

@@ -241,10 +241,8 @@ def insert_new(ns: dict) -> None:
         for seed in (41, 42, 43):
             h = _History(seed, n_ops=5, n_slots=300)
             for _ in range(40):
-                before = h.child.copy()
-                h.step(0.1, insert=lambda *a: call(f, *a, name="tree_insert"))
-                if not np.array_equal(h.child[: len(before)], before):
-                    _fail("tree_insert changed existing nodes: old nodes must never be modified (return new rows)")
+                h.step(0.1, insert=lambda *a: call(f, *a, name="tree_insert", pure=(
+                    "tree_insert changed its input arrays (existing nodes): old nodes must never be modified (return new rows)")))
                 roots, depth, dense = h.versions[-1]
                 if depth != max(1, int(np.flatnonzero(dense[0]).max(initial=0)).bit_length()):
                     _fail("tree_insert: the depth should grow only as far as needed (the smallest depth whose 2**depth "
@@ -294,16 +292,11 @@ def resample(ns: dict) -> None:
         rng = np.random.default_rng(61)
         for M in (1, 5, 100):
             roots = rng.integers(1, 10_000, M).astype(np.int64)
-            before = roots.copy()
             idx = np.sort(rng.integers(0, M, M))
-            out = call(f, roots, idx)
-            got = np.asarray(out)
-            if not np.array_equal(roots, before):
-                _fail("resample_roots modified the `roots` it was given: the particle set before resampling must stay valid")
-            if got.shape != (M,) or not np.array_equal(got, before[idx]):
+            got = np.asarray(call(f, roots, idx, pure=(
+                "resample_roots modified the `roots` it was given: the particle set before resampling must stay valid")))
+            if got.shape != (M,) or not np.array_equal(got, roots[idx]):
                 _fail("resample_roots does not give particle i the root of particle idx[i]")
-            if isinstance(out, np.ndarray) and np.shares_memory(out, roots):
-                _fail("resample_roots returned (a view of) its input array: return a new array")
         h = _History(62, M=6, n_ops=60, p_resample=0.0)
         idx = np.array([5, 5, 0, 1, 1, 1])
         got = np.asarray(call(f, h.roots, idx), dtype=np.int64)

@@ -337,7 +337,11 @@ def existence_clutter_removed(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
         step = _bound(ref3.fastslam_step, ns)  # the reference step, with the student's update_existence
-        rng = np.random.default_rng(323)
+        # The scene has a generator of its own: what the filter draws (here or in the student's process)
+        # never changes the scans. With 20 clutter-free scans at the end the reference removes every
+        # clutter landmark on 100 of 100 scene seeds (300-399); with 6 it did so on only about half.
+        rng, filter_rng = np.random.default_rng(323), np.random.default_rng(10_323)
+        clean = 20
         M = 5
         real = np.array([[3.0, 2.0], [5.0, -1.5], [7.0, 1.0], [4.0, -3.5], [6.5, 4.0], [2.5, -0.5]])
         settings = _settings(ns, view_range=9.0, fov=np.pi)
@@ -345,10 +349,10 @@ def existence_clutter_removed(ns: dict) -> None:
         log_w = np.full(M, -np.log(M))
         mu, Sigma, exists, log_odds = (np.zeros((M, 0) + tail, dtype) for tail, dtype in
                                        (((2,), float), ((2, 2), float), ((), bool), ((), float)))
-        n_scans = 40
+        n_scans = 34 + clean
         for k in range(n_scans):
             seen = real[rng.random(len(real)) < 0.85]
-            n_c = int(rng.integers(1, 3)) if k < n_scans - 6 else 0
+            n_c = int(rng.integers(1, 3)) if k < n_scans - clean else 0
             clutter = []
             while len(clutter) < n_c:
                 r, b = rng.uniform(2, 8), rng.uniform(-1.3, 1.3)
@@ -360,7 +364,7 @@ def existence_clutter_removed(ns: dict) -> None:
             try:
                 with np.errstate(all="ignore"):
                     pose, log_w, mu, Sigma, exists, log_odds, _ = step(
-                        pose, log_w, mu, Sigma, exists, log_odds, np.zeros(3), z, np.zeros(4), Q, rng, settings)
+                        pose, log_w, mu, Sigma, exists, log_odds, np.zeros(3), z, np.zeros(4), Q, filter_rng, settings)
             except CheckFailed:
                 raise
             except Exception as e:
@@ -369,10 +373,10 @@ def existence_clutter_removed(ns: dict) -> None:
             lm = mu[m][exists[m]]
             near = np.array([np.min(np.linalg.norm(lm - r, axis=1)) if len(lm) else np.inf for r in real])
             if np.any(near > 0.3):
-                _fail("update_existence: after 40 scans of a static scene, real landmarks (detected 85 % of the time) "
-                      "were removed")
+                _fail(f"update_existence: after {n_scans} scans of a static scene, real landmarks (detected 85 % of the "
+                      "time) were removed")
             if len(lm) > len(real):
-                _fail(f"update_existence: after 40 scans of a static scene with clutter (none in the last 6 scans), "
+                _fail(f"update_existence: after {n_scans} scans of a static scene with clutter (none in the last {clean} scans), "
                       f"a particle still has {len(lm) - len(real)} landmarks created by clutter: they were in view "
                       "and never seen again")
 

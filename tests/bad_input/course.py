@@ -53,9 +53,17 @@ def _zip(ctx: Context, entries, name: str = "subs.zip", compression: int = zipfi
     return path
 
 
-def _collected(ctx: Context, *students: str) -> None:
+def _collected(ctx: Context, *students: str, slow: bool = False) -> None:
+    """Submissions already collected into the course copy; ``slow`` ones sleep in their first cell (still grading
+    when a case interrupts the batch after a few seconds, however fast the machine)."""
     for s in students:
-        _student(ctx, f"{s}/lesson1", base="course/submitted")
+        text = None
+        if slow:
+            nb = json.loads(_notebook(ctx))
+            nb["cells"].insert(0, {"cell_type": "code", "execution_count": None, "id": "slow-start", "metadata": {},
+                                   "outputs": [], "source": "import time\ntime.sleep(120)"})
+            text = json.dumps(nb)
+        _student(ctx, f"{s}/lesson1", base="course/submitted", text=text)
 
 
 def _read_only(path: Path) -> None:
@@ -549,9 +557,9 @@ AUTOGRADE: list[Case] = [
          setup=_copy(lambda ctx: _collected(ctx, "bob"), lambda ctx: _read_only(ctx.tmp / "course"))),
     Case("course-autograde-interrupted", (CLI, "autograde", "lesson1", *COURSE, "--no-sandbox"), 130,
          r"autograde: interrupted; what finished is kept; run the same command again to resume",
-         setup=_copy(lambda ctx: _collected(ctx, "bob")), signal=(6.0, signal.SIGINT)),
+         setup=_copy(lambda ctx: _collected(ctx, "bob", slow=True)), signal=(6.0, signal.SIGINT)),
     Case("course-autograde-terminated", (CLI, "autograde", "lesson1", *COURSE, "--no-sandbox"), 130,
-         r"autograde: interrupted", setup=_copy(lambda ctx: _collected(ctx, "bob")), signal=(6.0, signal.SIGTERM)),
+         r"autograde: interrupted", setup=_copy(lambda ctx: _collected(ctx, "bob", slow=True)), signal=(6.0, signal.SIGTERM)),
 ]
 
 
