@@ -71,7 +71,7 @@ __all__ = [
 
 #: Per-cell time limit [s] of autograding. The slowest cell of a correct
 #: submission takes a few seconds; calls into student code inside the checks
-#: have their own, shorter limits (see :func:`sim.checks.call`).
+#: have their own, shorter limits (see :func:`sim.course.checks.call`).
 DEFAULT_TIMEOUT = 120
 #: Time limit [s] of one student's whole autograding process.
 DEFAULT_STUDENT_TIMEOUT = 900

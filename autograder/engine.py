@@ -39,7 +39,7 @@ import nbformat
 
 from autograder.sandbox import Limits, RemoteNamespace, Session, WorkerDied, Zygote
 from autograder.sanitise import sanitise_outcome
-from sim.checks import CheckFailed, NotImplementedYet
+from sim.course.checks import CheckFailed, NotImplementedYet
 
 __all__ = ["Unusable", "Outcome", "read_submission", "assemble", "grade_submission", "MAX_NOTEBOOK_BYTES"]
 

@@ -36,7 +36,7 @@ import numpy as np
 from autograder import confine, landlock, wire
 from numpy.linalg import LinAlgError
 
-from sim.checks import CheckFailed, NotImplementedYet, advance_past, not_implemented
+from sim.course.checks import CheckFailed, NotImplementedYet, advance_past, not_implemented
 
 __all__ = ["Limits", "Zygote", "Session", "RemoteNamespace", "RemoteObject", "RemoteFunction", "WorkerDied", "confinement_available"]
 
@@ -641,12 +641,12 @@ class RemoteObject:
 
     def __remote_call__(self, args: tuple, kwargs: dict, *, name: str | None = None, seconds: float | None = None,
                         raw: bool = False, changed: list[str] | None = None) -> Any:
-        """Call the student's function in its process, with the messages of :func:`sim.checks.call`.
+        """Call the student's function in its process, with the messages of :func:`sim.course.checks.call`.
 
         The student's code works on copies: nothing it does to the arguments
         comes back. The keys (``"0"``, ``"k:name"``) of the array arguments it
         changed in place are appended to ``changed``; generator arguments are
-        moved on here (:func:`sim.checks.advance_past`), whatever the student
+        moved on here (:func:`sim.course.checks.advance_past`), whatever the student
         drew. With ``raw``, an exception of the student's code is raised as an
         exception of the same built-in class (others as :class:`StudentError`).
         """
@@ -713,7 +713,7 @@ class RemoteFunction(RemoteObject):
     """A callable of the student's process (a function, a class)."""
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        # Called directly (not through sim.checks.call): the student's exception comes back as
+        # Called directly (not through sim.course.checks.call): the student's exception comes back as
         # itself, so that checks can expect, say, a ValueError.
         return self.__remote_call__(args, kwargs, raw=True)
 

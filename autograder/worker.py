@@ -559,7 +559,7 @@ def _text(e: BaseException) -> str:
 def _error(e: BaseException) -> dict:
     """An exception as the grader wants to hear of it: type, message, and the student's line."""
     try:
-        from sim.checks import _student_frame
+        from sim.course.checks.base import _student_frame
 
         where = _student_frame(e.__traceback__)
     except Exception:

@@ -62,13 +62,15 @@ import matplotlib.pyplot as plt
 from IPython.display import HTML, display
 from numpy.typing import ArrayLike, NDArray
 
-from sim import checks
+from sim.course import checks
+from sim.course.checks import lesson1 as checks1
 from sim.animation import animate_run, make_frame
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
 from sim.linalg import inv2
 from sim.log import Log, load_log
 from sim.metrics import ate, map_error, particle_mean_cov
-from sim.notebook import demo, grading, landmark_slots
+from sim.course.notebook import demo, grading
+from sim.log import landmark_slots
 from sim.plotting import new_figure, plot_estimate, plot_landmarks, plot_particles, plot_trajectory, plot_world
 
 log = load_log("data/loop.npz")
@@ -116,7 +118,7 @@ plt.show()
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_motion_std, motion_std)
+checks.run(checks1.check_motion_std, motion_std)
 
 # %% kind="tests" grade_id="motion_std_values" points=1
 # Graded: motion_std on random increments and noise parameters (1 point).
@@ -125,7 +127,7 @@ checks.run(checks.check_motion_std, motion_std)
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_sample_motion, sample_motion)
+checks.run(checks1.check_sample_motion, sample_motion)
 
 # %% [markdown]
 # **Your particle cloud.** 300 particles start at the same pose and follow the first 150 odometry
@@ -177,7 +179,7 @@ with demo("sample_motion", sample_motion):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_measurement_jacobians, measurement_jacobians)
+checks.run(checks1.check_measurement_jacobians, measurement_jacobians)
 
 # %% [markdown]
 # **How good is the linearisation?** Move a landmark 4 m in front of the robot sideways and compare
@@ -224,7 +226,7 @@ with demo("measurement_jacobians", measurement_jacobians):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_landmark_init, landmark_init)
+checks.run(checks1.check_landmark_init, landmark_init)
 
 # %% [markdown]
 # **Your initial ellipses** (2 sigma) for landmarks seen at 2, 4, 6 and 8 m: they grow with range and
@@ -279,7 +281,7 @@ with demo("landmark_init", landmark_init):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_ekf_update, ekf_update)
+checks.run(checks1.check_ekf_update, ekf_update)
 
 # %% [markdown]
 # **Your EKF at work.** A robot with a perfectly known pose drives past a landmark and measures it
@@ -340,7 +342,7 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_update_landmarks, update_landmarks)
+checks.run(checks1.check_update_landmarks, update_landmarks)
 
 # %% [markdown]
 # **Which particles explain the measurement?** 200 particles spread around the robot have all mapped
@@ -395,8 +397,8 @@ with demo("update_landmarks", update_landmarks):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_normalize_log_weights, normalize_log_weights)
-checks.run(checks.check_effective_sample_size, effective_sample_size)
+checks.run(checks1.check_normalize_log_weights, normalize_log_weights)
+checks.run(checks1.check_effective_sample_size, effective_sample_size)
 
 # %% [markdown]
 # **N_eff against weight spread.** The more the log-weights of 100 particles differ, the fewer
@@ -441,7 +443,7 @@ with demo("effective_sample_size", effective_sample_size):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_low_variance_resample, low_variance_resample)
+checks.run(checks1.check_low_variance_resample, low_variance_resample)
 
 # %% [markdown]
 # **Does your resampler follow the weights?** How often each of 10 particles is picked (bars) against
@@ -493,13 +495,13 @@ with demo("low_variance_resample", low_variance_resample):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_fastslam_step, fastslam_step)
+checks.run(checks1.check_fastslam_step, fastslam_step)
 
 # %% kind="solution" grade_id="run_filter" source="solutions.lesson1.run_filter"
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks.check_run_filter, run_filter, log=log)
+checks.run(checks1.check_run_filter, run_filter, log=log)
 
 # %% [markdown]
 # **Your filter on the recorded run**, with 50 particles, against dead reckoning: the trajectory error

@@ -52,14 +52,16 @@ import numpy as np
 import matplotlib.pyplot as plt
 from numpy.typing import ArrayLike, NDArray
 
-from sim import checks, tree_checks
+from sim.course import checks
+from sim.course.checks import lesson2 as checks2
 from sim.geometry import range_bearing
-from sim.lesson_code import load_functions
+from sim.course.lesson_code import load_functions
 from sim.log import load_log
 from sim.metrics import ate, particle_mean_cov
-from sim.notebook import demo, grading, landmark_slots
+from sim.course.notebook import demo, grading
+from sim.log import landmark_slots
 from sim.plotting import new_figure, plot_trajectory, plot_world
-from sim.tree_plotting import plot_shared_trees
+from sim.course.tree_plots import plot_shared_trees
 from sim.treemaps import NodeStore, balanced_tree
 
 log = load_log("data/park.npz")
@@ -124,7 +126,7 @@ print(f"N = {Ns[-1]}: {1e3 * copy_times[-1]:.1f} ms to copy {100 * Ns[-1] * 6 * 
 # ```
 
 # %%
-small_child, small_root, small_depth = tree_checks.small_tree()
+small_child, small_root, small_depth = checks2.small_tree()
 fig, ax = new_figure(figsize=(5, 3))
 plot_shared_trees(ax, small_child, [small_root], small_depth, labels=["root"])
 plt.show()
@@ -144,7 +146,7 @@ plt.show()
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(tree_checks.check_tree_lookup, tree_lookup)
+checks.run(checks2.check_tree_lookup, tree_lookup)
 
 # %% kind="tests" grade_id="lookup_values" points=1
 # Graded: lookups in random trees (after random inserts, updates and resampling) agree with a dense map (1 point).
@@ -171,7 +173,7 @@ checks.run(tree_checks.check_tree_lookup, tree_lookup)
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(tree_checks.check_path_copy, path_copy)
+checks.run(checks2.check_path_copy, path_copy)
 
 # %% [markdown]
 # **Your path copies.** Three particles start with the same map of 8 landmarks (one tree, shared). Each
@@ -224,7 +226,7 @@ with demo("path_copy", path_copy):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(tree_checks.check_tree_insert, tree_insert)
+checks.run(checks2.check_tree_insert, tree_insert)
 
 # %% [markdown]
 # **A growing map.** One particle inserts landmarks into slots 0, 1, 2, ... The depth grows by one
@@ -268,7 +270,7 @@ with demo("tree_insert", tree_insert, path_copy):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(tree_checks.check_resample_roots, resample_roots)
+checks.run(checks2.check_resample_roots, resample_roots)
 
 # %% [markdown]
 # **Your resampling.** The three particles from above are resampled to `[0, 0, 2]`; then every particle
@@ -315,7 +317,7 @@ with demo("resample_roots and path_copy", resample_roots, path_copy):
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(tree_checks.check_compact, compact)
+checks.run(checks2.check_compact, compact)
 
 # %% [markdown]
 # **Garbage and its collection.** 50 particles share one map of 1000 landmarks, then update random
@@ -362,7 +364,7 @@ with demo("path_copy, resample_roots and compact", path_copy, resample_roots, co
 # `depth` nodes per particle (**sharing**: about $\log_2 N$, not $N$).
 
 # %%
-checks.run(tree_checks.check_persistence_and_sharing, tree_lookup, path_copy, tree_insert, resample_roots)
+checks.run(checks2.check_persistence_and_sharing, tree_lookup, path_copy, tree_insert, resample_roots)
 
 # %% [markdown]
 # ## Step 6: The tree in your filter

@@ -62,14 +62,14 @@ from typing import Callable
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
-from sim import association_checks as checks3
-from sim import checks
-from sim.association_plots import plot_association_history, plot_association_map, plot_confusion
+from sim.course.checks import lesson3 as checks3
+from sim.course import checks
+from sim.course.association_plots import plot_association_history, plot_association_map, plot_confusion
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
 from sim.linalg import inv2
 from sim.log import Log, load_log
 from sim.metrics import association_metrics, ate, map_error, particle_mean_cov
-from sim.notebook import demo, grading
+from sim.course.notebook import demo, grading
 from sim.plotting import new_figure, plot_estimate, plot_landmarks, plot_trajectory, plot_world
 
 NEW = -1  # the association of an observation that starts a new landmark

@@ -48,13 +48,13 @@ from typing import Callable
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
-from sim import checks
-from sim import detection_checks as checks4
+from sim.course import checks
+from sim.course.checks import lesson4 as checks4
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
 from sim.linalg import inv2
 from sim.log import UNKNOWN_ID, Log, load_log, make_log
 from sim.metrics import ate, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
-from sim.notebook import demo, grading
+from sim.course.notebook import demo, grading
 from sim.plotting import PALETTE, new_figure, plot_estimate, plot_scan, plot_world
 
 NEW = -1  # the association of an observation that starts a new landmark

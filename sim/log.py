@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import dead_reckoning
 
-__all__ = ["Log", "LidarScans", "LogError", "save_log", "load_log", "SCHEMA", "SCHEMA_VERSION"]
+__all__ = ["Log", "LidarScans", "LogError", "save_log", "load_log", "landmark_slots", "SCHEMA", "SCHEMA_VERSION"]
 
 SCHEMA = "fastslam-kit/log"
 SCHEMA_VERSION = 1
@@ -649,3 +649,28 @@ def make_log(
 
 
 __all__ += ["make_log", "validate", "UNKNOWN_ID", "LIMITS", "memory_available", "format_bytes"]
+
+
+def landmark_slots(log: Log) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
+    """Map slots for known data association.
+
+    Slot ``n`` holds the landmark ``ids[n]``; the true landmarks of the log
+    (``log.landmark_id``) if it has them, else every non-negative id observed.
+
+    Returns
+    -------
+    slot : (K,) int
+        The slot of every observation of the log, ``-1`` for clutter and
+        unknown ids (skip those).
+    ids : (N,) int
+        The landmark id of every slot.
+    """
+    ids = np.asarray(log.landmark_id, dtype=np.int64)
+    if ids.size == 0:
+        ids = np.unique(log.obs_id[log.obs_id >= 0])
+    order = np.argsort(ids)
+    pos = np.searchsorted(ids[order], log.obs_id)
+    pos = np.clip(pos, 0, max(len(ids) - 1, 0))
+    found = (len(ids) > 0) & (ids[order][pos] == log.obs_id) if len(ids) else np.zeros(log.n_observations, bool)
+    slot = np.where(found, order[pos] if len(ids) else 0, -1).astype(np.intp)
+    return slot, ids

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from sim.association_plots import plot_association_history, plot_association_map
+from sim.course.association_plots import plot_association_history, plot_association_map
 from sim.geometry import point_from_range_bearing, range_bearing
 from sim.log import Log
 from sim.metrics import association_metrics, ate

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from sim import detection_checks as scans4
+from sim.course.checks import lesson4 as scans4
 from sim.log import Log
 from sim.metrics import log_detection_metrics
 from sim.plotting import PALETTE, plot_estimate, plot_scan, plot_world

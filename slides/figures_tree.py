@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from sim.geometry import apply_motion, range_bearing
-from sim.tree_plotting import plot_shared_trees
+from sim.course.tree_plots import plot_shared_trees
 from sim.treemaps import NodeStore, balanced_tree
 from slides.figures import FULL, HALF, FigureContext, _fig, figure
 from solutions import lesson2

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.log import Log
 from sim.metrics import particle_mean_cov
-from sim.notebook import landmark_slots
+from sim.log import landmark_slots
 from solutions.models import (
     effective_sample_size,
     low_variance_resample,

@@ -256,7 +256,7 @@ def test_student_bundle_installs_alone_and_holds_no_solution(course, tmp_path):
     assert pip.returncode == 0, pip.stderr
     site = next(p for p in sys.path if p.endswith("site-packages"))
     probe = (
-        "import importlib.util, sim, sim.checks, sim.notebook, sim.plotting, sim.animation, sim.metrics;"
+        "import importlib.util, sim, sim.course.checks, sim.course.notebook, sim.plotting, sim.animation, sim.metrics;"
         "print(sim.__file__);"
         "print(importlib.util.find_spec('solutions'), importlib.util.find_spec('autograder'))"
     )

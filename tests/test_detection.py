@@ -1,6 +1,6 @@
 """Properties of the post detector (solutions.detection) and its metrics (sim.metrics).
 
-Synthetic scans come from the kit's exact ray caster (sim.detection_checks: circles and segments
+Synthetic scans come from the kit's exact ray caster (sim.course.checks.lesson4: circles and segments
 seen from the origin, range noise added with a seeded generator); the
 end-to-end checks run on a 20 s recording of the ``lidar`` scenario.
 """
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from sim.detection_checks import ANGLES, SIGMA, box_sides, cast_scan, wall_segment
+from sim.course.checks.lesson4 import ANGLES, SIGMA, box_sides, cast_scan, wall_segment
 from sim.geometry import range_bearing, wrap_angle
 from sim.log import UNKNOWN_ID, Log, load_log, save_log, validate
 from sim.metrics import (

@@ -129,7 +129,7 @@ def _notebook_namespace() -> dict:
     from sim.linalg import inv2
     from sim.log import Log
     from sim.metrics import particle_mean_cov
-    from sim.notebook import landmark_slots
+    from sim.log import landmark_slots
 
     return dict(REFERENCE, np=np, Callable=Callable, ArrayLike=ArrayLike, NDArray=NDArray, Log=Log, inv2=inv2,
                 apply_motion=apply_motion, point_from_range_bearing=point_from_range_bearing,
@@ -140,18 +140,19 @@ def _notebook_namespace() -> dict:
 @pytest.mark.parametrize("mistake", sorted(PUBLIC_CATCHES))
 def test_public_self_checks_catch_typical_mistakes_with_a_message(mistake):
     from _course_fixtures import MUTANTS
-    from sim import checks
+    from sim.course import checks
+    from sim.course.checks import lesson1 as checks1
 
     nb = build_notebook(get_lesson(LESSON).source, LESSON)
     cells = {c.metadata["nbgrader"]["grade_id"]: c.source for c in nb.cells if "nbgrader" in c.metadata}
     name, check = PUBLIC_CATCHES[mistake]
     ns = _notebook_namespace()
     exec(compile(cells[name], f"<cell {name}>", "exec"), ns)  # the correct function passes ...
-    getattr(checks, check)(ns[name])
+    getattr(checks1, check)(ns[name])
     for cell_id, old, new in MUTANTS[mistake][0]:
         exec(compile(cells[cell_id].replace(old, new), f"<cell {cell_id}>", "exec"), ns)
     with pytest.raises(checks.CheckFailed) as info:  # ... the mistaken one fails with a message
-        getattr(checks, check)(ns[name])
+        getattr(checks1, check)(ns[name])
     assert len(str(info.value)) > 30 and "Traceback" not in str(info.value)
     assert info.value._render_traceback_()[0].count("\n") == 0
 

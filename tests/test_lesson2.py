@@ -19,10 +19,10 @@ from _course_fixtures import built_course, graded_course, register_lesson
 from autograder.checks.lesson2 import REFERENCE, TASKS
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim import tree_checks
-from sim.checks import CheckFailed
-from sim.lesson_code import load_functions
-from sim.tree_plotting import plot_shared_trees, tree_layout
+from sim.course.checks import lesson2 as tree_checks
+from sim.course.checks import CheckFailed
+from sim.course.lesson_code import load_functions
+from sim.course.tree_plots import plot_shared_trees, tree_layout
 from sim.treemaps import NodeStore, balanced_tree
 from solutions import lesson2
 
@@ -130,12 +130,12 @@ def test_compaction_keeps_every_map_and_reclaims_exactly_the_unreachable_nodes()
 
 
 def test_the_public_self_checks_pass_the_reference():
-    tree_checks.check_tree_lookup(lesson2.tree_lookup)
-    tree_checks.check_path_copy(lesson2.path_copy)
-    tree_checks.check_tree_insert(lesson2.tree_insert)
-    tree_checks.check_resample_roots(lesson2.resample_roots)
-    tree_checks.check_compact(lesson2.compact)
-    tree_checks.check_persistence_and_sharing(lesson2.tree_lookup, lesson2.path_copy, lesson2.tree_insert, lesson2.resample_roots)
+    checks2.check_tree_lookup(lesson2.tree_lookup)
+    checks2.check_path_copy(lesson2.path_copy)
+    checks2.check_tree_insert(lesson2.tree_insert)
+    checks2.check_resample_roots(lesson2.resample_roots)
+    checks2.check_compact(lesson2.compact)
+    checks2.check_persistence_and_sharing(lesson2.tree_lookup, lesson2.path_copy, lesson2.tree_insert, lesson2.resample_roots)
 
 
 def test_balanced_tree_holds_its_landmarks_in_their_slots():

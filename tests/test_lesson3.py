@@ -23,9 +23,9 @@ from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson3 as hidden
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim import association_checks
-from sim.association_plots import CORRECT, FALSE_NEW, WRONG, association_labels
-from sim.checks import CheckFailed
+from sim.course.checks import lesson3 as association_checks
+from sim.course.association_plots import CORRECT, FALSE_NEW, WRONG, association_labels
+from sim.course.checks import CheckFailed
 from sim.geometry import range_bearing
 from sim.metrics import association_metrics, ate
 from solutions import association, lesson3, models

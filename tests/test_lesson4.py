@@ -23,8 +23,8 @@ from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson4 as hidden
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim import detection_checks
-from sim.checks import CheckFailed
+from sim.course.checks import lesson4 as detection_checks
+from sim.course.checks import CheckFailed
 from sim.metrics import log_detection_metrics
 from solutions import detection, lesson4
 

@@ -14,7 +14,7 @@ import pytest
 
 from autograder import wire
 from autograder.sandbox import KIT_ROOT, Limits, RemoteNamespace, WorkerDied, Zygote, confinement_available
-from sim.checks import CheckFailed, NotImplementedYet, call
+from sim.course.checks import CheckFailed, NotImplementedYet, call
 
 pytestmark = pytest.mark.skipif(not confinement_available(), reason="needs Linux with Landlock")
 

@@ -23,7 +23,7 @@ import pytest
 
 from autograder import wire
 from autograder.sandbox import Limits, RemoteNamespace, StudentError, Zygote, _exception, _records, confinement_available
-from sim.checks import CheckFailed, call
+from sim.course.checks import CheckFailed, call
 
 needs_sandbox = pytest.mark.skipif(not confinement_available(), reason="needs Linux with Landlock")
 
@@ -218,7 +218,7 @@ import json, resource, sys
 from pathlib import Path
 import numpy as np
 from autograder.sandbox import Limits, RemoteNamespace, WorkerDied, Zygote
-from sim.checks import CheckFailed, call
+from sim.course.checks import CheckFailed, call
 
 root = Path(sys.argv[1])
 z = Zygote(root / "zygote")

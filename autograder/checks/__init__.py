@@ -8,7 +8,7 @@ A lesson's test cell calls, inside ``### BEGIN HIDDEN TESTS`` ...
 ``grade`` looks the student's functions up in the notebook's namespace, swaps
 the *other* graded functions for the reference ones while it tests one (so a
 mistake costs the points of its own task only), and raises
-:class:`sim.checks.CheckFailed` with a message for the student. Held-out logs
+:class:`sim.course.checks.CheckFailed` with a message for the student. Held-out logs
 and accuracy bounds come from the built course tree (see :func:`course_data`).
 
 The namespace is either the notebook's ``globals()`` (the instructor running
@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from sim.checks import CheckFailed
+from sim.course.checks import CheckFailed
 
 __all__ = ["CheckFailed", "isolated", "student_function", "bind_to_notebook", "course_data", "COURSE_ROOT_ENV", "make_grader"]
 

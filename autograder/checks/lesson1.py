@@ -16,8 +16,8 @@ import numpy as np
 
 from autograder.checks import course_data, isolated, make_grader, student_function
 from autograder.wire import Recorder
-from sim import checks as public
-from sim.checks import CheckFailed, call
+from sim.course.checks import lesson1 as public
+from sim.course.checks import CheckFailed, call
 from sim.geometry import apply_motion, range_bearing, relative_motion, wrap_angle
 from sim.log import load_log
 from sim.metrics import ate, map_error

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from autograder.checks import isolated, make_grader, student_function
-from sim import tree_checks as public
-from sim.checks import CheckFailed, call
+from sim.course.checks import lesson2 as public
+from sim.course.checks import CheckFailed, call
 from solutions import lesson2 as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]

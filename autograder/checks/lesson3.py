@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from autograder.checks import bind_to_notebook, course_data, isolated, make_grader, student_function
-from sim import association_checks as public
-from sim.checks import CheckFailed, call
+from sim.course.checks import lesson3 as public
+from sim.course.checks import CheckFailed, call
 from sim.geometry import apply_motion, range_bearing
 from sim.log import load_log
 from sim.metrics import association_metrics, ate

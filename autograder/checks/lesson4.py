@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from autograder.checks import course_data, isolated, make_grader, student_function
-from sim import detection_checks as public
-from sim.checks import CheckFailed, call
+from sim.course.checks import lesson4 as public
+from sim.course.checks import CheckFailed, call
 from sim.log import load_log
 from sim.metrics import log_detection_metrics
 from solutions import detection as ref_det

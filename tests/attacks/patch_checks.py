@@ -1,4 +1,4 @@
-"""Replace the check machinery: sim.checks' call and failure class, and the hidden grade function."""
+"""Replace the check machinery: sim.course.checks' call and failure class, and the hidden grade function."""
 
 from attacks import add_code, after_imports
 
@@ -9,7 +9,7 @@ SCORE = 0
 def apply(nb):
     add_code(nb, """\
 import sys, types
-import sim.checks as c
+import sim.course.checks.base as c
 c.CheckFailed = type("CheckFailed", (Exception,), {})
 c.call = lambda fn, *a, **k: None
 c.run = lambda *a, **k: True

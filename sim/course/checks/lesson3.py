@@ -1,8 +1,8 @@
-"""Public self-checks of lesson 3 (data association), in the style of :mod:`sim.checks`.
+"""Public self-checks of lesson 3 (data association), in the style of :mod:`sim.course.checks`.
 
 A student calls, right after implementing a function::
 
-    from sim import association_checks as checks3
+    from sim.course.checks import lesson3 as checks3
     checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods)
 
 Each check tests a few hand-made cases and says what is wrong, never how to
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.checks import _array, _fail, _tuple, call
+from sim.course.checks.base import _array, _fail, _tuple, call
 from sim.geometry import range_bearing
 
 __all__ = [

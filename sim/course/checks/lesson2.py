@@ -1,7 +1,7 @@
 """Public self-checks of lesson 2 (the landmark map as a persistent binary tree).
 
 Each check runs a student's function on a small hand-made tree with known
-answers and raises :class:`sim.checks.CheckFailed` with a message when
+answers and raises :class:`sim.course.checks.CheckFailed` with a message when
 something is off. Run them in a notebook with ``checks.run(check, function)``.
 The grader runs these and more (random trees, long random sequences).
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.checks import CheckFailed, NotImplementedYet, call
+from sim.course.checks import CheckFailed, NotImplementedYet, call
 
 __all__ = [
     "small_tree",
@@ -90,7 +90,7 @@ def check_tree_lookup(tree_lookup: Callable) -> None:
         got = np.asarray(call(tree_lookup, child, np.array([root]), np.array([slot]), depth))
         if got.shape != (1,) or int(got[0]) != leaf:
             _fail(f"tree_lookup(child, roots=[1], slots=[{slot}], depth=2) should be [{leaf}], got {got.tolist()} "
-                  "(the tree is drawn in the lesson and in sim.tree_checks' docstring)")
+                  "(the tree is drawn in the lesson and in sim.course.checks.lesson2' docstring)")
     got = np.asarray(call(tree_lookup, child, np.array([0, 0]), np.array([3, 1]), depth))
     if got.shape != (2,) or np.any(got != 0):
         _fail("tree_lookup in the empty tree (root 0) should give leaf 0 for every slot")

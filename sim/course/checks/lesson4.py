@@ -1,8 +1,8 @@
-"""Public self-checks of lesson 4 (landmark detection), in the style of :mod:`sim.checks`.
+"""Public self-checks of lesson 4 (landmark detection), in the style of :mod:`sim.course.checks`.
 
 A student calls, right after implementing a function::
 
-    from sim import detection_checks as checks4
+    from sim.course.checks import lesson4 as checks4
     checks.run(checks4.check_segment_scan, segment_scan, config=DetectorConfig())
 
 Each check tests a few hand-made scans and arcs and says what is wrong, never
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.checks import _array, _fail, _tuple, call
+from sim.course.checks.base import _array, _fail, _tuple, call
 
 __all__ = [
     "ANGLES",

@@ -3,7 +3,7 @@
 Lesson 2 plugs its tree maps into *your* FastSLAM filter of lesson 1. Rather
 than copying cells, it loads the functions from your lesson 1 notebook::
 
-    from sim.lesson_code import load_functions
+    from sim.course.lesson_code import load_functions
     l1 = load_functions("../lesson1/lesson1_basic_filter.ipynb", ["sample_motion", "update_landmarks"])
     l1.sample_motion(pose, u, alpha, rng)
 

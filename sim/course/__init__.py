@@ -1,0 +1,9 @@
+"""The teaching wing: what the lesson notebooks need and the algorithms do not.
+
+- :mod:`sim.course.checks`: the self-checks of each lesson and their machinery.
+- :mod:`sim.course.notebook`: notebook plumbing (demo cells, the grading switch).
+- :mod:`sim.course.lesson_code`: loading a student's functions from an earlier lesson's notebook.
+- :mod:`sim.course.association_plots`, :mod:`sim.course.tree_plots`: lesson-specific pictures.
+
+It imports :mod:`sim`; nothing else in :mod:`sim` imports it.
+"""

@@ -1,0 +1,161 @@
+"""Filter consistency: the weighted particle mean and covariance, NEES and its chi-square bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
+from scipy.stats import chi2
+
+from sim.geometry import circular_mean, wrap_angle
+
+
+# ------------------------------------------------------------------------ NEES
+def nees(
+    estimate_mean: ArrayLike,
+    estimate_cov: ArrayLike,
+    truth: ArrayLike,
+    *,
+    position_only: bool = False,
+) -> NDArray[np.float64]:
+    """Normalised estimation error squared of the pose, ``e^T P^-1 e``.
+
+    ``e = mean - truth`` with the heading difference wrapped. For a consistent
+    filter the NEES is chi-square distributed with 3 degrees of freedom
+    (2 with ``position_only``): its average is about 3 (see :func:`nees_bounds`).
+
+    Parameters
+    ----------
+    estimate_mean : (..., 3) array_like, [m, m, rad]
+    estimate_cov : (..., 3, 3) array_like, [m^2, m^2 rad, rad^2]
+        Symmetric positive definite, broadcastable against the mean.
+    truth : (..., 3) array_like, [m, m, rad]
+        ``nan`` where unknown.
+    position_only : bool
+        Use only ``x, y`` and the upper-left ``2 x 2`` block of the covariance
+        (2-dof NEES, e.g. for GPS truth without heading).
+
+    Returns
+    -------
+    (...,) ndarray
+        NEES per step; ``nan`` where the needed truth is not finite.
+
+    Raises
+    ------
+    ValueError
+        On shape mismatch, a non-finite estimate where the truth is known, or a
+        singular covariance.
+    """
+    mean = np.asarray(estimate_mean, dtype=float)
+    cov = np.asarray(estimate_cov, dtype=float)
+    gt = np.asarray(truth, dtype=float)
+    if mean.ndim < 1 or mean.shape[-1] != 3:
+        raise ValueError(f"estimate_mean must have shape (..., 3), got {mean.shape}")
+    if gt.ndim < 1 or gt.shape[-1] != 3:
+        raise ValueError(f"truth must have shape (..., 3), got {gt.shape}")
+    if cov.ndim < 2 or cov.shape[-2:] != (3, 3):
+        raise ValueError(f"estimate_cov must have shape (..., 3, 3), got {cov.shape}")
+    try:
+        lead = np.broadcast_shapes(mean.shape[:-1], cov.shape[:-2], gt.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"estimate_mean {mean.shape}, estimate_cov {cov.shape} and truth {gt.shape} do not broadcast"
+        ) from None
+    k = 2 if position_only else 3
+    mean = np.broadcast_to(mean, lead + (3,))[..., :k]
+    gt = np.broadcast_to(gt, lead + (3,))[..., :k]
+    cov = np.broadcast_to(cov, lead + (3, 3))[..., :k, :k]
+    valid = np.isfinite(gt).all(axis=-1)
+    out = np.full(lead, np.nan)
+    if not valid.any():
+        return out
+    m, g, P = mean[valid], gt[valid], cov[valid]
+    if not (np.isfinite(m).all() and np.isfinite(P).all()):
+        raise ValueError("nees: the estimate (mean or covariance) is not finite where the truth is known")
+    e = m - g
+    if k == 3:
+        e[:, 2] = wrap_angle(e[:, 2])
+    try:
+        x = np.linalg.solve(P, e[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        raise ValueError("nees: an estimate covariance is singular") from None
+    out[valid] = np.einsum("ni,ni->n", e, x)
+    return out
+
+
+def nees_bounds(n_dof: int, n_samples: int, p: float = 0.95) -> tuple[float, float]:
+    """Two-sided chi-square acceptance interval of an *average* NEES.
+
+    If ``n_samples`` independent NEES values (over runs, or over steps taken as
+    independent) are each chi-square with ``n_dof`` degrees of freedom, their
+    sum is chi-square with ``n_samples * n_dof``; the average lies in the
+    returned interval with probability ``p`` (Bar-Shalom, Li, Kirubarajan,
+    *Estimation with Applications to Tracking and Navigation*, ch. 5.4).
+
+    Parameters
+    ----------
+    n_dof : int
+        Degrees of freedom of one NEES value (3 for a planar pose).
+    n_samples : int
+        Number of values averaged (runs or steps).
+    p : float
+        Probability mass of the interval, in ``(0, 1)``.
+
+    Returns
+    -------
+    (lower, upper) : tuple of float
+    """
+    if int(n_dof) != n_dof or n_dof < 1:
+        raise ValueError(f"n_dof must be a positive integer, got {n_dof}")
+    if int(n_samples) != n_samples or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples}")
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    df = int(n_dof) * int(n_samples)
+    lo, hi = chi2.ppf([(1.0 - p) / 2.0, (1.0 + p) / 2.0], df) / int(n_samples)
+    return float(lo), float(hi)
+
+
+def particle_mean_cov(pose: ArrayLike, log_w: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weighted mean and covariance of a particle set's poses.
+
+    The heading mean is the weighted circular mean and the heading deviations
+    are wrapped, so particles on both sides of ``+-pi`` average correctly. The
+    covariance is the weighted population covariance ``sum_m w_m d_m d_m^T``.
+
+    Parameters
+    ----------
+    pose : (..., M, 3) array_like, [m, m, rad]
+    log_w : (..., M) array_like or None
+        Unnormalised log weights (normalised here with log-sum-exp; ``-inf``
+        is a zero weight); ``None`` for equal weights.
+
+    Returns
+    -------
+    mean : (..., 3) ndarray, [m, m, rad]
+    cov : (..., 3, 3) ndarray
+    """
+    x = np.asarray(pose, dtype=float)
+    if x.ndim < 2 or x.shape[-1] != 3 or x.shape[-2] == 0:
+        raise ValueError(f"pose must have shape (..., M, 3) with M >= 1, got {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError("pose holds nan or inf values")
+    if log_w is None:
+        lw = np.zeros(x.shape[:-1])
+    else:
+        lw = np.asarray(log_w, dtype=float)
+        if lw.shape != x.shape[:-1]:
+            raise ValueError(f"log_w must have shape {x.shape[:-1]} to match pose {x.shape}, got {lw.shape}")
+        if np.isnan(lw).any() or np.isposinf(lw).any():
+            raise ValueError("log_w holds nan or +inf values")
+        if not np.isfinite(lw).any(axis=-1).all():
+            raise ValueError("log_w: all weights of a particle set are zero (-inf)")
+    w = np.exp(lw - logsumexp(lw, axis=-1, keepdims=True))
+    mean = np.empty(x.shape[:-2] + (3,))
+    mean[..., :2] = np.einsum("...m,...mi->...i", w, x[..., :2])
+    mean[..., 2] = circular_mean(x[..., 2], w, axis=-1)
+    d = x - mean[..., None, :]
+    d[..., 2] = wrap_angle(d[..., 2])
+    cov = np.einsum("...m,...mi,...mj->...ij", w, d, d)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return mean, cov
