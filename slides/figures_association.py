@@ -1,7 +1,7 @@
 """The figures of session 3 (data association), made by the reference code.
 
-Registered in :data:`slides.figures.FIGURES` on import (``slides.figures``
-imports this module at its end). The result figures record the first
+Registered in :data:`slides.figkit.FIGURES` on import (:mod:`slides.figures`
+imports this module). The result figures record the first
 :data:`DURATION` seconds of the ``ambiguous`` scenario (close pairs of posts,
 clutter, missed detections) and run lesson 3's reference filter
 (:func:`solutions.lesson3.run_filter`) on it once per build; with the
@@ -19,7 +19,7 @@ from sim.geometry import point_from_range_bearing, range_bearing
 from sim.log import Log
 from sim.metrics import association_metrics, ate
 from sim.plotting import PALETTE, plot_estimate, plot_landmarks, plot_world
-from slides.figures import FULL, HALF, FigureContext, _fig, figure
+from slides.figkit import FULL, HALF, FigureContext, _fig, figure
 from solutions import lesson3
 
 __all__ = ["ambiguous_log", "ambiguous_run"]

@@ -1,7 +1,7 @@
 """The figures of session 4 (landmark detection), made by the reference code.
 
-Registered in :data:`slides.figures.FIGURES` on import (``slides.figures``
-imports this module at its end). The scan and result figures record the first
+Registered in :data:`slides.figkit.FIGURES` on import (:mod:`slides.figures`
+imports this module). The scan and result figures record the first
 :data:`DURATION` seconds of the ``lidar`` scenario once per build; the
 detector figures use lesson 4's teaching reference (:mod:`solutions.lesson4`),
 the metrics and SLAM figures the kit's detector (:mod:`solutions.detection`)
@@ -20,7 +20,7 @@ from sim.course.checks import lesson4 as scans4
 from sim.log import Log
 from sim.metrics import log_detection_metrics
 from sim.plotting import PALETTE, plot_estimate, plot_scan, plot_world
-from slides.figures import FULL, FigureContext, _fig, figure
+from slides.figkit import FULL, FigureContext, _fig, figure
 from solutions import lesson4
 from solutions.detection import detect_log
 from solutions.evaluate import score_run

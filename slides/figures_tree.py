@@ -1,7 +1,7 @@
 """The figures of session 2 (landmark maps as shared trees), made by the reference code.
 
-Registered in :data:`slides.figures.FIGURES` on import (``slides.figures``
-imports this module at its end). The measured figures time the reference
+Registered in :data:`slides.figkit.FIGURES` on import (:mod:`slides.figures`
+imports this module). The measured figures time the reference
 filter (:class:`solutions.fastslam.FastSLAM`) with its two map backends, as
 ``benchmarks/bench_tree.py`` does, on a small grid of map sizes so that the
 slide build stays fast.
@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from sim.geometry import apply_motion, range_bearing
 from sim.course.tree_plots import plot_shared_trees
 from sim.treemaps import NodeStore, balanced_tree
-from slides.figures import FULL, HALF, FigureContext, _fig, figure
+from slides.figkit import FULL, HALF, FigureContext, _fig, figure
 from solutions import lesson2
 from solutions.fastslam import FastSLAM, FastSLAMConfig
 
