@@ -71,8 +71,8 @@ def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpu
     """Set up one grading process: the lesson's notebooks and checks, and a zygote.
 
     The process and its student processes share one CPU (from ``cpus``, a
-    queue): they take turns, and on one CPU a round trip between them takes
-    a tenth of the time it takes across two. The process dies with the batch's
+    queue): they take turns, and a round trip between them is faster on one
+    CPU than across two. The process dies with the batch's
     process (``parent``, its pid), however that ends (``kill -9`` too), and
     its zygote and student processes with it; it holds a shared lock on the
     work folder while it lives (see :func:`_reclaim_stale_workdirs`).
@@ -173,7 +173,7 @@ def grade_batch(
     force: bool = False,
     limits: Limits = Limits(),
     jobs: int = 1,
-    student_timeout: float = 900.0,
+    student_timeout: float,
     confine: bool = True,
     progress: Callable[[str], None] = print,
 ) -> list[GradeResult]:

@@ -4,23 +4,30 @@ Every step works on a *course tree* (default ``./course_build``), an nbgrader
 course directory that is build output and never committed::
 
     course_build/
-      .fastslam-course         marker: this folder was made by `fastslam-course build`
+      .fastslam-course         marker: this folder was made by `fastslam-course build` (written first)
       course.json              manifest: lessons, log source, per-cell time limit (written last)
-      nbgrader_config.py       time limits, feedback without hidden tests, ...
+      nbgrader_config.py       per-cell time limit, feedback without hidden tests, sanitising, the LMS collector
       gradebook.db             nbgrader's database (created by the build)
       source/<lesson>/         instructor notebooks (with solutions) + data/
       release/<lesson>/        student notebooks (stubs, public checks) + data/
       autograder_data/<lesson>/held-out logs and accuracy bounds (never released)
       submitted/<student>/<lesson>/   collected submissions
-      autograded/, feedback/   nbgrader's outputs
-      reports/                 grades CSVs and per-student autograde logs
+      autograded/<student>/<lesson>/  graded notebooks and grading.json
+      feedback/<student>/<lesson>/    feedback pages
+      reports/                 grades CSVs; reports/autograde/<lesson>/<student>.log
+      downloaded/<lesson>/     collect's staging folder while it runs
 
-nbgrader runs in a subprocess with the course tree as working directory, one
-process per student for autograding, so a broken submission cannot stop the
-batch. Nothing the instructor already has is replaced without ``force``,
-and ``force`` replaces only what the kit made (the course tree's and the
-student bundle's marker files, the grade CSVs' headers). Outputs are checked
-(writable, not in the way of the course tree) before any long work.
+nbgrader runs in a subprocess with the course tree as working directory for
+``generate_assignment`` (build), ``generate_feedback`` and ``export``.
+Autograding does not run nbgrader: :mod:`autograder.batch` grades ``jobs``
+submissions at once, each student's code in its own sandboxed process
+(:mod:`autograder.engine`, :mod:`autograder.sandbox`), and writes the scores
+into ``gradebook.db`` by nbgrader's rules; whatever goes wrong with one
+submission costs that submission only. Nothing the instructor already has is
+replaced without ``force``, and ``force`` replaces only what the kit made (the
+course tree's and the student bundle's marker files, the grade CSVs' headers).
+Outputs are checked (writable, not in the way of the course tree) before any
+long work.
 """
 
 from __future__ import annotations
@@ -69,11 +76,10 @@ __all__ = [
     "BUNDLE_MARKER",
 ]
 
-#: Per-cell time limit [s] of autograding. The slowest cell of a correct
-#: submission takes a few seconds; calls into student code inside the checks
-#: have their own, shorter limits (see :func:`sim.course.checks.call`).
-DEFAULT_TIMEOUT = 120
-#: Time limit [s] of one student's whole autograding process.
+#: Per-cell time limit [s] of autograding: the sandbox's (:attr:`autograder.sandbox.Limits.cell_seconds`).
+#: Calls into student code inside the checks have their own, shorter limits (see :func:`sim.course.checks.call`).
+DEFAULT_TIMEOUT = int(Limits.cell_seconds)
+#: Time limit [s] of grading one student's whole notebook.
 DEFAULT_STUDENT_TIMEOUT = 900
 
 REPO = Path(__file__).resolve().parents[1]
@@ -251,7 +257,7 @@ from autograder.sanitise import SanitiseFeedback
 c = get_config()  # noqa: F821
 c.CourseDirectory.course_id = "fastslam"
 c.CourseDirectory.assignment_id = ""
-# Per-cell time limit: a correct submission's slowest cell needs a few seconds.
+# Per-cell time limit [s] (`fastslam-course build --timeout`).
 c.Execute.timeout = {timeout}
 c.Execute.interrupt_on_timeout = True
 # A deleted test cell is not restored: its test scores zero.

@@ -587,14 +587,14 @@ def _exception(h: dict) -> BaseException:
 
 def _blind(value: Any) -> Any:
     """A log without its ground truth: the grader never sends truth to the student's code."""
-    from sim.log import LidarScans, Log
+    from sim.log import HIT_NOTHING, Log
 
     if isinstance(value, Log):
         import dataclasses
 
         scans = value.scans
         if scans is not None:
-            scans = dataclasses.replace(scans, hit_id=np.full_like(scans.hit_id, LidarScans.HIT_NOTHING))
+            scans = dataclasses.replace(scans, hit_id=np.full_like(scans.hit_id, HIT_NOTHING))
         return dataclasses.replace(value, truth=np.full_like(value.truth, np.nan), landmark_xy=np.zeros_like(value.landmark_xy),
                                    scans=scans, world={})
     return value

@@ -10,6 +10,9 @@ the wall time of the batch, the cost per submission (wall time x jobs /
 submissions, i.e. CPU-seconds of the machine per notebook) and checks that
 every submission got full automatic marks. The target of issue 8: 200
 lesson 1 submissions in under 10 minutes with ``--jobs 2`` on 2 cores.
+
+The table goes into ``benchmarks/RESULTS.md`` (section ``grading.LESSON``,
+``grading.all`` for ``--lesson all``; see ``benchmarks/results.py``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pathlib import Path
 
 from autograder.lessons import LESSONS
 from bench_course import cli
+from results import record
 
 
 def bench(root: Path, lesson: str, n: int, jobs: int, tmp: Path) -> dict:
@@ -74,6 +78,7 @@ def main() -> int:
     args = ap.parse_args()
     lessons = list(LESSONS) if args.lesson == "all" else [args.lesson]
     tmp = Path(tempfile.mkdtemp(prefix="bench_grading_"))
+    head, rows = "", []
     try:
         root = args.course
         if root is None:
@@ -87,6 +92,7 @@ def main() -> int:
                 print(p.stderr, file=sys.stderr)
                 return 1
             print(f"build: {time.perf_counter() - t0:.1f} s")
+            head = f"Build of {', '.join(lessons)}: {time.perf_counter() - t0:.1f} s.\n\n"
         print(f"{'lesson':8} {'subs':>5} {'jobs':>4} {'batch wall':>11} {'cost/sub':>9} {'one (wall)':>11} {'full marks':>11}")
         ok = True
         for name in lessons:
@@ -94,6 +100,17 @@ def main() -> int:
             ok &= r["full"] == r["n"]
             print(f"{name:8} {r['n']:5d} {r['jobs']:4d} {r['wall']:9.1f} s {r['cost']:7.2f} s {r['mean_one']:9.2f} s "
                   f"{r['full']:5d}/{r['n']:<5d} scores {', '.join(r['scores'])}")
+            rows.append(f"| {name} | {r['n']} | {r['jobs']} | {r['wall']:.1f} | {r['cost']:.2f} | {r['mean_one']:.2f} | "
+                        f"{r['full']}/{r['n']} | {', '.join(r['scores'])} |")
+        record(
+            f"grading.{args.lesson}",
+            f"Batch autograding ({args.lesson}): correct submissions, sandboxed, in parallel",
+            head + "Cost per submission = batch wall time x jobs / submissions (CPU-seconds of the machine per notebook); "
+            "one (wall) = mean time of one submission.\n\n"
+            "| lesson | submissions | jobs | batch wall [s] | cost per submission [s] | one (wall) [s] | full marks | scores |\n"
+            "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows),
+            argv=sys.argv,
+        )
         return 0 if ok else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -310,8 +310,7 @@ def animate_run(
     ``set_offsets``, ...). When saving, matplotlib redraws the whole figure
     for every frame instead of blitting, so the static layers (world, axes,
     ticks, title; the legend in front) are rendered once and cached as
-    pixels: a frame then costs only its animated artists. 300 frames with 40
-    landmarks and 100 particles take about 5 s as a GIF at the default size.
+    pixels: a frame then costs only its animated artists.
     """
     frames = list(frames)
     if not frames:

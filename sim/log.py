@@ -31,7 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import dead_reckoning
 
-__all__ = ["Log", "LidarScans", "LogError", "save_log", "load_log", "landmark_slots", "SCHEMA", "SCHEMA_VERSION"]
+__all__ = ["Log", "LidarScans", "LogError", "save_log", "load_log", "landmark_slots", "SCHEMA", "SCHEMA_VERSION",
+           "HIT_STRUCTURE", "HIT_NOTHING"]
 
 SCHEMA = "fastslam-kit/log"
 SCHEMA_VERSION = 1
@@ -39,6 +40,11 @@ SCHEMA_VERSION = 1
 #: ``obs_id`` of an observation that belongs to no landmark (clutter) or whose
 #: landmark is unknown.
 UNKNOWN_ID = -1
+#: ``LidarScans.hit_id`` of a beam that hit a wall, a box, the ground or another
+#: body that is not a landmark.
+HIT_STRUCTURE = -2
+#: ``LidarScans.hit_id`` of a beam that hit nothing within the lidar's range.
+HIT_NOTHING = -3
 
 
 class LogError(ValueError):
@@ -59,8 +65,9 @@ class LidarScans:
         Measured range of each beam; ``inf`` where nothing was hit within
         ``max_range``.
     hit_id : (S, B) int32
-        Ground truth: landmark id hit by the beam, ``-1`` for a beam that hit
-        no landmark, ``-2`` for a wall or box, ``-3`` for nothing.
+        Ground truth: landmark id hit by the beam (``>= 0``),
+        :data:`HIT_STRUCTURE` for a wall, box or other structure,
+        :data:`HIT_NOTHING` for nothing.
     max_range : float, [m]
     min_range : float, [m]
     sigma : float, [m]
@@ -74,9 +81,6 @@ class LidarScans:
     max_range: float
     min_range: float
     sigma: float
-
-    HIT_NOTHING = -3
-    HIT_STRUCTURE = -2
 
 
 @dataclass(frozen=True, eq=False)

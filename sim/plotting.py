@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 from sim.geometry import point_from_range_bearing, to_world
-from sim.log import Log
+from sim.log import HIT_STRUCTURE, Log
 
 __all__ = [
     "Palette",
@@ -389,8 +389,9 @@ def plot_scan(
         ``inf`` / ``nan`` (no return) beams are skipped.
     hit_id : (B,) array_like of int or None
         What each beam hit (see :class:`sim.log.LidarScans`): ``>= 0`` a
-        landmark, ``-2`` a wall or box, else something else; each class is one
-        labelled scatter in its :data:`PALETTE` colour. ``None``: one scatter.
+        landmark, :data:`sim.log.HIT_STRUCTURE` a wall or box, else something
+        else; each class is one labelled scatter in its :data:`PALETTE` colour.
+        ``None``: one scatter.
     s : float
         Marker size [pt^2].
     **style
@@ -417,8 +418,8 @@ def plot_scan(
         raise ValueError(f"hit_id must have the same length as ranges, got {h.shape} and {r.shape}")
     classes = [
         (h >= 0, PALETTE.scan_landmark, "scan: landmark"),
-        (h == -2, PALETTE.scan_structure, "scan: structure"),
-        ((h < 0) & (h != -2), PALETTE.scan_other, "scan: other"),
+        (h == HIT_STRUCTURE, PALETTE.scan_structure, "scan: structure"),
+        ((h < 0) & (h != HIT_STRUCTURE), PALETTE.scan_other, "scan: other"),
     ]
     for mask, color, label in classes:
         m = ok & mask

@@ -10,7 +10,12 @@ Shipped scenarios live in ``sim/scenarios``: :func:`list_scenarios` names
 them and :func:`load_scenario` loads one by name or any ``.toml`` file by path.
 
 File layout (all tables but ``[path]`` are optional; units in the key names
-or the comments; angles in degrees where the key ends in ``_deg``)::
+or the comments; angles in degrees where the key ends in ``_deg``). The values
+shown are the defaults, unless a comment says otherwise; those of
+``[robot]``, ``[odometry]``, ``[landmark_sensor]`` and ``[lidar]`` are the
+defaults of :class:`sim.world.PurePursuitConfig`, :class:`sim.world.HuskyConfig`,
+:class:`sim.sensors.OdometryConfig`, :class:`sim.sensors.LandmarkSensorConfig`
+and :class:`sim.sensors.LidarConfig`, which the parser takes from them::
 
     name = "loop"                 # default: the file name
     description = "..."
@@ -26,14 +31,14 @@ or the comments; angles in degrees where the key ends in ``_deg``)::
     lookahead = 2.0               # m, pure pursuit
     max_omega = 0.8               # rad/s
     max_accel = 0.5               # m/s^2
-    start = [0.0, 0.0, 90.0]      # x, y [m], heading [deg]; default: the path start
+    start = [0.0, 0.0, 90.0]      # e.g.: x, y [m], heading [deg]; default: the path start
     friction = 1.0                # tyre model (see sim.world.HuskyConfig)
     slip_velocity = 0.1           # m/s
     max_wheel_torque = 50.0       # N m
 
     [path]
     closed = true
-    loops = 2                     # laps of a closed path (default: until duration)
+    loops = 2                     # e.g.: laps of a closed path (default: until duration)
     waypoints = [[x, y], ...]     # or a generated shape:
     shape = "rounded_rectangle"   # center, size, corner_radius
           # "ellipse"             # center, radii
@@ -67,11 +72,11 @@ or the comments; angles in degrees where the key ends in ``_deg``)::
 
     [odometry]
     track_width = 1.0             # m, effective (skid steering)
-    sigma_travel = 0.01           # sqrt(m), random walk on each side's travel
+    sigma_travel = 0.0            # sqrt(m), random walk on each side's travel
     scale_error = [0.0, 0.0]      # relative error of left/right travel
 
     [motion_noise]
-    alpha = [a1, a2, a3, a4]      # written to the log (Probabilistic Robotics table 5.6)
+    alpha = [0.05, 0.05, 0.05, 0.05]   # written to the log (Probabilistic Robotics table 5.6)
 
     [landmark_sensor]
     max_range = 12.0, min_range = 0.3, fov_deg = 180.0, sigma_range = 0.1,
@@ -281,6 +286,13 @@ class _Table:
             rng = f"in {left or '(-inf'}, {right or 'inf)'}"
             raise self.error(key, f"must be {rng}, got {v:g}")
         return v
+
+    def degrees(self, key: str, default: float, *, lo: float, hi: float, lo_open: bool = False) -> float:
+        """An angle given in degrees (a ``*_deg`` key), returned in radians; ``default`` is in radians."""
+        if key not in self.data:
+            self.used.add(key)
+            return default
+        return math.radians(self.number(key, lo=lo, hi=hi, lo_open=lo_open))
 
     def integer(self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None) -> int:
         v = self._get(key, default)
@@ -575,17 +587,20 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
         raise run.error("sensing_rate", f"must divide control_rate ({control_rate:g} Hz), got {sensing_rate:g} Hz")
     run.finish()
 
+    # The defaults of the configuration tables are those of their dataclasses.
     rt = top.table("robot")
+    pp = PurePursuitConfig()
     controller = PurePursuitConfig(
-        speed=rt.number("speed", 1.0, lo=0.0, lo_open=True, hi=2.0),
-        lookahead=rt.number("lookahead", 2.0, lo=0.2, hi=20.0),
-        max_omega=rt.number("max_omega", 0.8, lo=0.0, lo_open=True, hi=3.0),
-        max_accel=rt.number("max_accel", 0.5, lo=0.0, lo_open=True, hi=5.0),
+        speed=rt.number("speed", pp.speed, lo=0.0, lo_open=True, hi=2.0),
+        lookahead=rt.number("lookahead", pp.lookahead, lo=0.2, hi=20.0),
+        max_omega=rt.number("max_omega", pp.max_omega, lo=0.0, lo_open=True, hi=3.0),
+        max_accel=rt.number("max_accel", pp.max_accel, lo=0.0, lo_open=True, hi=5.0),
     )
+    hc = HuskyConfig()
     husky = HuskyConfig(
-        friction=rt.number("friction", 1.0, lo=0.05, hi=2.0),
-        slip_velocity=rt.number("slip_velocity", 0.1, lo=0.0, lo_open=True, hi=1.0),
-        max_wheel_torque=rt.number("max_wheel_torque", 50.0, lo=1.0, hi=500.0),
+        friction=rt.number("friction", hc.friction, lo=0.05, hi=2.0),
+        slip_velocity=rt.number("slip_velocity", hc.slip_velocity, lo=0.0, lo_open=True, hi=1.0),
+        max_wheel_torque=rt.number("max_wheel_torque", hc.max_wheel_torque, lo=1.0, hi=500.0),
     )
     if husky.slip_velocity * physics_rate < 10.0:
         raise rt.error("slip_velocity", f"too stiff for physics_rate {physics_rate:g} Hz (slip_velocity * physics_rate must be >= 10)")
@@ -696,10 +711,11 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
         start_pose = np.array([start[0], start[1], math.radians(start[2])])
 
     ot = top.table("odometry")
+    oc = OdometryConfig()
     odometry = OdometryConfig(
-        track_width=ot.number("track_width", 1.0, lo=0.1, hi=10.0),
-        sigma_travel=ot.number("sigma_travel", 0.0, lo=0.0, hi=1.0),
-        scale_error=ot.vector("scale_error", 2, (0.0, 0.0), lo=-0.5, hi=0.5),  # type: ignore[arg-type]
+        track_width=ot.number("track_width", oc.track_width, lo=0.1, hi=10.0),
+        sigma_travel=ot.number("sigma_travel", oc.sigma_travel, lo=0.0, hi=1.0),
+        scale_error=ot.vector("scale_error", 2, oc.scale_error, lo=-0.5, hi=0.5),  # type: ignore[arg-type]
     )
     ot.finish()
 
@@ -708,17 +724,18 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
     mt.finish()
 
     st = top.table("landmark_sensor")
-    max_range = st.number("max_range", 12.0, lo=0.0, lo_open=True, hi=1000.0)
+    lsc = LandmarkSensorConfig()
+    max_range = st.number("max_range", lsc.max_range, lo=0.0, lo_open=True, hi=1000.0)
     sensor = LandmarkSensorConfig(
         max_range=max_range,
-        min_range=st.number("min_range", 0.3, lo=0.0, hi=max_range, hi_open=True),
-        fov=math.radians(st.number("fov_deg", 180.0, lo=0.0, lo_open=True, hi=360.0)),
-        sigma_range=st.number("sigma_range", 0.1, lo=0.0, lo_open=True, hi=100.0),
-        sigma_bearing=math.radians(st.number("sigma_bearing_deg", 1.0, lo=0.0, lo_open=True, hi=90.0)),
-        detection_probability=st.number("detection_probability", 1.0, lo=0.0, hi=1.0),
-        clutter_rate=st.number("clutter_rate", 0.0, lo=0.0, hi=1000.0),
-        occlusion=st.boolean("occlusion", True),
-        height=st.number("height", 0.6, lo=0.05, hi=10.0),
+        min_range=st.number("min_range", lsc.min_range, lo=0.0, hi=max_range, hi_open=True),
+        fov=st.degrees("fov_deg", lsc.fov, lo=0.0, lo_open=True, hi=360.0),
+        sigma_range=st.number("sigma_range", lsc.sigma_range, lo=0.0, lo_open=True, hi=100.0),
+        sigma_bearing=st.degrees("sigma_bearing_deg", lsc.sigma_bearing, lo=0.0, lo_open=True, hi=90.0),
+        detection_probability=st.number("detection_probability", lsc.detection_probability, lo=0.0, hi=1.0),
+        clutter_rate=st.number("clutter_rate", lsc.clutter_rate, lo=0.0, hi=1000.0),
+        occlusion=st.boolean("occlusion", lsc.occlusion),
+        height=st.number("height", lsc.height, lo=0.05, hi=10.0),
     )
     st.finish()
     if sensor.occlusion and sensor.height >= height:
@@ -727,15 +744,16 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
     lidar = None
     if top.has("lidar"):
         ld = top.table("lidar")
-        lmax = ld.number("max_range", 20.0, lo=0.0, lo_open=True, hi=1000.0)
+        lc = LidarConfig()
+        lmax = ld.number("max_range", lc.max_range, lo=0.0, lo_open=True, hi=1000.0)
         lidar = LidarConfig(
-            beams=ld.integer("beams", 360, lo=1, hi=16384),
-            fov=math.radians(ld.number("fov_deg", 360.0, lo=0.0, lo_open=True, hi=360.0)),
-            min_range=ld.number("min_range", 0.1, lo=0.0, hi=lmax, hi_open=True),
+            beams=ld.integer("beams", lc.beams, lo=1, hi=16384),
+            fov=ld.degrees("fov_deg", lc.fov, lo=0.0, lo_open=True, hi=360.0),
+            min_range=ld.number("min_range", lc.min_range, lo=0.0, hi=lmax, hi_open=True),
             max_range=lmax,
-            sigma=ld.number("sigma", 0.02, lo=0.0, hi=10.0),
-            height=ld.number("height", 0.6, lo=0.05, hi=10.0),
-            rate=ld.number("rate", 10.0, lo=0.0, lo_open=True, hi=sensing_rate),
+            sigma=ld.number("sigma", lc.sigma, lo=0.0, hi=10.0),
+            height=ld.number("height", lc.height, lo=0.05, hi=10.0),
+            rate=ld.number("rate", lc.rate, lo=0.0, lo_open=True, hi=sensing_rate),
         )
         if abs(sensing_rate / lidar.rate - round(sensing_rate / lidar.rate)) > 1e-9:
             raise ld.error("rate", f"must divide sensing_rate ({sensing_rate:g} Hz), got {lidar.rate:g} Hz")

@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import range_bearing, wrap_angle
-
-if TYPE_CHECKING:  # pragma: no cover
-    from sim.world import World
+from sim.log import HIT_NOTHING, UNKNOWN_ID
+from sim.world import HuskyConfig, World
 
 __all__ = [
     "OdometryConfig",
@@ -37,11 +35,7 @@ __all__ = [
     "LidarConfig",
     "beam_angles",
     "lidar_scan",
-    "CLUTTER_ID",
 ]
-
-#: ``obs_id`` of a false detection (same as :data:`sim.log.UNKNOWN_ID`).
-CLUTTER_ID = -1
 
 
 # ------------------------------------------------------------------ odometry
@@ -56,6 +50,8 @@ class OdometryConfig:
         steering it is larger than the geometric track (0.571 m for the
         Husky) because the wheels slip sideways in turns.
     wheel_radius : float, [m]
+        Nominal wheel radius that turns encoder angles into travel (default:
+        the Husky's, :class:`sim.world.HuskyConfig`).
     sigma_travel : float, [sqrt(m)]
         Extra random-walk noise of each side's wheel travel: a travel ``d``
         is read as ``d + sigma_travel * sqrt(|d|) * n``, ``n ~ N(0, 1)``, so the
@@ -67,7 +63,7 @@ class OdometryConfig:
     """
 
     track_width: float = 1.0
-    wheel_radius: float = 0.17775
+    wheel_radius: float = HuskyConfig.wheel_radius
     sigma_travel: float = 0.0
     scale_error: tuple[float, float] = (0.0, 0.0)
 
@@ -179,7 +175,8 @@ class LandmarkSensorConfig:
         Probability that a visible landmark is reported.
     clutter_rate : float
         Mean number of false detections per scan (Poisson), uniform in the
-        field of view and in ``[min_range, max_range]``, with id ``-1``.
+        field of view and in ``[min_range, max_range]``, with id
+        :data:`sim.log.UNKNOWN_ID`.
     occlusion : bool
         Whether a landmark hidden behind another body is unseen.
     height : float, [m]
@@ -254,7 +251,7 @@ def measure_landmarks(
     z : (J, 2) float, [m, rad]
         Ranges are non-negative, bearings wrapped.
     ids : (J,) int
-        True landmark id, :data:`CLUTTER_ID` for false detections.
+        True landmark id, :data:`sim.log.UNKNOWN_ID` for false detections.
     """
     z_true = np.asarray(z_true, dtype=float).reshape(-1, 2)
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
@@ -268,7 +265,7 @@ def measure_landmarks(
             [rng.uniform(config.min_range, config.max_range, n_clutter), rng.uniform(-half, half, n_clutter)]
         )
         z = np.vstack([z, zc])
-        out_ids = np.concatenate([out_ids, np.full(n_clutter, CLUTTER_ID, dtype=np.int64)])
+        out_ids = np.concatenate([out_ids, np.full(n_clutter, UNKNOWN_ID, dtype=np.int64)])
     order = rng.permutation(z.shape[0])
     z, out_ids = z[order], out_ids[order]
     z[:, 0] = np.maximum(z[:, 0], 0.0)
@@ -277,7 +274,7 @@ def measure_landmarks(
 
 
 def observe_landmarks(
-    world: "World", pose: ArrayLike, config: LandmarkSensorConfig, rng: np.random.Generator
+    world: World, pose: ArrayLike, config: LandmarkSensorConfig, rng: np.random.Generator
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """One scan of the landmark sensor in ``world`` from ``pose``.
 
@@ -338,7 +335,7 @@ def beam_angles(config: LidarConfig) -> NDArray[np.float64]:
 
 
 def lidar_scan(
-    world: "World", pose: ArrayLike, config: LidarConfig, rng: np.random.Generator, angles: ArrayLike | None = None
+    world: World, pose: ArrayLike, config: LidarConfig, rng: np.random.Generator, angles: ArrayLike | None = None
 ) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
     """One lidar scan in ``world`` from ``pose`` (robots are transparent to the beams).
 
@@ -357,7 +354,8 @@ def lidar_scan(
         Noisy ranges clipped to ``[min_range, max_range]``; ``inf`` for no
         return (nothing within ``max_range``, or closer than ``min_range``).
     hit_id : (B,) int32
-        Landmark id, ``-2`` for a wall, box or other structure, ``-3`` for no return.
+        Landmark id, :data:`sim.log.HIT_STRUCTURE` for a wall, box or other
+        structure, :data:`sim.log.HIT_NOTHING` for no return.
     """
     pose = np.asarray(pose, dtype=float)
     a = beam_angles(config) if angles is None else np.asarray(angles, dtype=float)
@@ -372,8 +370,8 @@ def lidar_scan(
     )
     hits = world.cast_rays(origin, ends)
     true_range = hits.fraction * config.max_range
-    valid = (hits.hit_id != -3) & (true_range >= config.min_range)
+    valid = (hits.hit_id != HIT_NOTHING) & (true_range >= config.min_range)
     noisy = true_range + config.sigma * rng.standard_normal(a.shape)
     ranges = np.where(valid, np.clip(noisy, config.min_range, config.max_range), np.inf).astype(np.float32)
-    hit_id = np.where(valid, hits.hit_id, -3).astype(np.int32)
+    hit_id = np.where(valid, hits.hit_id, HIT_NOTHING).astype(np.int32)
     return ranges, hit_id

@@ -16,12 +16,14 @@ The robot is the Clearpath Husky of ``pybullet_data`` driven by velocity
 control of its four wheel joints (skid steering). PyBullet's own wheel-ground
 friction is switched off and replaced by an isotropic tyre model
 (:class:`HuskyConfig`): PyBullet's multibody friction works along world-fixed
-axes, which made the turn rate of a skid-steered robot depend on its heading
-by a factor of about six. The tyre model is a regularised Coulomb friction,
+axes, which made the turn rate of a skid-steered robot depend on its heading.
+The tyre model is a regularised Coulomb friction,
 ``F = -mu N s / sqrt(|s|^2 + v_s^2)`` for a slip velocity ``s`` of the wheel's
 contact point, with the normal force ``N`` taken from PyBullet's contacts. It
-gives the Husky a realistic effective track width of about 1.0 m (the geometric
-track is 0.571 m; Clearpath's own controller uses a factor 1.875).
+makes the Husky's effective track width larger than its geometric track of
+0.571 m, as skid steering does on the real robot (Clearpath's own controller
+uses a factor 1.875); ``benchmarks/bench_record.py --rates`` measures it
+(``benchmarks/RESULTS.md``).
 
 Rays (sensors) never hit a robot: robots are in their own collision group
 :data:`ROBOT_GROUP`, which the rays' collision mask leaves out.
@@ -45,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import wrap_angle
+from sim.log import HIT_NOTHING, HIT_STRUCTURE
 
 __all__ = [
     "World",
@@ -54,17 +57,10 @@ __all__ = [
     "PurePursuit",
     "PurePursuitConfig",
     "RayHits",
-    "HIT_STRUCTURE",
-    "HIT_NOTHING",
     "MAX_COMPOUND",
     "ROBOT_GROUP",
 ]
 
-#: Hit classification of a ray that hit a wall, a box, the ground or another
-#: non-landmark body (same value as :attr:`sim.log.LidarScans.HIT_STRUCTURE`).
-HIT_STRUCTURE = -2
-#: Hit classification of a ray that hit nothing (:attr:`sim.log.LidarScans.HIT_NOTHING`).
-HIT_NOTHING = -3
 #: PyBullet accepts at most this many shapes in one compound collision shape.
 MAX_COMPOUND = 16
 #: Collision group bit of robot links; sensor rays exclude it.
@@ -161,7 +157,8 @@ class HuskyConfig:
     slip_velocity : float, [m/s]
         Regularisation of the tyre model: the slip at which friction reaches
         ``1/sqrt(2)`` of its Coulomb limit. Smaller is stiffer; keep
-        ``slip_velocity * physics_rate`` above about 10 for a stable step.
+        ``slip_velocity * physics_rate`` at least 10 for a stable step (a
+        scenario must).
     command_track_width : float, [m]
         Track width used to turn ``(v, omega)`` into wheel speeds; close to
         the robot's effective track so that commanded turn rates are met.
@@ -315,8 +312,8 @@ class PurePursuitConfig:
 
     speed: float = 1.0
     lookahead: float = 2.0
-    max_omega: float = 1.0
-    max_accel: float = 1.0
+    max_omega: float = 0.8
+    max_accel: float = 0.5
 
 
 class PurePursuit:
@@ -465,7 +462,7 @@ class RayHits:
     fraction : (R,) float
         Hit distance as a fraction of the ray length, ``1.0`` for no hit.
     hit_id : (R,) int
-        Landmark id hit, :data:`HIT_STRUCTURE` or :data:`HIT_NOTHING`.
+        Landmark id hit, :data:`sim.log.HIT_STRUCTURE` or :data:`sim.log.HIT_NOTHING`.
     landmark_index : (R,) int
         Index into the world's landmark arrays, ``-1`` where no landmark was hit.
     point : (R, 3) float, [m]

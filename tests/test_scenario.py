@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from sim.sensors import LandmarkSensorConfig, LidarConfig, OdometryConfig
+from sim.world import HuskyConfig, PurePursuitConfig
+
+import sim.scenario
 from sim.scenario import (
     ScenarioError,
     list_scenarios,
@@ -83,6 +88,32 @@ def test_minimal_scenario_defaults() -> None:
     assert s.name == "mini" and s.n_landmarks == 0 and s.lidar is None
     np.testing.assert_allclose(s.start, [0, 0, 0])
     assert s.with_duration(5.0).duration == 5.0 and s.duration != 5.0
+
+
+def test_configuration_defaults_are_those_of_the_dataclasses() -> None:
+    """Tables left out (or empty) give the dataclasses' defaults, bit for bit."""
+    s = parse_scenario(MINIMAL + "[lidar]\n")
+    assert s.controller == PurePursuitConfig()
+    assert s.robot == HuskyConfig()
+    assert s.odometry == OdometryConfig()
+    assert s.landmark_sensor == LandmarkSensorConfig()
+    assert s.lidar == LidarConfig()
+
+
+@pytest.mark.parametrize("table", ["robot", "odometry", "landmark_sensor", "lidar"])
+def test_the_layout_in_the_docstring_shows_the_defaults(table: str) -> None:
+    """Every scalar shown in a configuration table of sim.scenario's file layout is that field's default."""
+    block = re.search(rf"^    \[{table}\][^\n]*\n(.*?)(?:\n\n|\Z)", sim.scenario.__doc__, re.S | re.M).group(1)
+    block = "\n".join(line.split("#")[0] for line in block.splitlines())
+    shown = dict(re.findall(r"(\w+) = (-?[0-9.]+|true|false)\b", block))
+    configs = {"robot": (PurePursuitConfig(), HuskyConfig()), "odometry": (OdometryConfig(),),
+               "landmark_sensor": (LandmarkSensorConfig(),), "lidar": (LidarConfig(),)}[table]
+    assert shown
+    for key, text in shown.items():
+        name = key.removesuffix("_deg")
+        value = getattr(next(c for c in configs if hasattr(c, name)), name)
+        want = {"true": True, "false": False}[text] if text in ("true", "false") else float(text)
+        assert (math.degrees(value) if key.endswith("_deg") else value) == pytest.approx(want, rel=1e-12), key
 
 
 def test_explicit_landmarks_come_first_and_layout_rules() -> None:

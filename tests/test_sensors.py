@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from sim.geometry import range_bearing, wrap_angle
+from sim.log import HIT_NOTHING, HIT_STRUCTURE, UNKNOWN_ID
 from sim.sensors import (
-    CLUTTER_ID,
     LandmarkSensorConfig,
     LidarConfig,
     OdometryConfig,
@@ -104,7 +104,7 @@ def test_odometry_integrates_close_to_truth_over_a_short_drive() -> None:
         s = np.linspace(0.0, 1.0, 60)
         c, sn = math.cos(0.4), math.sin(0.4)
         path = np.column_stack([20 * s, 3 * np.sin(2 * PI * s)]) @ np.array([[c, sn], [-sn, c]])
-        pp = PurePursuit(path, closed=False, config=PurePursuitConfig(speed=1.0, lookahead=2.0, max_omega=0.8))
+        pp = PurePursuit(path, closed=False, config=PurePursuitConfig(speed=1.0, lookahead=2.0, max_omega=0.8, max_accel=1.0))
         odo = WheelOdometry(OdometryConfig(track_width=1.03), r.pose(), r.wheel_angles())
         geo = WheelOdometry(OdometryConfig(track_width=0.5708), r.pose(), r.wheel_angles())
         rng = np.random.default_rng(0)
@@ -190,7 +190,7 @@ def test_detection_probability_and_clutter() -> None:
     for _ in range(n_scans):
         z, ids = measure_landmarks(z_true, np.arange(n_true), cfg, rng)
         detected.append(np.sum(ids >= 0))
-        c = z[ids == CLUTTER_ID]
+        c = z[ids == UNKNOWN_ID]
         clutter.append(c)
         assert np.all(z[:, 0] >= 0) and np.all(np.abs(z[:, 1]) <= PI)
     p_hat = np.sum(detected) / (n_true * n_scans)
@@ -203,7 +203,7 @@ def test_detection_probability_and_clutter() -> None:
     assert np.abs(allc[:, 1]).max() <= math.radians(60)
     # clutter is not always reported last
     z, ids = measure_landmarks(z_true, np.arange(n_true), LandmarkSensorConfig(clutter_rate=30.0), rng)
-    assert ids[-1] >= 0 or ids[0] == CLUTTER_ID
+    assert ids[-1] >= 0 or ids[0] == UNKNOWN_ID
 
 
 def _world_with(landmarks, radius=0.2, boxes=()):
@@ -263,14 +263,14 @@ def test_lidar_hits_a_wall_at_the_analytic_distance_and_reports_cylinder_ids() -
         assert ranges.dtype == np.float32 and hit.dtype == np.int32
         ahead = np.abs(a) < math.radians(30)
         np.testing.assert_allclose(ranges[ahead], 7.9 / np.cos(a[ahead]), rtol=1e-5)
-        assert np.all(hit[ahead] == -2)
+        assert np.all(hit[ahead] == HIT_STRUCTURE)
         left = np.argmin(np.abs(a - PI / 2))
         back = np.argmin(np.abs(wrap_angle(a - PI)))
         assert hit[left] == 7 and ranges[left] == pytest.approx(4.7, abs=1e-4)
         assert hit[back] == 9 and ranges[back] == pytest.approx(3.9, abs=1e-4)
         # beams to the lower right hit nothing within 20 m; the robot itself is never hit
         down = np.abs(a + 2.0) < 0.1
-        assert np.all(np.isinf(ranges[down])) and np.all(hit[down] == -3)
+        assert np.all(np.isinf(ranges[down])) and np.all(hit[down] == HIT_NOTHING)
         assert robot.body not in set(hit.tolist())
         # noise: sigma 2 cm on the wall beams
         noisy, _ = lidar_scan(w, pose, LidarConfig(sigma=0.02, max_range=20.0), np.random.default_rng(9))
@@ -283,6 +283,6 @@ def test_lidar_min_range() -> None:
     with _world_with([[0.5, 0.0], [0.0, 3.0]], radius=0.1) as w:
         ranges, hit = lidar_scan(w, [0.0, 0.0, 0.0], cfg, np.random.default_rng(0))
         a = beam_angles(cfg)  # -pi, -pi/2, 0, pi/2
-        assert np.isinf(ranges[2]) and hit[2] == -3  # 0.4 m: closer than min_range
+        assert np.isinf(ranges[2]) and hit[2] == HIT_NOTHING  # 0.4 m: closer than min_range
         assert ranges[3] == pytest.approx(2.9, abs=1e-4) and hit[3] == 1
         assert a.shape == (4,)

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from sim.geometry import wrap_angle
+from sim.log import HIT_NOTHING, HIT_STRUCTURE
 from sim.world import (
-    HIT_NOTHING,
-    HIT_STRUCTURE,
     MAX_COMPOUND,
     PurePursuit,
     PurePursuitConfig,
@@ -161,7 +160,7 @@ def test_skid_steering_is_isotropic_and_slips() -> None:
 def test_pure_pursuit_drives_the_laps_of_a_closed_path() -> None:
     a = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     path = np.column_stack([10 * np.cos(a), 6 * np.sin(a)])
-    pp = PurePursuit(path, closed=True, loops=2, config=PurePursuitConfig(speed=1.0, lookahead=1.5, max_omega=1.0))
+    pp = PurePursuit(path, closed=True, loops=2, config=PurePursuitConfig(speed=1.0, lookahead=1.5, max_omega=1.0, max_accel=1.0))
     assert pp.total_length == pytest.approx(2 * pp.lap_length)
     pose = np.array([10.0, 0.0, math.pi / 2])
     dt, dev = 0.05, []
@@ -179,7 +178,7 @@ def test_pure_pursuit_drives_the_laps_of_a_closed_path() -> None:
 
 def test_pure_pursuit_stops_at_the_end_of_an_open_path() -> None:
     path = np.column_stack([np.linspace(0, 15, 31), np.zeros(31)])
-    pp = PurePursuit(path, closed=False, config=PurePursuitConfig(speed=1.0, lookahead=2.0, max_accel=0.5))
+    pp = PurePursuit(path, closed=False, config=PurePursuitConfig(speed=1.0, lookahead=2.0, max_omega=1.0, max_accel=0.5))
     pose = np.array([0.0, 1.0, 0.0])
     for _ in range(2000):
         v, om = pp.command(pose, 0.05)
