@@ -27,7 +27,6 @@ import json
 import multiprocessing
 import os
 import shutil
-import signal
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -36,6 +35,7 @@ from typing import Any, Callable
 
 import nbformat
 
+from autograder.confine import die_with_parent
 from autograder.sandbox import Limits
 
 __all__ = ["GradeResult", "grade_batch", "DONE_FILE"]
@@ -80,7 +80,7 @@ def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpu
     import importlib
 
     if parent is not None:
-        _die_with(parent)
+        die_with_parent(parent, status=1)
     _STATE["lock"] = _lock(Path(workdir), fcntl.LOCK_SH)
 
     from autograder.checks import COURSE_ROOT_ENV
@@ -107,16 +107,6 @@ def _init(root: str, lesson: str, limits: dict, confine: bool, workdir: str, cpu
         confine=confine,
     )
     _STATE["zygote"] = Zygote(_STATE["workdir"] / "zygote", confine=confine)
-
-
-def _die_with(parent: int) -> None:
-    """Get SIGKILL when ``parent`` (this process's parent) ends; exit now if it has ended already."""
-    import ctypes
-
-    ctypes.CDLL(None).prctl(ctypes.c_int(1), ctypes.c_ulong(signal.SIGKILL), ctypes.c_ulong(0), ctypes.c_ulong(0),
-                            ctypes.c_ulong(0))  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:
-        os._exit(1)
 
 
 def _other_ids(root: Path, lesson: str, lessons: dict) -> dict[str, set[str]]:

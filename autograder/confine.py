@@ -53,7 +53,7 @@ import signal
 import socket
 import struct
 
-__all__ = ["isolate", "filter_sockets", "drop_capabilities", "descendants", "ns_pids", "tasks", "probe",
+__all__ = ["isolate", "die_with_parent", "filter_sockets", "drop_capabilities", "descendants", "ns_pids", "tasks", "probe",
            "seccomp_supported", "pid_max_per_namespace"]
 
 _CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNET = 0x10000000, 0x20000000, 0x40000000
@@ -99,11 +99,24 @@ def seccomp_supported() -> bool:
     return platform.system() == "Linux" and _arch() in _ARCHES
 
 
-def _die_with_parent(libc, alive: socket.socket | None = None) -> None:
-    """SIGKILL when the parent ends; exit now if it has ended already (``alive``: a socket the parent holds)."""
-    _prctl(libc, _PR_SET_PDEATHSIG, signal.SIGKILL)
+def die_with_parent(parent: int | None = None, *, alive: socket.socket | None = None, status: int = 0) -> None:
+    """Be killed (SIGKILL) when the process that started this one ends, so nothing outlives the grader.
+
+    The request (Linux ``PR_SET_PDEATHSIG``) only covers a parent that ends
+    after it, so this also exits at once, with ``status``, if the parent has
+    ended already: ``parent`` is its pid (this process has been reparented if
+    its parent pid is another one), ``alive`` a socket the parent holds (it is
+    readable before anything was sent when the parent has closed it, i.e. died).
+    Elsewhere than on Linux the request is not made.
+    """
+    try:
+        _prctl(_libc(), _PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # no prctl: not Linux
+        pass
+    if parent is not None and os.getppid() != parent:
+        os._exit(status)
     if alive is not None and select.select([alive], [], [], 0)[0]:
-        os._exit(0)  # readable before anything was sent: the parent has closed it, i.e. has died
+        os._exit(status)
 
 
 def _write(path: str, text: str) -> None:
@@ -174,7 +187,7 @@ def isolate(processes: int | None, keep_fd: int) -> dict[str, bool]:
         theirs.close()
         _monitor(pid, report, keep_fd, subreaper=not ns)
     report.close()
-    _die_with_parent(libc, theirs)
+    die_with_parent(alive=theirs)
     if not ns:
         theirs.close()
         return {"user_namespace": False, "network_namespace": False, "pid_namespace": False, "processes": True,

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from autograder import wire
+from autograder.confine import die_with_parent
 
 #: Returned by lookups of names the namespace does not have.
 _MISSING = object()
@@ -64,25 +65,9 @@ ENFORCED = ("filesystem", "tcp", "signals", "user_namespace", "network_namespace
 
 
 # -------------------------------------------------------------- the zygote
-def _die_with_parent(parent: int | None = None) -> None:
-    """Be killed when the process that started this one ends (Linux), so nothing outlives the grader.
-
-    With ``parent`` (its pid), exit at once if it has ended already (this
-    process was reparented before the request took effect).
-    """
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-    if parent is not None and os.getppid() != parent:
-        os._exit(0)
-
-
 def zygote(control_fd: int) -> None:
     """Serve spawn requests on ``control_fd`` until it closes."""
-    _die_with_parent()
+    die_with_parent()
     _preload()
     control = socket.socket(fileno=control_fd)
     children: dict[int, int | None] = {}
@@ -194,7 +179,7 @@ def _worker(req: dict, fds: list[int], zygote_pid: int) -> None:
     """
     sock_fd, out_fd = fds
     os.setsid()
-    _die_with_parent(zygote_pid)
+    die_with_parent(zygote_pid)
     os.dup2(out_fd, 1)
     os.dup2(out_fd, 2)
     devnull = os.open(os.devnull, os.O_RDONLY)
