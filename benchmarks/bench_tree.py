@@ -3,24 +3,30 @@
 Usage::
 
     python benchmarks/bench_tree.py                  # M = 100, N = 50 ... 10,000, and the memory at M = 1000
+    python benchmarks/bench_tree.py --steps 50 --sizes 100 1000 10000 --memory-particles 200   # a quick run
     python benchmarks/bench_tree.py --plot out.png   # also a log-log plot of time per step against N
 
 For each N the map is first filled with N landmarks (not timed); then
 ``--steps`` filter steps, each observing ``--obs`` random landmarks with
 measurements consistent with the map, are timed for both backends, with the
 usual resampling rule (N_eff < M / 2) and with resampling at every step.
+Prints the tables and writes them into section ``tree`` of
+``benchmarks/RESULTS.md`` (see ``benchmarks/results.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import sys
 import time
 
 import numpy as np
+from results import record
 
 from sim.geometry import apply_motion, range_bearing
 from solutions.fastslam import FastSLAM, FastSLAMConfig
+from solutions.tree import TreeMap
 
 ALPHA = np.array([0.01, 0.001, 0.01, 0.001])
 Q = np.diag([0.1**2, 0.02**2])
@@ -61,7 +67,7 @@ def time_steps(f: FastSLAM, landmarks: np.ndarray, K: int, steps: int, seed: int
 
 
 def map_bytes(f: FastSLAM) -> int:
-    if hasattr(f.map, "compact"):
+    if isinstance(f.map, TreeMap):
         f.map.compact()  # count only what the particles still refer to
     return f.map.nbytes()
 
@@ -77,34 +83,44 @@ def main() -> None:
     p.add_argument("--plot", help="write a log-log plot of time per step against N")
     a = p.parse_args()
 
+    lines: list[str] = []
+
+    def emit(*new: str) -> None:
+        lines.extend(new)
+        print(*new, sep="\n")
+
     rows = []
-    print(f"time per step [ms], M = {a.particles}, {a.obs} observations per step, {a.steps} steps")
-    print(f"{'N':>6}  {'dense':>8}  {'tree':>8}  {'tree/dense':>10}  {'dense, resample always':>23}  {'tree, resample always':>22}  resampled")
+    emit(f"Time per step [ms], M = {a.particles}, {a.obs} observations per step, {a.steps} steps.", "",
+         "| N | dense | tree | tree / dense | dense, resampling every step | tree, resampling every step "
+         "| steps resampled (N_eff < M/2) |",
+         "|---:|---:|---:|---:|---:|---:|---:|")
     for N in a.sizes:
         out = []
         for threshold in (0.5, 1.0):
             for backend in ("dense", "tree"):
                 f, lm = filled_filter(backend, a.particles, N, threshold)
-                t, frac = time_steps(f, lm, a.obs, a.steps)
-                out.append((t, frac))
+                out.append(time_steps(f, lm, a.obs, a.steps))
                 del f
                 gc.collect()
-        (td, fd), (tt, ft), (tda, _), (tta, _) = out
+        (td, fd), (tt, _), (tda, _), (tta, _) = out
         rows.append((N, td, tt, tda, tta))
-        print(f"{N:>6}  {1e3 * td:>8.3f}  {1e3 * tt:>8.3f}  {tt / td:>10.2f}  {1e3 * tda:>23.3f}  {1e3 * tta:>22.3f}  {fd:.0%}")
+        emit(f"| {N} | {1e3 * td:.3f} | {1e3 * tt:.3f} | {tt / td:.2f} | {1e3 * tda:.3f} | {1e3 * tta:.3f} | {fd:.0%} |")
     last = rows[-1]
+    emit("")
     for n0 in [r for r in rows[:2] if r[0] < last[0]]:
-        print(f"growth from N = {n0[0]} to N = {last[0]}: dense x{last[1] / n0[1]:.1f}, tree x{last[2] / n0[2]:.2f}"
-              f" (resampling always: dense x{last[3] / n0[3]:.1f}, tree x{last[4] / n0[4]:.2f})")
+        emit(f"Growth from N = {n0[0]} to N = {last[0]}: dense x{last[1] / n0[1]:.1f}, tree x{last[2] / n0[2]:.2f}"
+             f" (resampling every step: dense x{last[3] / n0[3]:.1f}, tree x{last[4] / n0[4]:.2f}).")
 
     M, N = a.memory_particles, a.memory_landmarks
-    print(f"\nmap memory at M = {M}, N = {N} after {a.steps} steps")
+    emit("", f"Map memory at M = {M}, N = {N} after {a.steps} steps (the tree compacted first):", "",
+         "| backend | MiB |", "|---|---:|")
     for backend in ("dense", "tree"):
         f, lm = filled_filter(backend, M, N, 0.5)
         time_steps(f, lm, a.obs, a.steps)
-        print(f"  {backend:>5}: {map_bytes(f) / 2**20:9.1f} MiB")
+        emit(f"| {backend} | {map_bytes(f) / 2**20:.1f} |")
         del f
         gc.collect()
+    print(f"wrote {record('tree', 'Map backends: time per step and memory', chr(10).join(lines), argv=sys.argv)}")
 
     if a.plot:
         import matplotlib

@@ -17,7 +17,8 @@
 # `Sigma (M, N, 2, 2)`. Each step it copies them (to return new arrays), and every resampling
 # gathers them (`mu[idx]`): $M$ copies of a map of $N$ landmarks, **$O(MN)$ per step**, although a step
 # changes only the handful of landmarks the robot sees. With 100 particles and 10,000 landmarks that
-# is half a gigabyte of copying per step for the sake of ten landmarks.
+# is twice 48 MB ($M N$ means and covariances, 6 numbers of 8 bytes each) of copying per step for the sake
+# of ten landmarks.
 #
 # Montemerlo et al. (AAAI 2002, section 4) store each particle's map as a **balanced binary tree**
 # whose leaves are the landmark EKFs:
@@ -142,7 +143,7 @@ plt.show()
 #
 # **Task 1.** Implement `tree_lookup`.
 
-# %% kind="solution" grade_id="tree_lookup" source="solutions.lesson2.tree_lookup"
+# %% kind="solution" grade_id="tree_lookup" source="solutions.tree.tree_lookup"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -169,7 +170,7 @@ checks.run(checks2.check_tree_lookup, tree_lookup)
 #
 # **Task 2.** Implement `path_copy`.
 
-# %% kind="solution" grade_id="path_copy" source="solutions.lesson2.path_copy"
+# %% kind="solution" grade_id="path_copy" source="solutions.tree.path_copy"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -222,7 +223,7 @@ with demo("path_copy", path_copy):
 #
 # **Task 3.** Implement `tree_insert` (use your `path_copy` for the path).
 
-# %% kind="solution" grade_id="tree_insert" source="solutions.lesson2.tree_insert"
+# %% kind="solution" grade_id="tree_insert" source="solutions.tree.tree_insert"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -266,7 +267,7 @@ with demo("tree_insert", tree_insert, path_copy):
 #
 # **Task 4.** Implement `resample_roots`.
 
-# %% kind="solution" grade_id="resample_roots" source="solutions.lesson2.resample_roots"
+# %% kind="solution" grade_id="resample_roots" source="solutions.tree.resample_roots"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -307,13 +308,13 @@ with demo("resample_roots and path_copy", resample_roots, path_copy):
 #
 # Level by level: `level` holds the distinct nodes of the current level (`np.unique`, without node 0).
 # Their rows `child[level]` name the next level's nodes; `np.unique` of those (without 0) gives the next
-# level's distinct nodes, and `np.searchsorted` turns an old index into its position among them, i.e.
-# its new index (plus the offset where that level starts). The children of the bottom level are leaves:
-# number them from 1 in the new leaf arrays. Node 0 and leaf 0 stay the empty node and leaf.
+# level's distinct nodes, and with `return_inverse=True` also the position of each old index among them,
+# i.e. its new index (plus the offset where that level starts). The children of the bottom level are
+# leaves: number them from 1 in the new leaf arrays. Node 0 and leaf 0 stay the empty node and leaf.
 #
 # **Task 5.** Implement `compact`.
 
-# %% kind="solution" grade_id="compact" source="solutions.lesson2.compact"
+# %% kind="solution" grade_id="compact" source="solutions.tree.compact"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -570,7 +571,7 @@ if l1 is not None and not grading():
 # The dense maps grow linearly with N in time (every step copies and gathers M maps of N landmarks)
 # and in memory (M N landmarks). The trees' time grows only with log N (the depth of the paths that
 # are looked up and copied), and their memory is one shared map of N landmarks plus the M K log N new
-# nodes and M K new leaves per step that are still used. For small maps (up to about a thousand
-# landmarks here) the dense copy is cheap and faster: the tree pays for its many small NumPy
-# operations per level and observation (interpreter overhead) and for following indices instead of
-# reading contiguous memory.
+# nodes and M K new leaves per step that are still used. For small maps (below the N where the two
+# time curves of the measurement cross) the dense copy is cheap and faster: the tree pays for its many
+# small NumPy operations per level and observation (interpreter overhead) and for following indices
+# instead of reading contiguous memory.

@@ -18,7 +18,7 @@ from sim.geometry import apply_motion, range_bearing
 from sim.course.tree_plots import plot_shared_trees
 from sim.treemaps import NodeStore, balanced_tree
 from slides.figkit import FULL, HALF, FigureContext, _fig, figure
-from solutions import lesson2
+from solutions.tree import TreeMap, path_copy, resample_roots
 from solutions.fastslam import FastSLAM, FastSLAMConfig
 
 __all__ = ["measure_backends"]
@@ -37,9 +37,9 @@ def _small_trees(ctx: FigureContext, resample: bool) -> tuple[NodeStore, np.ndar
     created: set = set()
     for slot in ((5, 1) if resample else (5,)):
         if slot == 1:
-            roots = lesson2.resample_roots(roots, np.array([0, 0, 2]))
+            roots = resample_roots(roots, np.array([0, 0, 2]))
         leaves = store.add_leaves(rng.normal(size=(3, 2)), np.tile(np.eye(2), (3, 1, 1)))
-        roots, rows = lesson2.path_copy(store.child, roots, slot, leaves, depth, store.n_nodes)
+        roots, rows = path_copy(store.child, roots, slot, leaves, depth, store.n_nodes)
         created = set(store.add_nodes(rows).tolist())
     return store, roots, depth, created
 
@@ -104,7 +104,7 @@ def measure_backends(ctx: FigureContext, M: int = 100, K: int = 10, steps: int =
                 f.resample_if_needed()
                 total += time.perf_counter() - t0
             out[backend].append(total / steps)
-            if hasattr(f.map, "compact"):
+            if isinstance(f.map, TreeMap):
                 f.map.compact()  # count only what the particles still refer to
             out[f"{backend}_bytes"].append(f.map.nbytes())
     ctx._cache["tree_measure"] = out = {k: np.asarray(v) for k, v in out.items()}

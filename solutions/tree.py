@@ -1,4 +1,4 @@
-"""Landmark maps as persistent balanced binary trees shared between particles.
+"""Landmark maps as persistent balanced binary trees shared between particles (lesson 2).
 
 Montemerlo's data structure for FastSLAM (AAAI 2002, section 4): each
 particle's map is a balanced binary tree whose leaves are the landmark EKFs,
@@ -8,135 +8,353 @@ it came from; resampling copies only root references. An update therefore
 costs ``O(log N)`` instead of the ``O(N)`` map copy of the dense arrays, and
 every earlier version of a map stays valid (*persistence*).
 
-Storage is designed for NumPy rather than one Python object per node:
+The trees are arrays, not one Python object per node (the layout of
+:mod:`sim.treemaps`, whose :class:`~sim.treemaps.NodeStore` holds them):
 
-- all nodes of all versions live in one append-only :class:`Arena` of arrays:
-  internal nodes as rows of ``child (P, 2)`` (indices of the left and right
-  child), leaves as rows of ``leaf_mu (L, 2)`` and ``leaf_Sigma (L, 2, 2)``;
-- node 0 is the empty subtree (both its children are node 0) and leaf 0 the
-  empty leaf, so an empty map of any depth is ``root = 0`` and "does slot s
-  exist" is "is its leaf not 0";
-- a map version is just an array of ``M`` roots plus the tree depth ``D``
-  (``2**D`` slots); lookups and path copies walk all particles and all
-  observed landmarks at once, one tree level per vectorised step;
-- nodes are never modified after they are written, so versions can share an
-  arena freely; memory no version refers to any more is reclaimed by
-  compaction (mark the nodes reachable from the roots, copy them into a fresh
-  arena), done automatically when the arena fills up.
+- ``child (P, 2)`` int: row ``n`` holds the left and the right child of
+  internal node ``n``. Node 0 is the empty subtree (its row is ``[0, 0]``).
+- a tree of depth ``D`` has ``2**D`` slots. From the root, slot ``s``'s path
+  goes left (0) or right (1) by the bits of ``s``, the most significant first:
+  at level ``l`` (0 = the root) the direction is ``(s >> (D - 1 - l)) & 1``.
+- at the bottom level the child entries are *leaf* indices (rows of the leaf
+  arrays ``leaf_mu (L, 2)``, ``leaf_Sigma (L, 2, 2)``); leaf 0 means "no
+  landmark in this slot".
+- the maps of all ``M`` particles are the roots ``roots (M,)`` and one depth.
 
-:class:`TreeMap` offers the same operations as :class:`solutions.maps.DenseMap`
-(``gather``, ``scatter``, ``take``, ``particle``, ``reserve``), so the FastSLAM
-filter runs on either backend and gives the same estimates.
+Rows of ``child`` are never changed once written: an update returns *new*
+rows for the caller to append.
+
+Lesson 2's tasks are :func:`tree_lookup`, :func:`path_copy`,
+:func:`tree_insert`, :func:`resample_roots` and :func:`compact`, vectorised
+over the particles, one slot at a time. :func:`path_copy_many` is
+:func:`path_copy` for many slots at once (the entries of one tree share the
+copies of the nodes their paths have in common). :class:`TreeMap`, the
+filter's tree backend (:class:`solutions.maps.MapBackend`), is built on them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Arena", "TreeMap"]
+from sim.treemaps import NodeStore, slot_leaves
 
-_INDEX = np.int64
-
-
-@dataclass(eq=False)
-class Arena:
-    """Append-only storage of tree nodes and leaves, shared by map versions.
-
-    Rows ``[0, n_nodes)`` of ``child`` and ``[0, n_leaves)`` of the leaf arrays
-    are in use; the arrays grow geometrically. Row 0 of each is the empty
-    node / leaf.
-    """
-
-    child: NDArray[np.int64]
-    leaf_mu: NDArray[np.float64]
-    leaf_Sigma: NDArray[np.float64]
-    leaf_odds: NDArray[np.float64]
-    n_nodes: int = 1
-    n_leaves: int = 1
-
-    @classmethod
-    def empty(cls, node_capacity: int = 1024, leaf_capacity: int = 1024) -> "Arena":
-        return cls(
-            np.zeros((max(node_capacity, 1), 2), dtype=_INDEX),
-            np.zeros((max(leaf_capacity, 1), 2)),
-            np.zeros((max(leaf_capacity, 1), 2, 2)),
-            np.zeros(max(leaf_capacity, 1)),
-        )
-
-    def add_nodes(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
-        """Append internal nodes (rows of child indices); return their indices."""
-        n = len(rows)
-        if self.n_nodes + n > len(self.child):
-            self.child = _grown(self.child, self.n_nodes + n)
-        self.child[self.n_nodes : self.n_nodes + n] = rows
-        self.n_nodes += n
-        return np.arange(self.n_nodes - n, self.n_nodes, dtype=_INDEX)
-
-    def add_leaves(self, mu: NDArray[np.float64], Sigma: NDArray[np.float64], odds: NDArray[np.float64]) -> NDArray[np.int64]:
-        """Append leaves (landmark EKFs and existence log-odds); return their indices."""
-        n = len(mu)
-        if self.n_leaves + n > len(self.leaf_mu):
-            self.grow_leaves(self.n_leaves + n)
-        self.leaf_mu[self.n_leaves : self.n_leaves + n] = mu
-        self.leaf_Sigma[self.n_leaves : self.n_leaves + n] = Sigma
-        self.leaf_odds[self.n_leaves : self.n_leaves + n] = odds
-        self.n_leaves += n
-        return np.arange(self.n_leaves - n, self.n_leaves, dtype=_INDEX)
-
-    def grow_leaves(self, needed: int) -> None:
-        self.leaf_mu = _grown(self.leaf_mu, needed)
-        self.leaf_Sigma = _grown(self.leaf_Sigma, needed)
-        self.leaf_odds = _grown(self.leaf_odds, needed)
-
-    def nbytes(self) -> int:
-        """Memory allocated by the arena's arrays [bytes]."""
-        return self.child.nbytes + self.leaf_mu.nbytes + self.leaf_Sigma.nbytes + self.leaf_odds.nbytes
+__all__ = ["tree_lookup", "path_copy", "path_copy_many", "tree_insert", "resample_roots", "compact", "TreeMap"]
 
 
-def _grown(a: np.ndarray, needed: int) -> np.ndarray:
-    new = np.zeros((max(needed, 2 * len(a)),) + a.shape[1:], dtype=a.dtype)
-    new[: len(a)] = a
-    return new
+def tree_lookup(child: NDArray[np.int64], roots: ArrayLike, slots: ArrayLike, depth: int) -> NDArray[np.int64]:
+    """The leaves stored at ``slots`` of the trees ``roots``.
 
-
-class TreeMap:
-    """All particles' landmark maps as persistent binary trees in one shared arena.
+    ``roots`` and ``slots`` broadcast against each other: ``roots[:, None]``
+    and ``slots[None, :]`` look up K slots in each of M trees.
 
     Parameters
     ----------
-    arena : Arena
+    child : (P, 2) int
+        Children of every internal node; node 0 is the empty subtree.
+    roots : int array_like
+        Root node of each tree.
+    slots : int array_like
+        Landmark slots, ``0 <= slot < 2**depth``.
+    depth : int
+        Number of levels of internal nodes.
+
+    Returns
+    -------
+    leaves : int ndarray, the broadcast shape of ``roots`` and ``slots``
+        The leaf index at each slot (0: the slot is empty).
+    """
+    node, slots = np.broadcast_arrays(np.asarray(roots, dtype=np.int64), np.asarray(slots, dtype=np.int64))
+    for level in range(depth):
+        bit = (slots >> (depth - 1 - level)) & 1  # the most significant bit first
+        node = child[node, bit]
+    return node
+
+
+def path_copy(
+    child: NDArray[np.int64], roots: ArrayLike, slot: int, leaves: ArrayLike, depth: int, n_nodes: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """New versions of the trees ``roots`` in which ``slot`` holds ``leaves`` (persistent update).
+
+    Only the ``depth`` nodes on the path from each root to the slot are
+    copied; every other subtree is shared with the old tree. ``child`` is not
+    changed: every old tree stays valid.
+
+    Parameters
+    ----------
+    child : (P, 2) int
+    roots : (M,) int
+        Roots of the old trees, one per particle.
+    slot : int
+        The slot to update (the same in every tree).
+    leaves : (M,) int
+        The leaf each new tree gets at ``slot``.
+    depth : int
+    n_nodes : int
+        The index the first new node will get: the caller appends the new rows
+        at ``n_nodes, n_nodes + 1, ...``.
+
+    Returns
+    -------
+    new_roots : (M,) int
+        Roots of the new trees.
+    new_rows : (depth * M, 2) int
+        The new internal nodes, level by level: the copy of particle ``m``'s
+        node at level ``l`` is row ``l * M + m``, i.e. node ``n_nodes + l * M + m``.
+    """
+    roots = np.asarray(roots, dtype=np.int64)
+    M = len(roots)
+    leaves = np.broadcast_to(np.asarray(leaves, dtype=np.int64), (M,))
+    new_rows = np.empty((depth, M, 2), dtype=np.int64)
+    node = roots
+    for level in range(depth):
+        bit = (slot >> (depth - 1 - level)) & 1
+        new_rows[level] = child[node]  # a copy of the node on the path ...
+        if level < depth - 1:
+            new_rows[level, :, bit] = n_nodes + (level + 1) * M + np.arange(M)  # ... pointing to the copy one level down
+        else:
+            new_rows[level, :, bit] = leaves  # ... or, at the bottom, to the new leaf
+        node = child[node, bit]
+    return n_nodes + np.arange(M), new_rows.reshape(depth * M, 2)
+
+
+def tree_insert(
+    child: NDArray[np.int64], roots: ArrayLike, slot: int, leaves: ArrayLike, depth: int, n_nodes: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
+    """New versions of the trees with a new landmark at the empty ``slot``, growing the trees if needed.
+
+    A tree of depth ``D`` holds slots ``0 .. 2**D - 1``. For a slot beyond,
+    the trees first grow by one level at a time: a new root whose left child
+    is the old root and whose right child is empty (node 0), so every old slot
+    keeps its place and its leaf. Then the slot is set by :func:`path_copy`.
+
+    Parameters
+    ----------
+    child, roots, slot, leaves, depth, n_nodes
+        As :func:`path_copy`.
+
+    Returns
+    -------
+    new_roots : (M,) int
+    new_rows : (G * M + new_depth * M, 2) int
+        The new nodes to append at ``n_nodes, ...``: the ``G`` levels of
+        growth first (level by level, one node per particle), then the path.
+    new_depth : int
+
+    Raises
+    ------
+    ValueError
+        If ``slot`` already holds a landmark in one of the trees (update it
+        with :func:`path_copy` instead), or is negative.
+    """
+    roots = np.asarray(roots, dtype=np.int64)
+    M = len(roots)
+    if slot < 0:
+        raise ValueError(f"slot must be non-negative, got {slot}")
+    if slot < 2**depth and np.any(tree_lookup(child, roots, slot, depth) != 0):
+        raise ValueError(f"slot {slot} already holds a landmark: update it with path_copy")
+    grown = []
+    n = n_nodes
+    while slot >= 2**depth:  # one more level: the old tree becomes the left half
+        grown.append(np.column_stack([roots, np.zeros_like(roots)]))
+        roots = n + np.arange(M)
+        n += M
+        depth += 1
+    if grown:
+        child = np.concatenate([child[:n_nodes], *grown])
+    new_roots, path = path_copy(child, roots, slot, leaves, depth, n)
+    return new_roots, np.concatenate([*grown, path]), depth
+
+
+def resample_roots(roots: ArrayLike, idx: ArrayLike) -> NDArray[np.int64]:
+    """The maps of the resampled particles ``idx``: copies of root references only.
+
+    Parameters
+    ----------
+    roots : (M,) int
+        Root of every particle's map (not changed).
+    idx : (M,) int
+        Indices of the particles that survive resampling.
+
+    Returns
+    -------
+    (M,) int
+        A new array of roots: ``O(M)``, whatever the size of the maps. The
+        trees themselves are shared, and since nodes never change, sharing
+        them is safe.
+    """
+    roots = np.asarray(roots, dtype=np.int64)
+    return roots[np.asarray(idx, dtype=np.intp)]  # a gather makes a new array
+
+
+def compact(
+    child: NDArray[np.int64],
+    leaf_mu: NDArray[np.float64],
+    leaf_Sigma: NDArray[np.float64],
+    roots: ArrayLike,
+    depth: int,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Reclaim memory: fresh arrays holding only the nodes and leaves the trees ``roots`` use.
+
+    Walks the trees level by level from the roots; a node shared by several
+    trees is kept once (the sharing stays), everything no tree reaches is
+    dropped. Node 0 and leaf 0 stay the empty node and leaf. The rows of the
+    leaf arrays are moved as they are.
+
+    Parameters
+    ----------
+    child : (P, 2) int
+    leaf_mu : (L, 2) float, leaf_Sigma : (L, 2, 2) float
+    roots : (M,) int
+    depth : int, at least 1
+
+    Returns
+    -------
+    child : (P', 2) int
+        ``P' = 1 +`` the number of distinct internal nodes reachable from the roots.
+    leaf_mu : (L', 2) float, leaf_Sigma : (L', 2, 2) float
+        ``L' = 1 +`` the number of distinct reachable leaves.
+    roots : (M,) int
+        The same trees in the new arrays.
+    """
+    roots = np.asarray(roots, dtype=np.int64)
+    level, index = np.unique(roots[roots != 0], return_inverse=True)  # the distinct nodes of the top level
+    new_roots = np.zeros_like(roots)
+    new_roots[roots != 0] = 1 + index  # which of them each root is: its new index
+    rows = [np.zeros((1, 2), dtype=np.int64)]  # node 0: the empty subtree
+    n = 1 + len(level)  # the next free index of the new arena
+    for l in range(depth):
+        kids = child[level]  # the rows of this level's nodes (at their new indices already)
+        below, index = np.unique(kids[kids != 0], return_inverse=True)  # the next level's distinct nodes (or leaves)
+        first = 1 if l == depth - 1 else n  # leaves are numbered from 1 in their own arrays
+        new_kids = np.zeros_like(kids)
+        new_kids[kids != 0] = first + index
+        rows.append(new_kids)
+        if l < depth - 1:
+            n += len(below)
+        level = below
+    keep = np.concatenate([[0], level])  # leaf 0 and the reachable leaves
+    return np.concatenate(rows), leaf_mu[keep], leaf_Sigma[keep], new_roots
+
+
+def path_copy_many(
+    child: NDArray[np.int64], roots: ArrayLike, particle: ArrayLike, slots: ArrayLike, leaves: ArrayLike, depth: int,
+    n_nodes: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`path_copy` of many entries at once: tree ``particle[e]`` gets leaf ``leaves[e]`` at ``slots[e]``.
+
+    The new trees read what one :func:`path_copy` per entry, one after the
+    other, would give them, but each tree copies a node once however many of
+    its entries pass through it (the top levels of K paths are mostly the
+    same nodes). With one entry per tree, in tree order, the result is
+    :func:`path_copy`'s to the row.
+
+    Parameters
+    ----------
+    child : (P, 2) int
+    roots : (M,) int
+        Roots of the old trees.
+    particle : (E,) int
+        The tree each entry changes.
+    slots : (E,) int
+        Its slot, ``0 <= slot < 2**depth``; the pairs ``(particle, slot)`` are distinct.
+    leaves : (E,) int
+        The leaf it puts there (0: the slot becomes empty).
+    depth : int
+    n_nodes : int
+        The index the first new node will get.
+
+    Returns
+    -------
+    new_roots : (M,) int
+        Roots of the new trees (a tree without entries keeps its root).
+    new_rows : (G, 2) int
+        The new internal nodes, level by level from the roots; within a level
+        by tree, and within a tree by slot.
+    """
+    roots = np.asarray(roots, dtype=np.int64)
+    particle, slots, leaves = (np.asarray(a, dtype=np.int64).reshape(-1) for a in (particle, slots, leaves))
+    new_roots = roots.copy()
+    if len(slots) == 0:
+        return new_roots, np.zeros((0, 2), dtype=np.int64)
+    key = (particle << depth) | slots  # sorted, the entries of one tree are adjacent and in slot order
+    order = np.argsort(key, kind="stable")
+    key, leaves = key[order], leaves[order]
+    flat = child.reshape(-1)  # child[n, c] is flat[2 n + c]
+    node = roots[key >> depth]
+    first = np.empty(len(key), dtype=bool)
+    first[0] = True
+    copies, where = [], []
+    for level in range(depth):
+        prefix = key >> (depth - level)  # which node of which tree the entry passes at this level
+        np.not_equal(prefix[1:], prefix[:-1], out=first[1:])
+        if level == 0:
+            tops = key[first] >> depth  # the trees with entries, in order
+        bit = (key >> (depth - 1 - level)) & 1
+        copies.append(child[node[first]])  # one copy of each distinct node on the paths ...
+        where.append(2 * (np.cumsum(first) - 1) + bit)  # ... and the child entry of the copy each entry changes
+        node = flat[2 * node + bit]
+    start = n_nodes + np.cumsum([0] + [len(c) for c in copies])  # the index of each level's first copy
+    for level in range(depth):
+        below = start[level + 1] + (where[level + 1] >> 1) if level < depth - 1 else leaves
+        copies[level].reshape(-1)[where[level]] = below  # each copy points to the copies one level down
+    new_roots[tops] = start[0] + np.arange(len(tops))
+    return new_roots, np.concatenate(copies)
+
+
+class TreeMap:
+    """All particles' landmark maps as persistent binary trees in one shared :class:`~sim.treemaps.NodeStore`.
+
+    A :class:`solutions.maps.MapBackend`: lookups are :func:`tree_lookup`,
+    updates :func:`path_copy_many`, growing the trees :func:`tree_insert`,
+    resampling :func:`resample_roots`, reclaiming memory :func:`compact`.
+
+    Parameters
+    ----------
+    store : NodeStore
     roots : (M,) int
         Root node of each particle's tree.
     depth : int
         Tree depth ``D``; the trees index ``2**D`` slots.
     compact_factor : float
-        The arena is compacted when it is full and holds more than
-        ``compact_factor`` times the nodes reachable from the roots... it is
-        grown otherwise.
+        The store is compacted when it holds more than ``compact_factor``
+        times the nodes it held after its last compaction (lesson 2's
+        ``run_tree_filter`` does the same with 4): the store holds at most
+        that multiple of what the particles used then, and each compaction,
+        whose cost grows with the nodes it keeps, comes after
+        ``compact_factor - 1`` times as many new ones.
 
     Notes
     -----
-    Map versions are values: :meth:`updated` and :meth:`take` return new
-    versions and leave this one unchanged. :meth:`scatter` and
-    :meth:`reserve` replace this object's roots by those of the updated
-    version (the in-place protocol of the filter's map backends); nodes are
-    never overwritten, so every other version sharing the arena stays valid.
+    Map versions are values: :meth:`updated`, :meth:`removed` and :meth:`take`
+    return new versions and leave this one unchanged. :meth:`scatter`,
+    :meth:`remove` and :meth:`reserve` replace this object's roots by those of
+    the new version (the in-place protocol of the filter's map backends);
+    nodes are never overwritten, so every other version sharing the store stays
+    valid. A compaction gives this version a fresh store; the others keep the old one.
     """
 
-    def __init__(self, arena: Arena, roots: NDArray[np.int64], depth: int, compact_factor: float = 2.0):
-        self.arena = arena
-        self.roots = np.asarray(roots, dtype=_INDEX)
+    def __init__(self, store: NodeStore, roots: ArrayLike, depth: int, compact_factor: float = 4.0):
+        self.store = store
+        self.roots = np.asarray(roots, dtype=np.int64)
         self.depth = int(depth)
         self.compact_factor = float(compact_factor)
+        self._compact_at = self.compact_factor * store.n_nodes
 
     @classmethod
     def empty(cls, n_particles: int, capacity: int = 16) -> "TreeMap":
         """``n_particles`` empty maps with room for ``capacity`` slots (rounded up to a power of 2)."""
         depth = max(1, int(np.ceil(np.log2(max(capacity, 2)))))
-        return cls(Arena.empty(), np.zeros(int(n_particles), dtype=_INDEX), depth)
+        return cls(NodeStore(), np.zeros(int(n_particles), dtype=np.int64), depth)
+
+    def _version(self, roots: NDArray[np.int64]) -> "TreeMap":
+        """Another version in the same store, with the same settings."""
+        new = TreeMap(self.store, roots, self.depth, self.compact_factor)
+        new._compact_at = self._compact_at
+        return new
+
+    def _become(self, other: "TreeMap") -> None:
+        self.store, self.roots, self.depth, self._compact_at = other.store, other.roots, other.depth, other._compact_at
 
     # ----------------------------------------------------------- properties
     @property
@@ -148,55 +366,42 @@ class TreeMap:
         return 1 << self.depth
 
     def nbytes(self) -> int:
-        """Memory allocated by the arena this version uses [bytes]."""
-        return self.arena.nbytes()
+        """Memory of the nodes and leaves in use in this version's store [bytes], shared with the versions in it.
+
+        Garbage counts until a compaction; the store's arrays allocate up to twice this to grow into.
+        """
+        return self.store.nbytes()
 
     # ------------------------------------------------------------- lookups
-    def _descend(self, slots: NDArray[np.intp]) -> list[NDArray[np.int64]]:
-        """Nodes on the paths to ``slots``: ``D + 1`` arrays of shape ``(M, K)``, the last the leaves."""
-        slots = np.asarray(slots, dtype=_INDEX)
-        node = np.broadcast_to(self.roots[:, None], (self.n_particles,) + slots.shape[-1:])
-        path = [node]
-        flat = self.arena.child.reshape(-1)  # child c of node n is flat[2 n + c]
-        for level in range(self.depth):
-            node = flat[2 * node + ((slots >> (self.depth - 1 - level)) & 1)]
-            path.append(node)
-        return path
+    def _slots(self, slots: ArrayLike) -> NDArray[np.int64]:
+        slots = np.asarray(slots, dtype=np.int64)
+        if slots.size and (slots.min() < 0 or slots.max() >= self.capacity):
+            raise IndexError(f"slots must be in 0..{self.capacity - 1}; call reserve() first")
+        return slots
+
+    def _leaves(self, slots: ArrayLike) -> NDArray[np.int64]:
+        """The leaves at ``slots`` ((K,) or (M, K)) of every particle, ``(M, K)``."""
+        return tree_lookup(self.store.child, self.roots[:, None], self._slots(slots), self.depth)
 
     def gather(self, slots: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-        """Landmarks at ``slots`` of every particle.
-
-        Parameters
-        ----------
-        slots : (K,) int (the same slots in every particle) or (M, K) int
-
-        Returns
-        -------
-        mu (M, K, 2), Sigma (M, K, 2, 2), exists (M, K): copies.
-        """
-        slots = np.asarray(slots, dtype=_INDEX)
-        inside = slots < self.capacity
-        leaf = self._descend(np.where(inside, slots, 0))[-1]
-        leaf = np.where(inside, leaf, 0)
-        return self.arena.leaf_mu[leaf], self.arena.leaf_Sigma[leaf], leaf != 0
-
-    def all_landmarks(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Every slot's mean and existence flag, ``(M, 2**D, 2)`` and ``(M, 2**D)`` (``O(M N)``)."""
-        leaves = _leaves_of(self.arena.child, self.roots, self.depth)
-        return self.arena.leaf_mu[leaves], leaves != 0
+        """Landmarks at ``slots`` ((K,) or (M, K)): ``mu (M, K, 2)``, ``Sigma (M, K, 2, 2)``, ``exists (M, K)``, copies."""
+        leaf = self._leaves(slots)
+        return self.store.leaf_mu[leaf], self.store.leaf_Sigma[leaf], leaf != 0
 
     def gather_odds(self, slots: NDArray[np.intp]) -> NDArray[np.float64]:
         """Existence log-odds of the landmarks at ``slots``, ``(M, K)`` (0 where none)."""
-        slots = np.asarray(slots, dtype=_INDEX)
-        inside = slots < self.capacity
-        leaf = np.where(inside, self._descend(np.where(inside, slots, 0))[-1], 0)
-        return self.arena.leaf_odds[leaf]
+        return self.store.leaf_odds[self._leaves(slots)]
+
+    def all_landmarks(self) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Every slot's mean and existence flag, ``(M, 2**D, 2)`` and ``(M, 2**D)`` (``O(M N)``)."""
+        leaves = slot_leaves(self.store.child, self.roots, self.depth)
+        return self.store.leaf_mu[leaves], leaves != 0
 
     def particle(self, i: int) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
         """Slots, means and covariances of the landmarks in particle ``i``'s map."""
-        leaves = _leaves_of(self.arena.child, np.array([self.roots[i]]), self.depth)[0]
+        leaves = slot_leaves(self.store.child, self.roots[i], self.depth)[0]
         slots = np.flatnonzero(leaves)
-        return slots, self.arena.leaf_mu[leaves[slots]].copy(), self.arena.leaf_Sigma[leaves[slots]].copy()
+        return slots, self.store.leaf_mu[leaves[slots]], self.store.leaf_Sigma[leaves[slots]]
 
     # ------------------------------------------------------------- updates
     def updated(
@@ -225,78 +430,29 @@ class TreeMap:
         entry creates one leaf and at most ``D`` internal nodes (fewer where
         the paths of one particle's entries meet).
         """
-        slots = np.asarray(slots, dtype=_INDEX)
         M, K = mu.shape[:2]
-        self._check_slots(slots)
-        self._maybe_compact(extra_leaves=M * K, extra_nodes=M * K * self.depth)
-        if mask is not None and slots.ndim == 2 and not np.all(mask):
-            # Masked-out entries may repeat a written slot (padding): put them
-            # first, so that the written leaf is the one that lands.
-            order = np.argsort(mask, axis=1, kind="stable")
-            slots, mask = np.take_along_axis(slots, order, 1), np.take_along_axis(mask, order, 1)
-            mu, Sigma = np.take_along_axis(mu, order[..., None], 1), np.take_along_axis(Sigma, order[..., None, None], 1)
-            odds = None if odds is None else np.take_along_axis(np.broadcast_to(odds, (M, K)), order, 1)
-        path = self._descend(slots)
-        old_leaf = path[-1]
+        slots = np.broadcast_to(self._slots(slots), (M, K))
+        m, k = np.nonzero(np.ones((M, K), dtype=bool) if mask is None else mask)
+        s = slots[m, k]
         if odds is None:
-            odds = self.arena.leaf_odds[old_leaf]
-        if mask is None or np.all(mask):
-            leaves = self.arena.add_leaves(mu.reshape(-1, 2), Sigma.reshape(-1, 2, 2), np.ravel(odds)).reshape(M, K)
+            odds_e = self.store.leaf_odds[tree_lookup(self.store.child, self.roots[m], s, self.depth)]
         else:
-            mask = np.broadcast_to(mask, (M, K))
-            leaves = old_leaf.copy()  # entries left out keep their old leaf
-            leaves[mask] = self.arena.add_leaves(mu[mask], Sigma[mask], np.broadcast_to(odds, (M, K))[mask])
-        return self._with_leaves(slots, path, leaves)
+            odds_e = np.broadcast_to(odds, (M, K))[m, k]
+        leaves = self.store.add_leaves(mu[m, k], Sigma[m, k], odds_e)
+        return self._path_copied(m, s, leaves)
 
     def removed(self, slots: NDArray[np.intp], mask: NDArray[np.bool_]) -> "TreeMap":
-        """A new version without the landmarks at ``slots`` where ``mask`` is true."""
-        slots = np.asarray(slots, dtype=_INDEX)
-        self._check_slots(slots)
-        M, K = np.shape(mask)
-        self._maybe_compact(extra_leaves=0, extra_nodes=M * K * self.depth)
-        if slots.ndim == 2:
-            order = np.argsort(mask, axis=1, kind="stable")  # as in updated(): removals land last
-            slots, mask = np.take_along_axis(slots, order, 1), np.take_along_axis(mask, order, 1)
-        path = self._descend(slots)
-        return self._with_leaves(slots, path, np.where(mask, 0, path[-1]))
+        """A new version without the landmarks at ``slots`` ((K,) or (M, K)) where ``mask (M, K)`` is true."""
+        m, k = np.nonzero(mask)
+        s = np.broadcast_to(self._slots(slots), np.shape(mask))[m, k]
+        return self._path_copied(m, s, np.zeros(len(s), dtype=np.int64))
 
-    def _check_slots(self, slots: NDArray[np.int64]) -> None:
-        if np.any(slots >= self.capacity) or np.any(slots < 0):
-            raise IndexError(f"slots must be in 0..{self.capacity - 1}; call reserve() first")
-
-    def _with_leaves(self, slots: NDArray[np.int64], path: list[NDArray[np.int64]], new: NDArray[np.int64]) -> "TreeMap":
-        """Path-copy the trees so that ``slots`` lead to the leaves ``new (M, K)``."""
-        arena = self.arena
-        M, K = new.shape
-        if K == 0:
-            return TreeMap(arena, self.roots.copy(), self.depth, self.compact_factor)
-        if slots.ndim == 1:
-            # The same slots in every particle: group the entries once, on (K,),
-            # in slot order so that entries passing the same node are adjacent.
-            order = np.argsort(slots, kind="stable")
-            s_sorted, new = slots[order], new[:, order]
-            rows_m = np.arange(M)[:, None]
-            for level in range(self.depth - 1, -1, -1):
-                shift = self.depth - level
-                prefix = s_sorted >> shift
-                starts = np.empty(K, dtype=bool)
-                starts[0] = True
-                np.not_equal(prefix[1:], prefix[:-1], out=starts[1:])
-                first = np.flatnonzero(starts)
-                inv = np.cumsum(starts) - 1
-                rows = arena.child[path[level][:, order[first]]].reshape(M, 2 * len(first))  # copies of the nodes passed
-                rows[rows_m, 2 * inv + ((s_sorted >> (shift - 1)) & 1)] = new  # with their new children
-                new = arena.add_nodes(rows.reshape(-1, 2)).reshape(M, len(first))[:, inv]
-        else:
-            m_key = np.arange(M, dtype=_INDEX)[:, None] << (self.depth + 1)
-            for level in range(self.depth - 1, -1, -1):
-                shift = self.depth - level
-                _, first, inv = np.unique((m_key | (slots >> shift)).ravel(), return_index=True, return_inverse=True)
-                rows = arena.child[path[level].ravel()[first]]  # (G, 2)
-                rows[inv, ((slots >> (shift - 1)) & 1).ravel()] = new.ravel()
-                new = arena.add_nodes(rows)[inv].reshape(M, K)
-        roots = new[:, 0].copy()  # every entry of a particle ends at its one new root
-        return TreeMap(arena, roots, self.depth, self.compact_factor)
+    def _path_copied(self, particle: NDArray[np.intp], slots: NDArray[np.int64], leaves: NDArray[np.int64]) -> "TreeMap":
+        roots, rows = path_copy_many(self.store.child, self.roots, particle, slots, leaves, self.depth, self.store.n_nodes)
+        self.store.add_nodes(rows)
+        new = self._version(roots)
+        new._maybe_compact()
+        return new
 
     def scatter(
         self,
@@ -307,110 +463,44 @@ class TreeMap:
         odds: NDArray[np.float64] | None = None,
     ) -> None:
         """Write landmarks into ``slots``: this object becomes the :meth:`updated` version."""
-        new = self.updated(slots, mu, Sigma, mask, odds)
-        self.arena, self.roots = new.arena, new.roots
+        self._become(self.updated(slots, mu, Sigma, mask, odds))
 
     def remove(self, slots: NDArray[np.intp], mask: NDArray[np.bool_]) -> None:
         """Delete landmarks: this object becomes the :meth:`removed` version."""
-        new = self.removed(slots, mask)
-        self.arena, self.roots = new.arena, new.roots
+        self._become(self.removed(slots, mask))
 
     def take(self, idx: NDArray[np.intp]) -> "TreeMap":
-        """The maps of particles ``idx``: copies of root references, ``O(M)``."""
-        return TreeMap(self.arena, self.roots[np.asarray(idx)], self.depth, self.compact_factor)
+        """The maps of particles ``idx``: copies of root references (:func:`resample_roots`), ``O(M)``."""
+        return self._version(resample_roots(self.roots, idx))
 
     def reserve(self, capacity: int) -> None:
-        """Deepen the trees until they index at least ``capacity`` slots.
+        """Deepen the trees until they index at least ``capacity`` slots; existing slots keep their numbers.
 
-        Each extra level puts every root under a new root as its left subtree
-        (the right one empty), so existing slots keep their numbers.
+        :func:`tree_insert` grows the trees (each new level puts the old root
+        under a new root as its left subtree) before it inserts: inserting the
+        empty leaf 0 into the last slot needed grows them and fills no slot.
         """
-        while self.capacity < capacity:
-            self.roots = self.arena.add_nodes(np.stack([self.roots, np.zeros_like(self.roots)], axis=1))
-            self.depth += 1
+        if capacity > self.capacity:
+            self.roots, rows, self.depth = tree_insert(self.store.child, self.roots, capacity - 1, 0, self.depth,
+                                                       self.store.n_nodes)
+            self.store.add_nodes(rows)
+            self._maybe_compact()
 
     # ------------------------------------------------------ memory reclaim
-    def live_counts(self) -> tuple[int, int]:
-        """Numbers of internal nodes and leaves reachable from the roots (the empty ones excluded)."""
-        nodes, leaves = _reachable(self.arena.child, self.roots, self.depth)
-        return int(np.count_nonzero(nodes[1:])), int(np.count_nonzero(leaves[1:]))
-
     def compact(self) -> None:
-        """Copy the nodes reachable from this version's roots into a fresh arena.
+        """Move the nodes and leaves this version's trees use into a fresh store (:func:`compact`).
 
         Nodes no particle refers to any more are dropped; other versions keep
-        the old arena (and stay valid) for as long as they are alive.
+        the old store (and stay valid) for as long as they are alive.
         """
-        child = self.arena.child
-        nodes, leaves = _reachable(child, self.roots, self.depth)
-        nodes[0] = leaves[0] = False
-        old_nodes, old_leaves = np.flatnonzero(nodes), np.flatnonzero(leaves)
-        node_map = np.zeros(self.arena.n_nodes, dtype=_INDEX)
-        node_map[old_nodes] = np.arange(1, len(old_nodes) + 1)
-        leaf_map = np.zeros(self.arena.n_leaves, dtype=_INDEX)
-        leaf_map[old_leaves] = np.arange(1, len(old_leaves) + 1)
-        # Internal nodes whose children are leaves are those at the bottom level.
-        bottom = _bottom_level_mask(child, self.roots, self.depth, self.arena.n_nodes)
-        rows = child[old_nodes]
-        is_bottom = bottom[old_nodes]
-        rows[is_bottom] = leaf_map[rows[is_bottom]]
-        rows[~is_bottom] = node_map[rows[~is_bottom]]
-        arena = Arena.empty(2 * (len(old_nodes) + 1), 2 * (len(old_leaves) + 1))
-        arena.add_nodes(rows)
-        arena.add_leaves(self.arena.leaf_mu[old_leaves], self.arena.leaf_Sigma[old_leaves], self.arena.leaf_odds[old_leaves])
-        self.arena, self.roots = arena, node_map[self.roots]
+        store = self.store
+        ids = np.arange(store.n_leaves)
+        # compact() keeps the rows of the leaf arrays it is given: given the leaf indices, it says which
+        # old leaf each new one is, and the store's leaf data (means, covariances, log-odds) follow them.
+        child, kept, _, self.roots = compact(store.child, ids, ids, self.roots, self.depth)
+        self.store = NodeStore.from_arrays(child, store.leaf_mu[kept], store.leaf_Sigma[kept], store.leaf_odds[kept])
+        self._compact_at = self.compact_factor * self.store.n_nodes
 
-    def _maybe_compact(self, extra_leaves: int, extra_nodes: int) -> None:
-        """Before an update that may fill the arena: compact it if mostly garbage, else grow it."""
-        a = self.arena
-        if a.n_nodes + extra_nodes <= len(a.child) and a.n_leaves + extra_leaves <= len(a.leaf_mu):
-            return
-        live_nodes, live_leaves = self.live_counts()
-        if a.n_nodes > self.compact_factor * (live_nodes + 1) or a.n_leaves > self.compact_factor * (live_leaves + 1):
+    def _maybe_compact(self) -> None:
+        if self.store.n_nodes > self._compact_at:
             self.compact()
-            a = self.arena
-        # Room for this update and more, so that the check above stays rare.
-        if a.n_nodes + extra_nodes > len(a.child):
-            a.child = _grown(a.child, 2 * (a.n_nodes + extra_nodes))
-        if a.n_leaves + extra_leaves > len(a.leaf_mu):
-            a.grow_leaves(2 * (a.n_leaves + extra_leaves))
-
-
-def _reachable(child: NDArray[np.int64], roots: NDArray[np.int64], depth: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Masks of the internal nodes and leaves reachable from ``roots`` (one level at a time)."""
-    nodes = np.zeros(len(child), dtype=bool)
-    level = _distinct(roots, len(child))
-    for _ in range(depth - 1):
-        nodes[level] = True
-        level = _distinct(child[level].ravel(), len(child))
-    nodes[level] = True
-    below = child[level].ravel()
-    leaves = np.zeros(int(below.max()) + 1 if below.size else 1, dtype=bool)
-    leaves[below] = True
-    return nodes, leaves
-
-
-def _distinct(index: NDArray[np.int64], size: int) -> NDArray[np.int64]:
-    """The distinct values of ``index`` (all in ``[0, size)``), sorted; a mask beats sorting here."""
-    mark = np.zeros(size, dtype=bool)
-    mark[index] = True
-    return np.flatnonzero(mark)
-
-
-def _bottom_level_mask(child: NDArray[np.int64], roots: NDArray[np.int64], depth: int, n_nodes: int) -> NDArray[np.bool_]:
-    """Mask of the reachable internal nodes whose children are leaves."""
-    level = _distinct(roots, n_nodes)
-    for _ in range(depth - 1):
-        level = _distinct(child[level].ravel(), n_nodes)
-    mask = np.zeros(n_nodes, dtype=bool)
-    mask[level] = True
-    mask[0] = False
-    return mask
-
-
-def _leaves_of(child: NDArray[np.int64], roots: NDArray[np.int64], depth: int) -> NDArray[np.int64]:
-    """Leaf index of every slot of each tree, ``(len(roots), 2**depth)``, in slot order."""
-    level = roots[:, None]
-    for _ in range(depth):
-        level = child[level].reshape(len(roots), -1)
-    return level

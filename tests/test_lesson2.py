@@ -24,7 +24,7 @@ from sim.course.checks import CheckFailed
 from sim.course.lesson_code import load_functions
 from sim.course.tree_plots import plot_shared_trees, tree_layout
 from sim.treemaps import NodeStore, balanced_tree
-from solutions import lesson2
+from solutions import tree
 
 LESSON2 = "lesson2"
 NOTEBOOK2 = "lesson2_tree_maps"
@@ -52,7 +52,8 @@ MUTANTS2 = {
         {"resample"},
     ),
     "compact_frees_reachable_nodes": (
-        [("compact", "level = np.unique(roots[roots != 0])", "level = np.unique(roots[:1][roots[:1] != 0])")],
+        [("compact", "    n = 1 + len(level)  # the next free index of the new arena",
+          "    level = level[:1]  # only the first root's tree\n    n = 1 + len(level)")],
         {"compact_maps", "compact_reclaims"},
     ),
 }
@@ -70,89 +71,20 @@ def graded(tmp_path_factory):
 
 
 # ----------------------------------------------------------- the reference
-def _random_history(seed: int, M: int = 4, n_slots: int = 100, n_ops: int = 300):
-    """Random inserts, updates and resampling with the reference; every version and its dense copy."""
-    rng = np.random.default_rng(seed)
-    store, roots, depth = NodeStore(), np.zeros(M, dtype=np.int64), 1
-    dense = np.zeros((M, n_slots), dtype=np.int64)
-    versions, created = [], []
-    for _ in range(n_ops):
-        if rng.random() < 0.2:
-            idx = np.sort(rng.integers(0, M, M))
-            roots, dense = lesson2.resample_roots(roots, idx), dense[idx]
-        else:
-            s = int(rng.integers(0, n_slots))
-            leaves = store.add_leaves(rng.normal(size=(M, 2)), np.tile(np.eye(2), (M, 1, 1)))
-            if dense[0, s] == 0:
-                roots, rows, depth = lesson2.tree_insert(store.child, roots, s, leaves, depth, store.n_nodes)
-            else:
-                roots, rows = lesson2.path_copy(store.child, roots, s, leaves, depth, store.n_nodes)
-                created.append((len(rows), depth))
-            store.add_nodes(rows)
-            dense[:, s] = leaves
-        versions.append((roots.copy(), depth, dense.copy()))
-    return store, versions, created
-
-
-def test_every_earlier_version_is_unchanged_and_lookups_agree_with_a_dense_map():
-    for seed in range(3):
-        store, versions, _ = _random_history(seed)
-        for roots, depth, dense in versions:
-            w = min(dense.shape[1], 2**depth)
-            got = lesson2.tree_lookup(store.child, roots[:, None], np.arange(w)[None, :], depth)
-            np.testing.assert_array_equal(got, dense[:, :w])
-
-
-def test_an_update_creates_about_log2_n_nodes_per_particle():
-    store, versions, created = _random_history(5, M=4, n_slots=1000, n_ops=2500)
-    n_mapped = np.count_nonzero(versions[-1][2][0])
-    assert n_mapped > 800
-    for n_rows, depth in created:
-        assert n_rows == 4 * depth
-    assert created[-1][1] == int(np.ceil(np.log2(1000)))  # 10 levels for 1000 slots: log2(N), not N
-
-
-def test_compaction_keeps_every_map_and_reclaims_exactly_the_unreachable_nodes():
-    store, versions, _ = _random_history(7)
-    roots, depth, dense = versions[-1]
-    child, mu, Sigma, new_roots = lesson2.compact(store.child, store.leaf_mu, store.leaf_Sigma, roots, depth)
-    old = lesson2.tree_lookup(store.child, roots[:, None], np.arange(2**depth)[None], depth)
-    new = lesson2.tree_lookup(child, new_roots[:, None], np.arange(2**depth)[None], depth)
-    np.testing.assert_array_equal(mu[new], store.leaf_mu[old])
-    np.testing.assert_array_equal(Sigma[new], store.leaf_Sigma[old])
-    assert len(mu) == 1 + len(np.unique(old[old != 0])) < store.n_leaves
-    assert len(child) < store.n_nodes / 2  # most of the history was garbage
-    # Compacting twice changes nothing; only empty maps leave only the empty node and leaf.
-    again = lesson2.compact(child, mu, Sigma, new_roots, depth)
-    assert len(again[0]) == len(child) and len(again[1]) == len(mu)
-    empty = lesson2.compact(store.child, store.leaf_mu, store.leaf_Sigma, np.zeros(3, np.int64), depth)
-    assert len(empty[0]) == 1 and len(empty[1]) == 1
-
-
 def test_the_public_self_checks_pass_the_reference():
-    checks2.check_tree_lookup(lesson2.tree_lookup)
-    checks2.check_path_copy(lesson2.path_copy)
-    checks2.check_tree_insert(lesson2.tree_insert)
-    checks2.check_resample_roots(lesson2.resample_roots)
-    checks2.check_compact(lesson2.compact)
-    checks2.check_persistence_and_sharing(lesson2.tree_lookup, lesson2.path_copy, lesson2.tree_insert, lesson2.resample_roots)
-
-
-def test_balanced_tree_holds_its_landmarks_in_their_slots():
-    store = NodeStore(4, 4)  # grows on demand
-    mu = np.random.default_rng(0).normal(size=(37, 2))
-    root, depth = balanced_tree(store, mu, np.tile(np.eye(2), (37, 1, 1)))
-    assert depth == 6
-    leaves = lesson2.tree_lookup(store.child, root, np.arange(64), depth)
-    np.testing.assert_array_equal(store.leaf_mu[leaves[:37]], mu)
-    assert np.all(leaves[37:] == 0)
+    tree_checks.check_tree_lookup(tree.tree_lookup)
+    tree_checks.check_path_copy(tree.path_copy)
+    tree_checks.check_tree_insert(tree.tree_insert)
+    tree_checks.check_resample_roots(tree.resample_roots)
+    tree_checks.check_compact(tree.compact)
+    tree_checks.check_persistence_and_sharing(tree.tree_lookup, tree.path_copy, tree.tree_insert, tree.resample_roots)
 
 
 def test_shared_nodes_are_drawn_once():
     store = NodeStore()
     root, depth = balanced_tree(store, np.zeros((8, 2)), np.tile(np.eye(2), (8, 1, 1)))
-    roots, rows = lesson2.path_copy(store.child, np.full(3, root), 5, store.add_leaves(np.ones((3, 2)), np.tile(np.eye(2), (3, 1, 1))),
-                                    depth, store.n_nodes)
+    roots, rows = tree.path_copy(store.child, np.full(3, root), 5, store.add_leaves(np.ones((3, 2)), np.tile(np.eye(2), (3, 1, 1))),
+                                 depth, store.n_nodes)
     store.add_nodes(rows)
     nodes, edges = tree_layout(store.child, roots, depth)
     internal = {n for (lvl, n) in nodes if lvl < depth}

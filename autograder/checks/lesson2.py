@@ -19,7 +19,8 @@ import numpy as np
 from autograder.checks import isolated, make_grader, student_function
 from sim.course.checks import lesson2 as public
 from sim.course.checks import CheckFailed, call
-from solutions import lesson2 as ref
+from sim.treemaps import NodeStore, slot_leaves
+from solutions import tree as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]
 
@@ -49,18 +50,19 @@ class _History:
     def __init__(self, seed: int, M: int = 5, n_slots: int = 40, n_ops: int = 120, p_resample: float = 0.15):
         rng = np.random.default_rng(seed)
         self.rng, self.M, self.n_slots = rng, M, n_slots
-        self.child = np.zeros((1, 2), dtype=np.int64)
-        self.n_leaves = 1
+        self.store = NodeStore()
         self.roots, self.depth = np.zeros(M, dtype=np.int64), 1
         self.dense = np.zeros((M, n_slots), dtype=np.int64)
         self.versions: list[tuple[np.ndarray, int, np.ndarray]] = []
         for _ in range(n_ops):
             self.step(p_resample)
 
+    @property
+    def child(self) -> np.ndarray:
+        return self.store.child
+
     def new_leaves(self) -> np.ndarray:
-        leaves = self.n_leaves + np.arange(self.M)
-        self.n_leaves += self.M
-        return leaves
+        return self.store.add_leaves(np.zeros((self.M, 2)), np.zeros((self.M, 2, 2)))
 
     def step(self, p_resample: float, update: Callable | None = None, insert: Callable | None = None,
              resample: Callable | None = None) -> None:
@@ -77,7 +79,7 @@ class _History:
             else:
                 roots, rows = (update or ref.path_copy)(self.child, self.roots, s, leaves, self.depth, len(self.child))
             self.roots = np.asarray(roots, dtype=np.int64)
-            self.child = np.concatenate([self.child, np.asarray(rows, dtype=np.int64).reshape(-1, 2)])
+            self.store.add_nodes(rows)
             self.dense[:, s] = leaves
         self.versions.append((self.roots.copy(), self.depth, self.dense.copy()))
 
@@ -86,15 +88,13 @@ class _History:
 
 
 def _walk(child: np.ndarray, roots: np.ndarray, depth: int, width: int | None = None) -> np.ndarray:
-    """Every slot of every tree (the reference lookup), with a clear failure for dangling indices."""
-    slots = np.arange(2**depth if width is None else width)
-    node = np.repeat(np.asarray(roots, np.int64).reshape(-1, 1), len(slots), axis=1)
-    for level in range(depth):
-        if node.size and (node.min() < 0 or node.max() >= len(child)):
-            _fail("a tree points to a node that does not exist")
-        bits = (slots >> (depth - 1 - level)) & 1
-        node = child[node, bits]
-    return node
+    """The first ``width`` slots (default all) of every tree, with a clear failure for dangling indices."""
+    try:
+        if np.min(roots, initial=0) < 0 or np.min(child, initial=0) < 0:
+            raise IndexError("negative node index")
+        return slot_leaves(child, roots, depth)[:, :width]
+    except IndexError:
+        _fail("a tree points to a node that does not exist")
 
 
 def _nodes_of(child: np.ndarray, root: int, depth: int) -> set[int]:
@@ -179,15 +179,15 @@ def path_copy_update(ns: dict) -> None:
                 s = int(h.rng.choice(occupied))
                 leaves = h.new_leaves()
                 roots, rows = _update_out(call(f, h.child, h.roots, s, leaves, h.depth, len(h.child)), h.M, "path_copy", len(h.child))
-                child = np.concatenate([h.child, rows])
+                h.store.add_nodes(rows)
                 want = h.dense.copy()
                 want[:, s] = leaves
-                got = _walk(child, roots, h.depth, h.width())
+                got = _walk(h.child, roots, h.depth, h.width())
                 if not np.array_equal(got[:, s], leaves):
                     _fail(f"path_copy: the new trees do not hold the new leaves at slot {s} (depth {h.depth})")
                 if not np.array_equal(got, want[:, : h.width()]):
                     _fail("path_copy changed slots other than the one it updates")
-                h.child, h.roots, h.dense = child, roots, want
+                h.roots, h.dense = roots, want
 
 
 def path_copy_persistent(ns: dict) -> None:
@@ -220,17 +220,17 @@ def path_copy_sharing(ns: dict) -> None:
                     _fail(f"path_copy created {len(rows)} nodes for {h.M} particles in a tree of depth {h.depth} "
                           f"({n_slots} landmarks): it should create exactly one per level and particle ({h.depth * h.M}), "
                           "about log2(N), not N")
-                child = np.concatenate([h.child, rows])
                 n_old = len(h.child)
+                h.store.add_nodes(rows)  # the old trees are the same in the grown store
                 for m in range(h.M):
-                    new = _nodes_of(child, roots[m], h.depth)
+                    new = _nodes_of(h.child, roots[m], h.depth)
                     old = _nodes_of(h.child, h.roots[m], h.depth)
                     shared = {n for n in new if n < n_old}
                     if shared != old - _path(h.child, h.roots[m], s, h.depth):
                         _fail("path_copy: every subtree off the path should be shared with the old tree (the same node "
                               "indices), and only the path copied")
-                h.child, h.roots = child, roots
-                h.dense[:, s] = _walk(child, roots, h.depth, h.width())[:, s]
+                h.roots = roots
+                h.dense[:, s] = _walk(h.child, roots, h.depth, h.width())[:, s]
 
 
 # ---------------------------------------------------------- insert (2 points)
@@ -308,8 +308,8 @@ def resample(ns: dict) -> None:
 def _compact_case(seed: int, M: int = 6, n_slots: int = 60):
     h = _History(seed, M=M, n_slots=n_slots, n_ops=150, p_resample=0.25)
     rng = np.random.default_rng(seed)
-    mu = rng.normal(size=(h.n_leaves, 2))
-    Sigma = rng.normal(size=(h.n_leaves, 2, 2))
+    mu = rng.normal(size=(h.store.n_leaves, 2))
+    Sigma = rng.normal(size=(h.store.n_leaves, 2, 2))
     mu[0], Sigma[0] = 0.0, 0.0
     return h, mu, Sigma
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from sim.course.checks import CheckFailed, NotImplementedYet, call
+from sim.treemaps import NodeStore, slot_leaves
 
 __all__ = [
     "small_tree",
@@ -53,13 +54,10 @@ def _count(out: Any) -> int:
 
 def _slots(child: np.ndarray, roots: np.ndarray, depth: int) -> np.ndarray:
     """Every slot of every tree, by a walk that is known to be right (the kit's own)."""
-    node = np.repeat(np.asarray(roots, np.int64)[:, None], 2**depth, axis=1)
-    slots = np.arange(2**depth)
-    for level in range(depth):
-        if node.max(initial=0) >= len(child):
-            _fail("a tree points to a node that does not exist (beyond the last row of child and the new rows)")
-        node = child[node, (slots >> (depth - 1 - level)) & 1]
-    return node
+    try:
+        return slot_leaves(child, roots, depth)
+    except IndexError:
+        _fail("a tree points to a node that does not exist (beyond the last row of child and the new rows)")
 
 
 def _ints(x: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
@@ -201,8 +199,7 @@ def check_persistence_and_sharing(tree_lookup: Callable, path_copy: Callable, tr
     """
     rng = np.random.default_rng(seed)
     M, n_slots = 4, 24
-    child = np.zeros((1, 2), dtype=np.int64)
-    n_leaves = 1
+    store = NodeStore()
     roots, depth = np.zeros(M, dtype=np.int64), 1
     dense = np.zeros((M, n_slots), dtype=np.int64)
     versions = []
@@ -214,31 +211,31 @@ def check_persistence_and_sharing(tree_lookup: Callable, path_copy: Callable, tr
             dense = dense[idx]
         else:
             s = int(rng.integers(0, n_slots))
-            leaves = n_leaves + np.arange(M)
-            n_leaves += M
+            leaves = store.add_leaves(np.zeros((M, 2)), np.zeros((M, 2, 2)))
             if dense[0, s] == 0:
-                out = call(tree_insert, child, roots, s, leaves, depth, len(child))
+                out = call(tree_insert, store.child, roots, s, leaves, depth, store.n_nodes)
                 if _count(out) != 3:
                     _fail("tree_insert should return (new_roots, new_rows, new_depth)")
                 new_depth = int(out[2])
-                roots, rows = _new_version(out, M, "tree_insert", len(child))
+                roots, rows = _new_version(out, M, "tree_insert", store.n_nodes)
                 want = (new_depth - depth + new_depth) * M
                 what = "tree_insert"
                 depth = new_depth
             else:
-                roots, rows = _new_version(call(path_copy, child, roots, s, leaves, depth, len(child)), M, "path_copy", len(child))
+                roots, rows = _new_version(call(path_copy, store.child, roots, s, leaves, depth, store.n_nodes), M,
+                                           "path_copy", store.n_nodes)
                 want, what = depth * M, "path_copy"
             if len(rows) != want:
                 _fail(f"{what} created {len(rows)} nodes for {M} particles in a tree of depth {depth}: it should create "
                       f"exactly one per level and particle ({want}), sharing everything off the path")
-            child = np.concatenate([child, rows])
+            store.add_nodes(rows)
             dense[:, s] = leaves
         versions.append((roots.copy(), depth, dense.copy()))
-        got = np.asarray(call(tree_lookup, child, roots[:, None], np.arange(min(n_slots, 2**depth))[None, :], depth))
+        got = np.asarray(call(tree_lookup, store.child, roots[:, None], np.arange(min(n_slots, 2**depth))[None, :], depth))
         if not np.array_equal(got, dense[:, : min(n_slots, 2**depth)]):
             _fail("after a random sequence of inserts, updates and resampling, tree_lookup does not find what was stored")
     for roots_v, depth_v, dense_v in versions:
         width = min(n_slots, 2**depth_v)
-        if not np.array_equal(_slots(child, roots_v, depth_v)[:, :width], dense_v[:, :width]):
+        if not np.array_equal(_slots(store.child, roots_v, depth_v)[:, :width], dense_v[:, :width]):
             _fail("an earlier version of the maps changed after later updates: old nodes must never be modified "
                   "(persistence)")
