@@ -141,7 +141,7 @@ def encode(value: Any, buffers: list[bytes], refs: Refs, *, fallback: Callable[[
         if t is np.ndarray:
             if value.dtype.kind not in _DTYPE_KINDS or value.dtype.fields is not None:
                 return _other(value, fallback)
-            a = np.ascontiguousarray(value)
+            a = np.ascontiguousarray(value).reshape(value.shape)  # ascontiguousarray makes a 0-d array 1-d
             if not a.dtype.isnative:
                 a = a.astype(a.dtype.newbyteorder("="))
             buffers.append(a.tobytes())

@@ -1,8 +1,8 @@
-"""Post detection benchmark on the lidar world: detection figures and detector time per scan.
+"""Post detection benchmark on the lidar world: detection figures, the detector's settings, and its time per scan.
 
 Run::
 
-    python benchmarks/bench_detection.py                  # the lidar scenario, seed 0, full run (about 10 s to record)
+    python benchmarks/bench_detection.py                  # the lidar scenario, seed 0, full run
     python benchmarks/bench_detection.py --seeds 0 1 2    # several noise seeds
     python benchmarks/bench_detection.py --log run.npz    # a recorded log instead (with scans)
     python benchmarks/bench_detection.py --duration 20    # a short run
@@ -10,36 +10,54 @@ Run::
 
 For each run it prints the detection table of :func:`sim.metrics.detection_metrics`
 (posts hit by at least 3 beams within 8 m; detections matched by the hit ids of
-their segments' beams), the same up to 20 m (detector and metrics), and the
-detector time per 360-beam scan: one :func:`solutions.detection.detect` call
-per scan, and :func:`solutions.detection.detect_scans` over the whole log
-(vectorised over all segments of 256 scans at a time). Times are the best of
-``--repeat`` passes, as wall-clock and as process CPU time (the CPU time is the
-more stable figure on a busy machine). The targets are checked at the end:
-precision >= 0.95, recall >= 0.9, median centre error < 5 cm within 8 m, and a
-mean time per scan well under 1 ms.
+their segments' beams), the same up to 20 m (detector and metrics), and:
+
+- the world's range steps that ``DetectorConfig.jump_abs`` and ``jump_rel``
+  must separate: the largest step between neighbouring beams on one post, the
+  smallest between a post and the structure behind it;
+- precision and recall with the settings that ``DetectorConfig`` explains:
+  ``straight_chi2`` 0 and -1, Kasa's algebraic start instead of Taubin's;
+- the NEES of the detections (2 if their covariances are honest) by segment
+  size, and the share above the chi-square 99.9 % quantile;
+- the detector time per 360-beam scan: :func:`solutions.detection.detect`
+  (lesson 4's loop over one scan's segments) one scan a call, and
+  :func:`solutions.detection.detect_scans` over the whole log (vectorised over
+  all segments of 256 scans at a time). Times are the best of ``--repeat``
+  passes, as wall-clock and as process CPU time (the CPU time is the more
+  stable figure on a busy machine).
+
+The targets are checked at the end: precision >= 0.95, recall >= 0.9, median
+centre error < 5 cm within 8 m, mean NEES in [1, 4], and a time per scan under
+1 ms for the vectorised detector.
 
 ``--end-to-end`` adds SLAM from raw data: FastSLAM 1.0 with unknown data
 association (``association="ml"``, ids ignored) on the detector's posts next
 to the same filter on the idealised landmark sensor of the same drive,
 trajectory and map RMSE averaged over ``--filter-seeds``; the target is a
 detector trajectory RMSE within 2x of the idealised sensor's.
+
+The results go to the ``detection`` section of ``benchmarks/RESULTS.md``
+(:func:`results.record`).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.stats import chi2
 
+from results import record
+from sim.geometry import range_bearing, wrap_angle
 from sim.log import Log, load_log
-from sim.metrics import format_detection_table, log_detection_metrics
-from sim.record import record
+from sim.metrics import DetectionMetrics, format_detection_table, log_detection_metrics
+from sim.record import record as record_run
 from sim.scenario import load_scenario
-from solutions.detection import DetectorConfig, detect, detect_log, detect_scans
+from solutions.detection import DetectorConfig, detect, detect_log, detect_scans, detection_covariances
 from solutions.evaluate import score_run
 from solutions.fastslam import FastSLAMConfig, run_fastslam
 
@@ -63,6 +81,34 @@ def time_per_scan(log: Log, config: DetectorConfig, repeat: int) -> dict[str, fl
         out[f"{name}_wall"] = 1e3 * min(wall) / s.ranges.shape[0]
         out[f"{name}_cpu"] = 1e3 * min(cpu) / s.ranges.shape[0]
     return out
+
+
+def range_steps(log: Log) -> tuple[float, float]:
+    """Largest range step between neighbouring beams on one post, smallest between a post and a farther other hit [m]."""
+    s = log.scans
+    r = s.ranges.astype(float)
+    hit = s.hit_id
+    r_next, hit_next = np.roll(r, -1, axis=1), np.roll(hit, -1, axis=1)
+    step = np.abs(r_next - r)
+    same_post = (hit >= 0) & (hit_next == hit) & np.isfinite(step)
+    edge = (hit >= 0) & (hit_next != hit) & np.isfinite(r_next)
+    edge_back = (hit_next >= 0) & (hit != hit_next) & np.isfinite(r)
+    behind = np.concatenate([(r_next - r)[edge & (r_next > r)], (r - r_next)[edge_back & (r > r_next)]])
+    return float(step[same_post].max()), float(behind.min()) if behind.size else float("nan")
+
+
+def nees_by_size(detected: Log, m: DetectionMetrics) -> list[tuple[str, int, float, float]]:
+    """(segment size, true positives, mean NEES, share above the chi-square 99.9 % quantile) for 3 beams and more."""
+    tp = np.flatnonzero(m.match >= 0)
+    xy = detected.landmark_xy[np.searchsorted(detected.landmark_id, m.match[tp])]
+    nu = detected.obs_z[tp] - range_bearing(detected.truth[detected.obs_step()[tp]], xy)
+    nu[:, 1] = wrap_angle(nu[:, 1])
+    Q = detection_covariances(detected)[tp]
+    e = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(Q), nu)
+    n = detected.obs_extra["n_points"][tp]
+    q = chi2.ppf(0.999, 2)
+    return [(name, int(sel.sum()), float(np.mean(e[sel])), float(np.mean(e[sel] > q)))
+            for name, sel in (("3 beams", n == 3), ("4 or more", n >= 4), ("all", n >= 0))]
 
 
 def end_to_end(log: Log, detected: Log, n_particles: int, filter_seeds: list[int]) -> dict[str, dict[str, float]]:
@@ -100,54 +146,78 @@ def main() -> None:
     runs = [(f"log {a.log}", load_log(a.log))] if a.log else []
     for seed in [] if a.log else a.seeds:
         t0 = time.perf_counter()
-        log = record(load_scenario("lidar"), seed=seed, duration=a.duration)
+        log = record_run(load_scenario("lidar"), seed=seed, duration=a.duration)
         print(f"recorded lidar seed {seed}: {log.n_steps} steps, {log.scans.ranges.shape[0]} scans in {time.perf_counter() - t0:.1f} s")
         runs.append((f"lidar, seed {seed}", log))
 
     ok = True
+    report = [f"Detector: `{config}`.", ""]
     for name, log in runs:
         if log.scans is None:
             raise SystemExit(f"{name}: the log has no lidar scans")
+        lines: list[str] = []
+
+        def say(text: str = "") -> None:
+            print(text)
+            lines.append(text)
+
         detected = detect_log(log, config)
         m = log_detection_metrics(detected)
         far = log_detection_metrics(detect_log(log, replace(config, max_range=20.0)), max_range=20.0)
-        print()
-        print(format_detection_table(m, title=f"{name}: {detected.n_observations} detections in {log.scans.ranges.shape[0]} scans"))
-        print()
-        print(format_detection_table(far, title=f"{name}, all ranges (detector and metrics max_range 20 m)"))
+        say(format_detection_table(m, title=f"{name}: {detected.n_observations} detections in {log.scans.ranges.shape[0]} scans"))
+        say()
+        say(format_detection_table(far, title=f"{name}, all ranges (detector and metrics max_range 20 m)"))
+        on_post, behind = range_steps(log)
+        say()
+        say(f"range steps between neighbouring beams: at most {on_post:.3f} m on one post, "
+            f"at least {behind:.3f} m from a post to what is behind it")
+        say()
+        say("settings (posts within 8 m):")
+        for label, cfg in (("straight_chi2 = 0", replace(config, straight_chi2=0.0)),
+                           ("straight_chi2 = -1 (default)", config),
+                           ('algebraic = "kasa"', replace(config, algebraic="kasa"))):
+            mm = m if cfg == config else log_detection_metrics(detect_log(log, cfg))
+            say(f"  {label:<30} precision {mm.precision:.3f}, recall {mm.recall:.3f}, "
+                f"median error {100 * mm.median_error:.2f} cm")
+        say()
+        say("NEES of the true positives (2 dof):")
+        for size, count, mean, above in nees_by_size(detected, m):
+            say(f"  {size:<10} {count:>6} detections, mean {mean:.2f}, {100 * above:.1f} % above the 99.9 % quantile")
         t = time_per_scan(log, config, a.repeat)
-        print()
-        print(f"time per {log.scans.angles.size}-beam scan, best of {a.repeat}:")
-        print(f"  detect, one scan a call:   {t['single_wall']:.3f} ms wall, {t['single_cpu']:.3f} ms CPU")
-        print(f"  detect_scans, whole log:   {t['batched_wall']:.3f} ms wall, {t['batched_cpu']:.3f} ms CPU")
+        say()
+        say(f"time per {log.scans.angles.size}-beam scan, best of {a.repeat}:")
+        say(f"  detect, one scan a call:   {t['single_wall']:.3f} ms wall, {t['single_cpu']:.3f} ms CPU")
+        say(f"  detect_scans, whole log:   {t['batched_wall']:.3f} ms wall, {t['batched_cpu']:.3f} ms CPU")
         checks = [
             (f"precision {m.precision:.3f} >= {TARGETS['precision']}", m.precision >= TARGETS["precision"]),
             (f"recall {m.recall:.3f} >= {TARGETS['recall']}", m.recall >= TARGETS["recall"]),
             (f"median centre error {100 * m.median_error:.1f} cm < {100 * TARGETS['median_error']:.0f} cm", m.median_error < TARGETS["median_error"]),
             (f"mean NEES {m.mean_nees:.2f} in [1, 4] (2 dof)", 1.0 <= m.mean_nees <= 4.0),
             (f"vectorised time {t['batched_cpu']:.3f} ms CPU per scan < {TARGETS['ms_per_scan']} ms", t["batched_cpu"] < TARGETS["ms_per_scan"]),
-            (f"single-scan time {t['single_cpu']:.3f} ms CPU per scan < {TARGETS['ms_per_scan']} ms", t["single_cpu"] < TARGETS["ms_per_scan"]),
         ]
         if a.end_to_end:
             e2e = end_to_end(log, detected, a.particles, a.filter_seeds)
             ideal, det = e2e["idealised sensor"], e2e["detector"]
-            print()
-            print(f"SLAM from raw data: FastSLAM 1.0, {a.particles} particles, unknown association, "
-                  f"mean over filter seeds {a.filter_seeds}:")
-            print(f"  {'observations':<18}{'traj. RMSE [m]':>15}{'(worst)':>9}{'map RMSE [m]':>14}{'mapped':>8}{'filter [s]':>11}")
-            for name, r in e2e.items():
-                print(f"  {name:<18}{r['path_rmse']:>15.3f}{r['path_rmse_max']:>9.3f}{r['map_rmse']:>14.3f}"
-                      f"{r['n_mapped']:>8.1f}{r['seconds']:>11.2f}")
-            print(f"  {'dead reckoning':<18}{ideal['dr_rmse']:>15.3f}")
+            say()
+            say(f"SLAM from raw data: FastSLAM 1.0, {a.particles} particles, unknown association, "
+                f"mean over filter seeds {a.filter_seeds}:")
+            say(f"  {'observations':<18}{'traj. RMSE [m]':>15}{'(worst)':>9}{'map RMSE [m]':>14}{'mapped':>8}{'filter [s]':>11}")
+            for label, r in e2e.items():
+                say(f"  {label:<18}{r['path_rmse']:>15.3f}{r['path_rmse_max']:>9.3f}{r['map_rmse']:>14.3f}"
+                    f"{r['n_mapped']:>8.1f}{r['seconds']:>11.2f}")
+            say(f"  {'dead reckoning':<18}{ideal['dr_rmse']:>15.3f}")
             ratio = det["path_rmse"] / ideal["path_rmse"]
             checks.append((f"end-to-end trajectory RMSE {det['path_rmse']:.3f} m within 2x of the idealised sensor's "
                            f"{ideal['path_rmse']:.3f} m (ratio {ratio:.2f})", ratio <= 2.0))
-        print()
+        say()
         for text, passed in checks:
-            print(f"  [{'ok' if passed else 'FAIL'}] {text}")
+            say(f"  [{'ok' if passed else 'FAIL'}] {text}")
             ok &= passed
+        report += [f"### {name} ({log.n_steps} steps)", "", "```", *lines, "```", ""]
     print()
     print("all targets met" if ok else "some targets missed")
+    path = record("detection", "Post detection in the lidar world", "\n".join(report), argv=sys.argv)
+    print(f"written to {path}")
 
 
 if __name__ == "__main__":

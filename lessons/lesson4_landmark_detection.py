@@ -21,10 +21,14 @@
 #
 # The detector is a chain of small functions:
 # 1. **segmentation**: cut the scan where the range jumps (`find_breaks`, `segment_scan`);
-# 2. **circle fitting**: an algebraic fit (`fit_circle_algebraic`), refined geometrically (`refine_circle`);
+# 2. **circle fitting**: an algebraic fit (`fit_circle_kasa`), refined geometrically (`refine_circle`);
 # 3. **rejection**: walls, box corners, pieces that are too small or too large are no posts (`classify_segment`);
 # 4. **the measurement**: the centre as range and bearing, with its covariance (`circle_measurement`);
 # 5. **the detector** over a whole scan (`detect`).
+#
+# These are the functions of the kit's own detector: it calls the same ones on many segments of many
+# scans at once (a padded batch, with a `mask` of the real points), and in this notebook you call them
+# on one segment at a time (`mask=None`).
 #
 # Then you measure it (precision and recall against the ground truth, as a function of range) and
 # drive SLAM with it.
@@ -42,7 +46,7 @@
 # %%
 import numpy as np
 import matplotlib.pyplot as plt
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 from numpy.typing import ArrayLike, NDArray
@@ -96,7 +100,7 @@ plt.show()
 # `DetectorConfig` holds every threshold of the detector; read its docstring, the defaults suit this
 # world. `scan_points` turns ranges into points, `is_full_turn` tells whether the scan is a ring.
 
-# %% kind="provided" grade_id="provided_config" source="solutions.detection._check_prior solutions.detection.DetectorConfig solutions.detection.scan_points solutions.detection.is_full_turn"
+# %% kind="provided" grade_id="provided_config" source="solutions.detection.config.check_prior solutions.detection.config.DetectorConfig solutions.detection.segments.scan_points solutions.detection.segments.is_full_turn"
 # The detector's configuration and helpers (provided).
 
 # %%
@@ -128,13 +132,13 @@ print(config)
 # `0 <= start < B`, no segment for a beam without a return. Hint: walk the ring starting right after
 # a break, then every segment ends at a break; `np.flatnonzero` finds them.
 
-# %% kind="solution" grade_id="find_breaks" source="solutions.detection.find_breaks"
+# %% kind="solution" grade_id="find_breaks" source="solutions.detection.segments.find_breaks"
 # filled in at build time
 
 # %% kind="selfcheck"
 checks.run(checks4.check_find_breaks, find_breaks, config=config)
 
-# %% kind="solution" grade_id="segment_scan" source="solutions.lesson4.segment_scan"
+# %% kind="solution" grade_id="segment_scan" source="solutions.detection.segments.segment_scan"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -190,14 +194,17 @@ with demo("segment_scan", segment_scan, find_breaks):
 # a few beams) it underestimates the radius and pulls the centre towards the points. It is a very good
 # **start** for the geometric fit.
 #
-# **Task 2.** Implement `fit_circle_algebraic` for one arc `(n, 2)` or a stack of arcs `(..., n, 2)`.
-# `np.linalg.pinv(A) @ rhs[..., None]` solves stacked least squares problems.
+# **Task 2.** Implement `fit_circle_kasa` for one arc `(n, 2)` or a stack of arcs `(..., n, 2)`.
+# `np.linalg.pinv(A) @ rhs[..., None]` solves stacked least squares problems. The kit's detector calls
+# it on a padded stack of arcs with a `mask` of the real points: give each point the weight
+# $w_i$ (1 for a real point, 0 for padding; all 1 without a mask) in the centroid and in the rows of
+# the system, and the padding drops out. Here you only call it without a mask.
 
-# %% kind="solution" grade_id="fit_circle_algebraic" source="solutions.lesson4.fit_circle_algebraic"
+# %% kind="solution" grade_id="fit_circle_kasa" source="solutions.detection.fits.fit_circle_kasa"
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks4.check_fit_circle_algebraic, fit_circle_algebraic)
+checks.run(checks4.check_fit_circle_kasa, fit_circle_kasa)
 
 # %% kind="tests" grade_id="kasa_exact" points=1
 # Graded: exact circles from noise-free arcs of random circles, alone and stacked (1 point).
@@ -214,24 +221,30 @@ checks.run(checks4.check_fit_circle_algebraic, fit_circle_algebraic)
 #
 # where the **prior** $P$ on the radius has the single entry $1/s_R^2$ for $R$ (mean $R_0$): a post
 # hit by three beams barely shows its curvature, and without the prior its radius, and with it the
-# centre, can be anything. At the solution, $A^{-1}$ is the covariance of $\theta$; its upper left
-# $2 \times 2$ block is the centre's. Return also the sum of the squared residuals (without the prior).
+# centre, can be anything. Return $A$ at the solution (the information of $\theta$: $A^{-1}$ is its
+# covariance) and the sum of the squared residuals (without the prior). As in Task 2, `mask` weights
+# the points of a padded batch (multiply the residuals and the Jacobian rows by $w_i$), and `...`
+# indexing makes one function serve one arc and a stack. A prior with $s_R = 0$ means the radius is
+# known: then only the centre is fitted ($\theta = c$, $A$ is $2 \times 2$).
 
-# %% kind="solution" grade_id="refine_circle" source="solutions.lesson4.refine_circle"
+# %% kind="solution" grade_id="refine_circle" source="solutions.detection.fits.refine_circle"
 # filled in at build time
 
 # %% kind="selfcheck"
 checks.run(checks4.check_refine_circle, refine_circle)
 
 # %% [markdown]
-# **Your two fits chained (provided).** `fit_segment` fits the circle of one segment: your algebraic
-# fit, refined by your `refine_circle` with the radius prior; if the algebraic circle is implausible
-# (an arc too short to show its curvature) the refinement starts from the prior's radius behind the
-# points instead. The cell also holds two helpers of step 3: `line_rss` (the residual sum of squares of
-# the best line) and `corner_rss` (of two lines meeting at a corner).
+# **The fits chained (provided).** `fit_circle` fits the circle of a segment: an algebraic fit,
+# refined by your `refine_circle` with the radius prior; if the algebraic circle is implausible (an arc
+# too short to show its curvature) the refinement starts from the prior's radius behind the points
+# instead. It returns a `CircleFit` (centre, radius, the centre's covariance `cov` from your $A$, rss).
+# The algebraic start is Taubin's fit (`fit_circle_taubin`, provided; it is not biased towards small
+# circles) unless you ask for yours with `algebraic="kasa"`. `fit_segment` is `fit_circle` with the
+# detector's settings. The cell also holds two helpers of step 3: `fit_line` (the total least squares
+# line and its residual sum of squares) and `fit_corner` (two lines meeting at a corner).
 
-# %% kind="provided" grade_id="provided_shapes" source="solutions.lesson4.line_rss solutions.lesson4.corner_rss solutions.lesson4.fit_segment"
-# Line and corner fits, and the circle of a segment from your two fits (provided).
+# %% kind="provided" grade_id="provided_shapes" source="solutions.detection.fits._weights solutions.detection.fits._gram solutions.detection.fits._centred solutions.detection.fits._scatter solutions.detection.fits._line_rss solutions.detection.fits.fit_line solutions.detection.fits.fit_corner solutions.detection.fits._corner_pieces solutions.detection.fits.fit_circle_taubin solutions.detection.fits.CircleFit solutions.detection.fits.fit_circle solutions.detection.fits._range_noise_information solutions.detection.detector.fit_segment"
+# Line, corner and circle fits, and the circle of a segment as the detector fits it (provided).
 
 # %% [markdown]
 # **Kasa against the geometric fit.** 300 noisy scans of a post of radius 0.2 m at 4 m, hit by 5 beams
@@ -239,7 +252,7 @@ checks.run(checks4.check_refine_circle, refine_circle)
 # geometric fit with the prior is centred on the truth.
 
 # %%
-with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine_circle):
+with demo("fit_circle_kasa and refine_circle", fit_circle_kasa, refine_circle):
     rng = np.random.default_rng(3)
     true_c, true_R = np.array([4.0, 0.0]), 0.2
     r_exact, _ = checks4.cast_scan([(*true_c, true_R)])
@@ -248,9 +261,9 @@ with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine
     for _ in range(300):
         rr = r_exact[on] + sigma * rng.standard_normal(on.size)
         p = scan_points(scans.angles[on], rr)
-        c0, R0 = fit_circle_algebraic(p)
-        c1, R1, _, _ = fit_segment(p, config, sigma)
-        fits.append((*c0, R0, *c1, R1))
+        c0, R0 = fit_circle_kasa(p)
+        fit = fit_circle(p, sigma=sigma, radius_prior=config.radius_prior, algebraic="kasa")
+        fits.append((*c0, R0, *fit.centre, fit.radius))
     fits = np.array(fits)
     fig, axes = new_figure(1, 2, figsize=(11, 4))
     axes[0].plot(fits[:, 0], fits[:, 1], ".", ms=3, label="Kasa")
@@ -276,28 +289,38 @@ with demo("fit_circle_algebraic and refine_circle", fit_circle_algebraic, refine
 # %% [markdown]
 # ## Step 3: Rejecting walls and box corners
 #
-# Every segment gets a circle, but most segments are no posts. A segment is rejected when
+# Most segments are no posts. Three rules need no circle, so the detector does not fit one to the
+# segments they reject (`screen_segments`, provided below). A segment is rejected when
 # * it has **too few points** (fewer than `min_points`: a circle has three parameters);
 # * it is **too large**: its end points are farther apart than `max_diameter` (a wall, a box face);
+# * it is **hidden**: nearer beams stand right next to both of its ends (`reject_hidden`), as for a
+#   piece of wall seen between two posts; a post stands in front of its background.
+#
+# The others need the segment's circle. A segment is rejected when
 # * it is **straight**: a line fits it about as well as the circle. With the residual sums of squares
-#   $S_{line}$ (total least squares line, `line_rss`) and $S_{circle}$, the circle must win by
-#   `straight_chi2` noise variances: reject if $S_{line} - S_{circle} < $ `straight_chi2` $\sigma^2$;
+#   $S_{line}$ (total least squares line, `fit_line`) and $S_{circle}$, the circle must win by
+#   `straight_chi2` noise variances: reject if $S_{line} - S_{circle} < $ `straight_chi2` $\sigma^2$
+#   (and if there is no circle: `nan`);
 # * it is a **corner**: two lines meeting at the point farthest from the chord fit much better
-#   (`corner_rss`; only where both pieces have at least 2 points): reject if
+#   (`fit_corner`; only where both pieces have at least 2 points): reject if
 #   $S_{circle} - S_{corner} > $ `corner_chi2` $\sigma^2$;
 # * the circle fits poorly ($S_{circle} > $ `max_fit_rms`$^2 \sigma^2 n$), its radius is outside
 #   [`min_radius`, `max_radius`], its centre is **in front** of the points (not farther from the
 #   sensor than their mean range: we see a post's near side), or it is beyond `max_range`.
 #
-# The line and corner fits (`line_rss`, `corner_rss`) are provided above.
+# The line and corner fits (`fit_line`, `fit_corner`) are provided above.
+
+# %% kind="provided" grade_id="provided_screen" source="solutions.detection.segments.with_scan_index solutions.detection.rules.screen_segments"
+# The rules that need no circle (provided).
 
 # %% [markdown]
 # **Task 4.** Implement `classify_segment`: `""` for a post, otherwise the name of the first rule
-# (in the order above) that rejects the segment: `"too_few_points"`, `"too_large"`, `"straight"`,
-# `"corner"`, `"poor_fit"`, `"radius"`, `"in_front"`, `"too_far"`. Segments without a fitted circle
-# (too few points, or too large) come with `nan` for the circle.
+# (in the order above) that rejects the segment: `"straight"`, `"corner"`, `"poor_fit"`, `"radius"`,
+# `"in_front"`, `"too_far"`. For one segment return a `str`. (`np.select` picks, element by element,
+# the first condition that holds: with a `mask` the same code classifies a padded batch, as the kit's
+# detector does.)
 
-# %% kind="solution" grade_id="classify_segment" source="solutions.lesson4.classify_segment"
+# %% kind="solution" grade_id="classify_segment" source="solutions.detection.rules.classify_segment"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -324,7 +347,7 @@ checks.run(checks4.check_classify_segment, classify_segment, config=config,
 # **Task 5.** Implement `circle_measurement` for stacks of centres `(..., 2)` and covariances
 # `(..., 2, 2)`; wrap the bearing with `wrap_angle`.
 
-# %% kind="solution" grade_id="circle_measurement" source="solutions.detection.circle_measurement"
+# %% kind="solution" grade_id="circle_measurement" source="solutions.detection.fits.circle_measurement"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -340,13 +363,13 @@ checks.run(checks4.check_circle_measurement, circle_measurement)
 # ## Step 5: The detector
 #
 # **Task 6.** Implement `detect`: segment the scan (`segment_scan`, `is_full_turn` for `circular`),
-# take every segment's points (`scan_points`; a segment across the seam takes beams modulo $B$), fit
-# its circle with `fit_segment` (only for segments with at least 3 points and not too large: no
-# need to fit a wall), `classify_segment` it, and turn every post into a measurement. Return
+# screen the segments (`screen_segments`: no need to fit a wall), take every other segment's points
+# (`scan_points`; a segment across the seam takes beams modulo $B$), fit its circle with
+# `fit_segment`, `classify_segment` it, and turn every post into a measurement. Return
 # `z (K, 2)`, `Q (K, 2, 2)`, `radius (K,)`, `segments (K, 2)` (empty arrays of these shapes if there
 # is no post).
 
-# %% kind="solution" grade_id="detect" source="solutions.lesson4.detect"
+# %% kind="solution" grade_id="detect" source="solutions.detection.detector.detect"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -378,22 +401,24 @@ with demo("detect", detect):
 # %% [markdown]
 # ## How good is your detector?
 #
-# The provided `detections_log` runs a detector over every scan of the log and returns a log whose
-# observations are the detections (ids unknown). `sim.metrics.log_detection_metrics` scores them
-# against the ground truth: a detection is correct if most beams of its segment hit one post and its
-# centre is within 0.5 m of that post's true position; **precision** is the share of correct
-# detections, **recall** the share of the posts hit by at least 3 beams within 8 m that were found.
+# The provided `detect_log(log, config, detector=detect)` runs a detector over every scan of the log
+# and returns a log whose observations are the detections (ids unknown); without `detector` it runs
+# the kit's vectorised `detect_scans`, which is not part of this notebook.
+# `sim.metrics.log_detection_metrics` scores them against the ground truth: a detection is correct if
+# most beams of its segment hit one post and its centre is within 0.5 m of that post's true position;
+# **precision** is the share of correct detections, **recall** the share of the posts hit by at least
+# 3 beams within 8 m that were found.
 # The **NEES** $\nu^T Q^{-1} \nu$ of the correct detections (against the true positions) tells whether
 # the covariances are honest: about 2 (two degrees of freedom) if they are.
 
-# %% kind="provided" grade_id="provided_log" source="solutions.lesson4.detections_log"
+# %% kind="provided" grade_id="provided_log" source="solutions.detection.logs.detect_log"
 # Your detector over a whole log (provided).
 
 # %%
 detected = None
 if not grading():  # skipped while grading: your detector is scored on other recordings there
     with demo("detect", detect, seconds=60):
-        detected = detections_log(log, detect, config)
+        detected = detect_log(log, config, detector=detect)
         m = log_detection_metrics(detected)
         print(format_detection_table(m, title=f"your detector: {detected.n_observations} detections in {scans.ranges.shape[0]} scans"))
         centres = 0.5 * (m.bins[:-1] + np.minimum(m.bins[1:], m.bins[:-1] + 2.0))
@@ -411,11 +436,10 @@ if not grading():  # skipped while grading: your detector is scored on other rec
 
 # %% [markdown]
 # **Estimating the noise.** Is $Q$ right? One post at 4 m, scanned 500 times with fresh range noise:
-# the spread of your detections against the $Q$ your detector reported (the ellipse holds 95 % if $Q$
-# is honest). The covariance of the geometric fit assumes every point is off the circle by the full
-# range noise; near the post's edges the beams graze it, and there a range error moves the point
-# mostly *along* the circle, so the true spread is smaller: the teaching detector is on the safe side.
-# (The kit's detector, `solutions.detection`, models that and reaches a NEES of about 2.)
+# the spread of your detections against the $Q$ your detector reported. $A^{-1}$ from your
+# `refine_circle` assumes every point is off the circle by the full range noise; near the post's edges
+# the beams graze it, and there a range error moves the point mostly *along* the circle. `fit_circle`
+# accounts for that (its `range_noise`): with an honest $Q$ the mean NEES is about 2.
 
 # %%
 if detected is not None:
@@ -449,21 +473,21 @@ if detected is not None:
 #   and 1 degree of noise), its ids ignored;
 # * **your detector** on the lidar scans, with the median of its covariances as $Q$.
 
-# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
+# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.measurement_model solutions.models.innovation solutions.models.mahalanobis2 solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
 # Lesson 1's reference functions (provided).
 
-# %% kind="provided" grade_id="provided_lesson3" source="solutions.lesson3.AssociationSettings solutions.lesson3.make_room solutions.lesson3.association_log_likelihoods solutions.association.associate solutions.lesson3.update_existence solutions.lesson3.fastslam_step solutions.lesson3.run_filter"
+# %% kind="provided" grade_id="provided_lesson3" source="solutions.association.chi2_gate solutions.association.AssociationConfig solutions.association.ExistenceConfig solutions.lesson3.make_room solutions.association.association_log_likelihoods solutions.association.associate solutions.association.update_existence solutions.lesson3.fastslam_step_unknown solutions.lesson3.run_filter"
 # Lesson 3's filter with unknown data association (provided).
 
 # %%
 runs = {}
 if detected is not None and not grading():
+    da, existence = AssociationConfig(), ExistenceConfig()
     for name, L in (("idealised landmark sensor", log), ("your detector", detected)):
-        settings = AssociationSettings(view_range=0.9 * L.max_range, fov=L.fov)
         est, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = run_filter(
-            L, 15, np.random.default_rng(0), settings)
+            L, 15, np.random.default_rng(0), da, existence)
         best = int(np.argmax(log_w_T))
-        confident = exists_T[best] & (odds_T[best] >= 3.0)
+        confident = exists_T[best] & (odds_T[best] >= existence.confirm)
         me = map_error(mu_T[best][confident], log.landmark_xy, max_distance=1.0)
         runs[name] = (est, mu_T[best][confident], Sigma_T[best][confident])
         print(f"{name:<26} trajectory error {ate(est, log.truth).rmse_xy:.3f} m, map: {confident.sum()} landmarks, "

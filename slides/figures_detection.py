@@ -3,9 +3,8 @@
 Registered in :data:`slides.figkit.FIGURES` on import (:mod:`slides.figures`
 imports this module). The scan and result figures record the first
 :data:`DURATION` seconds of the ``lidar`` scenario once per build; the
-detector figures use lesson 4's teaching reference (:mod:`solutions.lesson4`),
-the metrics and SLAM figures the kit's detector (:mod:`solutions.detection`)
-and FastSLAM with unknown association. Without PyBullet there are no lidar
+detector figures use the kit's detector (:mod:`solutions.detection`, the
+functions of lesson 4), the SLAM figures also FastSLAM with unknown association. Without PyBullet there are no lidar
 scans: the scan figures then show a synthetic scan from the self-checks' ray
 caster, and the metrics and SLAM figures say that they need the world.
 """
@@ -21,8 +20,7 @@ from sim.log import Log
 from sim.metrics import log_detection_metrics
 from sim.plotting import PALETTE, plot_estimate, plot_scan, plot_world
 from slides.figkit import FULL, FigureContext, _fig, figure
-from solutions import lesson4
-from solutions.detection import detect_log
+from solutions import detection
 from solutions.evaluate import score_run
 from solutions.fastslam import FastSLAMConfig, run_fastslam
 
@@ -33,7 +31,7 @@ DURATION = 60.0
 SEED = 1
 SCAN = 120
 N_PARTICLES = 20
-CFG = lesson4.DetectorConfig()
+CFG = detection.DetectorConfig()
 
 
 def lidar_log(ctx: FigureContext) -> Log | None:
@@ -101,18 +99,14 @@ def fig_det_scan(ctx: FigureContext) -> Figure:
 def fig_det_segments(ctx: FigureContext) -> Figure:
     """The segments of the scan (robot frame), and the detector's verdict on each."""
     _, angles, r, _, _ = _scan(ctx)
-    pts = lesson4.scan_points(angles, r)
-    segs = lesson4.segment_scan(r, CFG, circular=lesson4.is_full_turn(angles))
+    pts = detection.scan_points(angles, r)
+    report = detection.explain_segments(angles, r, CFG, sigma=scans4.SIGMA)
     fig, axes = _fig(*FULL, 1, 2)
     colours = {"": PALETTE.scan_landmark, "too_few_points": "0.7", "too_large": PALETTE.scan_structure,
                "straight": PALETTE.estimate, "corner": PALETTE.dead_reckoning}
-    for j, (s0, s1) in enumerate(segs):
+    for j, ((s0, s1), v, c, R) in enumerate(zip(report.segment, report.reason, report.centre, report.radius)):
         p = pts[np.arange(s0, s1) % len(pts)]
         axes[0].plot(*p.T, ".-", ms=4, lw=1, color=f"C{j % 10}")
-        c, R, cov, rss = (np.full(2, np.nan), np.nan, None, np.nan)
-        if len(p) >= 3 and np.hypot(*(p[-1] - p[0])) <= CFG.max_diameter:
-            c, R, cov, rss = lesson4.fit_segment(p, CFG, scans4.SIGMA)
-        v = lesson4.classify_segment(p, c, R, rss, CFG, scans4.SIGMA)
         axes[1].plot(*p.T, ".", ms=5, color=colours.get(v, PALETTE.observations))
         if v == "":
             axes[1].add_patch(Circle(c, R, fill=False, lw=1.5, color=PALETTE.truth))
@@ -124,7 +118,7 @@ def fig_det_segments(ctx: FigureContext) -> Figure:
         ax.set_aspect("equal")
         ax.set_xlim(-10, 10)
         ax.set_ylim(-9, 9)
-    axes[0].set_title(f"{len(segs)} segments, cut at range jumps", fontsize=12)
+    axes[0].set_title(f"{len(report.segment)} segments, cut at range jumps", fontsize=12)
     axes[1].set_title("the first rule that rejects each segment", fontsize=12)
     axes[1].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=10, frameon=False)
     return fig
@@ -139,10 +133,10 @@ def fig_det_kasa(ctx: FigureContext) -> Figure:
     on = np.flatnonzero(np.isfinite(r_exact))
     fits = []
     for _ in range(400):
-        p = lesson4.scan_points(scans4.ANGLES[on], r_exact[on] + scans4.SIGMA * rng.standard_normal(on.size))
-        c0, R0 = lesson4.fit_circle_algebraic(p)
-        c1, R1, _, _ = lesson4.fit_segment(p, CFG, scans4.SIGMA)
-        fits.append((*c0, R0, *c1, R1))
+        p = detection.scan_points(scans4.ANGLES[on], r_exact[on] + scans4.SIGMA * rng.standard_normal(on.size))
+        c0, R0 = detection.fit_circle_kasa(p)
+        fit = detection.fit_circle(p, sigma=scans4.SIGMA, radius_prior=CFG.radius_prior, algebraic="kasa")
+        fits.append((*c0, R0, *fit.centre, fit.radius))
     fits = np.array(fits)
     fig, axes = _fig(*FULL, 1, 2)
     axes[0].plot(fits[:, 0], fits[:, 1], ".", ms=4, color=PALETTE.dead_reckoning, label="Kasa (algebraic)")
@@ -168,7 +162,7 @@ def fig_det_metrics(ctx: FigureContext) -> Figure:
     log = lidar_log(ctx)
     if log is None:
         return _placeholder("detection metrics need the PyBullet lidar world")
-    m = log_detection_metrics(detect_log(log, CFG))
+    m = log_detection_metrics(detection.detect_log(log, CFG))
     edges = m.bins.copy()
     edges[-1] = edges[-2] + 2.0
     mid = 0.5 * (edges[:-1] + edges[1:])
@@ -193,7 +187,7 @@ def fig_det_slam(ctx: FigureContext) -> Figure:
         return _placeholder("SLAM from raw data needs the PyBullet lidar world")
     cfg = FastSLAMConfig(n_particles=N_PARTICLES, association="ml")
     fig, axes = _fig(*FULL, 1, 2)
-    for ax, (name, L) in zip(axes, (("idealised landmark sensor", log), ("posts detected in the lidar scans", detect_log(log, CFG)))):
+    for ax, (name, L) in zip(axes, (("idealised landmark sensor", log), ("posts detected in the lidar scans", detection.detect_log(log, CFG)))):
         res = run_fastslam(L, cfg, ctx.rng(f"det_slam {name}"))
         s = score_run(L, res)
         plot_estimate(ax, log, res.path, res.landmark_mu, res.landmark_Sigma, dead_reckoning=log.dead_reckoning(), legend=False)

@@ -1,8 +1,11 @@
-"""Properties of the post detector (solutions.detection) and its metrics (sim.metrics).
+"""Properties of the post detector (solutions.detection, the functions of lesson 4) and its metrics (sim.metrics).
 
 Synthetic scans come from the kit's exact ray caster (sim.course.checks.lesson4: circles and segments
 seen from the origin, range noise added with a seeded generator); the
-end-to-end checks run on a 20 s recording of the ``lidar`` scenario.
+end-to-end checks run on a 20 s recording of the ``lidar`` scenario. The
+variants are tested against each other: Kasa's fit against Taubin's, one
+segment against a padded batch, the detector's loop over one scan's segments
+(``detect``) against the vectorised one (``detect_scans``).
 """
 
 from __future__ import annotations
@@ -27,8 +30,10 @@ from sim.record import record
 from sim.scenario import load_scenario
 from solutions.detection import (
     REJECTIONS,
+    Detections,
     DetectorConfig,
     circle_measurement,
+    classify_segment,
     detect,
     detect_log,
     detect_scans,
@@ -36,19 +41,26 @@ from solutions.detection import (
     explain_segments,
     find_breaks,
     fit_circle,
-    fit_circle_algebraic,
+    fit_circle_kasa,
+    fit_circle_taubin,
     fit_corner,
     fit_line,
     gather_segments,
     is_full_turn,
     refine_circle,
     scan_points,
+    screen_segments,
     segment_scan,
     segment_scans,
 )
 
 B = len(ANGLES)  # the lidar world's 360 beams
 CFG = DetectorConfig()
+
+
+def detect_one(angles, ranges, config=CFG, sigma=SIGMA) -> Detections:
+    """The kit's vectorised detector on one scan."""
+    return detect_scans(angles, np.asarray(ranges, dtype=float)[None], config, sigma=sigma)[0]
 
 
 # ------------------------------------------------------------------ the kit's exact ray caster
@@ -138,8 +150,12 @@ def test_segment_scans_of_a_stack_equal_segments_of_each_scan():
     rows.append(np.full(B, np.inf))  # nothing at all
     stack = np.stack(rows)
     seg = segment_scans(stack, CFG, circular=True)
+    screened = screen_segments(ANGLES, stack, seg, CFG)
+    assert {"", "too_few_points", "too_large"} <= set(screened)
     for s in range(stack.shape[0]):
         np.testing.assert_array_equal(seg[seg[:, 0] == s, 1:], segment_scan(stack[s], CFG, circular=True))
+        one = screen_segments(ANGLES, stack[s], seg[seg[:, 0] == s, 1:], CFG)
+        assert one == tuple(np.array(screened)[seg[:, 0] == s])
 
 
 def test_gather_segments_pads_masks_and_wraps():
@@ -165,9 +181,10 @@ ARCS = [
 @pytest.mark.parametrize("centre, radius, half_span, n", ARCS)
 def test_circle_fits_are_exact_on_noise_free_arcs(centre, radius, half_span, n):
     p = facing_arc(centre, radius, half_span, n)
-    c, R = fit_circle_algebraic(p)
-    np.testing.assert_allclose(c, centre, atol=1e-9)
-    assert R == pytest.approx(radius, abs=1e-9)
+    for algebraic in (fit_circle_taubin, fit_circle_kasa):
+        c, R = algebraic(p)
+        np.testing.assert_allclose(c, centre, atol=1e-9)
+        assert R == pytest.approx(radius, abs=1e-9)
     free = fit_circle(p, sigma=SIGMA)
     np.testing.assert_allclose(free.centre, centre, atol=1e-9)
     assert free.radius == pytest.approx(radius, abs=1e-9) and free.rss < 1e-18
@@ -192,19 +209,54 @@ def test_fits_broadcast_over_a_padded_batch():
     batch = fit_circle(P, mask, sigma=SIGMA, radius_prior=(0.2, 0.1))
     _, line_rss = fit_line(P, mask)
     corner_rss, _ = fit_corner(P, mask)
+    kasa_c, kasa_R = fit_circle_kasa(P, mask)
+    verdicts = classify_segment(P, batch.centre, batch.radius, batch.rss, CFG, SIGMA, mask)
+    assert verdicts.shape == (len(sets),) and set(verdicts) == {"", "radius"}  # the 2 m circle is too large
     for i, s in enumerate(sets):
         one = fit_circle(s, sigma=SIGMA, radius_prior=(0.2, 0.1))
         np.testing.assert_allclose(batch.centre[i], one.centre, atol=1e-12)
         np.testing.assert_allclose(batch.cov[i], one.cov, rtol=1e-9)
         assert line_rss[i] == pytest.approx(fit_line(s)[1], rel=1e-9)
         assert corner_rss[i] == pytest.approx(fit_corner(s)[0], rel=1e-9, abs=1e-15)
+        c, R = fit_circle_kasa(s)
+        np.testing.assert_allclose(kasa_c[i], c, atol=1e-9)
+        assert kasa_R[i] == pytest.approx(R, rel=1e-9)
+        assert classify_segment(s, one.centre, one.radius, one.rss, CFG, SIGMA) == verdicts[i]
+
+
+def test_kasa_and_taubin_agree_on_exact_arcs_and_taubin_is_less_biased_on_short_noisy_ones():
+    for centre, radius, half_span, n in ARCS:
+        p = facing_arc(centre, radius, half_span, n)
+        np.testing.assert_allclose(fit_circle_kasa(p)[0], fit_circle_taubin(p)[0], atol=1e-9)
+    # A post of 0.2 m at 6 m seen over +-29 degrees by 5 beams with 2 cm of noise, 400 times.
+    rng = np.random.default_rng(21)
+    arcs = facing_arc((6.0, 0.0), 0.2, 0.5, 5) + SIGMA * rng.standard_normal((400, 5, 2))
+    r_kasa, r_taubin = fit_circle_kasa(arcs)[1], fit_circle_taubin(arcs)[1]
+    assert np.median(r_kasa) < 0.17  # Kasa prefers small circles on short noisy arcs
+    assert abs(np.nanmedian(r_taubin) - 0.2) < 0.5 * abs(np.median(r_kasa) - 0.2)
+
+
+def test_the_refinement_reaches_the_same_circle_from_either_start():
+    """Gauss-Newton with the radius prior: Kasa's biased start ends where Taubin's does, near the truth."""
+    rng = np.random.default_rng(22)
+    post = (4.0, 1.0, 0.2)
+    r, label = cast([post])
+    idx = np.flatnonzero(label == 0)
+    rr = r[idx] + SIGMA * rng.standard_normal((200, idx.size))
+    p = np.stack([rr * np.cos(ANGLES[idx]), rr * np.sin(ANGLES[idx])], axis=-1)
+    for iterations, tol in ((15, 1e-6), (CFG.iterations, 1e-3)):  # converged; and the detector's few iterations
+        centres = {a: fit_circle(p, sigma=SIGMA, radius_prior=(0.2, 0.1), algebraic=a, iterations=iterations).centre
+                   for a in ("kasa", "taubin")}
+        gap = np.hypot(*(centres["kasa"] - centres["taubin"]).T)
+        assert np.mean(gap < tol) >= 0.95
+        assert np.median(np.hypot(*(centres["kasa"] - post[:2]).T)) < 0.05
 
 
 def test_geometric_refinement_lowers_the_geometric_cost():
     rng = np.random.default_rng(4)
     for _ in range(20):
         p = facing_arc((3.0, 0.0), 0.2, 1.0, 8) + 0.02 * rng.standard_normal((8, 2))
-        c0, R0 = fit_circle_algebraic(p)
+        c0, R0 = fit_circle_kasa(p)
         cost0 = np.sum((np.hypot(*(p - c0).T) - R0) ** 2)
         fit = fit_circle(p, sigma=SIGMA)
         assert fit.rss <= cost0 + 1e-15
@@ -282,7 +334,7 @@ def test_radius_prior_keeps_three_point_fits_sane():
 
 def test_collinear_points_have_no_free_circle():
     p = np.stack([np.linspace(0.0, 1.0, 6), np.full(6, 2.0)], axis=-1)
-    c, R = fit_circle_algebraic(p)
+    c, R = fit_circle_taubin(p)
     assert np.isnan(R) and np.isnan(c).all()
     assert np.isnan(fit_circle(p, sigma=SIGMA).radius)
     normal, rss = fit_line(p)
@@ -321,7 +373,7 @@ POSTS = [(3.0, 1.0, 0.2), (-4.0, 1e-3, 0.3), (0.5, -3.5, 0.1), (-2.0, -2.0, 0.3)
 
 def test_isolated_posts_are_found_exactly_without_noise():
     r, label = cast(POSTS)
-    d = detect(ANGLES, r, replace(CFG, radius_prior=None))
+    d = detect_one(ANGLES, r, replace(CFG, radius_prior=None))
     assert len(d) == len(POSTS)
     for i, (cx, cy, R) in enumerate(POSTS):
         k = int(np.argmin(np.hypot(*(d.centre - [cx, cy]).T)))
@@ -339,7 +391,7 @@ def test_noisy_posts_are_found_with_consistent_covariances():
     r, _ = cast(POSTS)
     found, nees = 0, []
     for _ in range(100):
-        d = detect(ANGLES, noisy(r, rng), sigma=SIGMA)
+        d = detect_one(ANGLES, noisy(r, rng), sigma=SIGMA)
         for cx, cy, _R in POSTS:
             err = np.hypot(*(d.centre - [cx, cy]).T)
             if err.size and err.min() < 0.3:
@@ -359,7 +411,7 @@ def test_walls_are_rejected(distance):
     for normal_angle in np.linspace(-3.0, 3.0, 7):
         r, _ = cast(segments=wall(distance, normal_angle))
         for _ in range(5):
-            assert len(detect(ANGLES, noisy(r, rng))) == 0
+            assert len(detect_one(ANGLES, noisy(r, rng))) == 0
 
 
 @pytest.mark.parametrize("distance", [1.5, 3.0, 4.0])
@@ -371,21 +423,21 @@ def test_box_corners_are_rejected(distance, size):
         r, _ = cast(segments=box(distance, 0.4, size[0], size[1], yaw))
         for _ in range(3):
             r_noisy = noisy(r, rng)
-            assert len(detect(ANGLES, r_noisy)) == 0
+            assert len(detect_one(ANGLES, r_noisy)) == 0
             assert all(reason in REJECTIONS for reason in explain_segments(ANGLES, r_noisy).reason)
 
 
 def test_far_small_boxes_are_rarely_taken_for_posts():
-    """At 5 m a 0.6 m box shows 8 or 9 beams on two short faces: at most 5 % false posts (measured: about 1 %).
+    """At 5 m a 0.6 m box shows 8 or 9 beams on two short faces: at most 5 % false posts.
 
-    (Boxes as small as a post, 0.4 m, are not told apart beyond about 3 m.)
+    (Boxes as small as a post, 0.4 m, are not told apart far away.)
     """
     rng = np.random.default_rng(17)
     n_false, n_scans = 0, 0
     for yaw in np.linspace(0.0, np.pi / 2, 20, endpoint=False):
         r, _ = cast(segments=box(5.0, 0.4, 0.6, 0.6, yaw))
         for _ in range(5):
-            n_false += len(detect(ANGLES, noisy(r, rng)))
+            n_false += len(detect_one(ANGLES, noisy(r, rng)))
             n_scans += 1
     assert n_false <= 0.05 * n_scans
 
@@ -401,7 +453,7 @@ def test_partly_occluded_post_is_found_and_not_merged_with_the_occluder(edge):
     assert visible >= 4 and hidden >= 2  # the arc really is cut
     n_found = 0
     for _ in range(30):
-        d = detect(ANGLES, noisy(r, rng))
+        d = detect_one(ANGLES, noisy(r, rng))
         for k in range(len(d)):
             assert len(set(label[beams(d.segment[k])])) == 1  # never merged with the box
         err = np.hypot(*(d.centre - post[:2]).T)
@@ -421,7 +473,7 @@ def test_grazing_post_is_found_or_cleanly_rejected():
         seen.add(visible.size)
         for _ in range(10):
             rr = noisy(r, rng)
-            d = detect(ANGLES, rr)
+            d = detect_one(ANGLES, rr)
             assert np.all(np.hypot(*(d.centre - post[:2]).T) < 0.25)
             if 0 < visible.size < CFG.min_points:
                 assert len(d) == 0
@@ -431,12 +483,28 @@ def test_grazing_post_is_found_or_cleanly_rejected():
     assert {1, 2} <= seen and max(seen) >= 5
 
 
+def test_the_one_scan_detector_rejects_walls_and_corners_and_finds_occluded_posts():
+    walls = [wall_segment(d, a) for d, a in ((3.0, 0.2), (6.0, 2.0), (2.0, 4.0))]
+    assert len(detect(ANGLES, cast(segments=walls)[0])[0]) == 0
+    boxes = box(3.0, 1.0, 0.6, 0.6, 0.5) + box(-2.0, 3.0, 0.4, 0.8, 1.0)
+    assert len(detect(ANGLES, cast(segments=boxes)[0])[0]) == 0
+    # A post half hidden behind a nearer one: both found, not merged (the radius prior pulls the short arcs a little).
+    r, _ = cast([(5.0, 0.0, 0.3), (3.0, 0.25, 0.1)], wall(9.0, 0.0, 30.0))
+    z, Q, radius, seg = detect(ANGLES, r)
+    xy = np.stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])], axis=-1)
+    assert len(z) == 2 and seg.shape == (2, 2) and radius.shape == (2,)
+    assert np.min(np.hypot(*(xy - [5.0, 0.0]).T)) < 0.05 and np.min(np.hypot(*(xy - [3.0, 0.25]).T)) < 0.05
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    empty = detect(ANGLES, np.full(B, np.inf))
+    assert [a.shape for a in empty] == [(0, 2), (0, 2, 2), (0,), (0, 2)]
+
+
 def test_a_scan_that_is_not_a_full_turn():
     """A 180 degree scan: no ring, the first and last beams are ends; a post cut by the edge is not merged across."""
     angles = np.linspace(-np.pi / 2, np.pi / 2, 181)
     assert not is_full_turn(angles)
     r, label = cast([(3.0, 0.5, 0.2), (-0.1, 3.0, 0.3)], angles=angles)  # the second one straddles the left edge
-    d = detect(angles, r, replace(CFG, radius_prior=None))
+    d = detect_one(angles, r, replace(CFG, radius_prior=None))
     assert len(d) >= 1
     k = int(np.argmin(np.hypot(*(d.centre - [3.0, 0.5]).T)))
     np.testing.assert_allclose(d.centre[k], [3.0, 0.5], atol=1e-9)
@@ -446,7 +514,7 @@ def test_a_scan_that_is_not_a_full_turn():
 def test_detections_are_well_formed():
     rng = np.random.default_rng(15)
     r, _ = cast(POSTS, box(-1.0, 3.0, 1.0, 1.0, 0.3) + wall(9.0, 0.5))
-    d = detect(ANGLES, noisy(r, rng))
+    d = detect_one(ANGLES, noisy(r, rng))
     assert len(d) >= 4
     assert np.all((d.z[:, 1] >= -np.pi) & (d.z[:, 1] < np.pi)) and np.all(d.z[:, 0] > 0)
     np.testing.assert_allclose(d.Q, np.swapaxes(d.Q, 1, 2))
@@ -456,7 +524,7 @@ def test_detections_are_well_formed():
     np.testing.assert_array_equal(d.n_points, d.segment[:, 1] - d.segment[:, 0])
     rep = explain_segments(ANGLES, noisy(r, rng))
     assert len(rep.reason) == rep.segment.shape[0] and set(rep.reason) <= set(REJECTIONS) | {""}
-    empty = detect(ANGLES, np.full(B, np.inf))
+    empty = detect_one(ANGLES, np.full(B, np.inf))
     assert len(empty) == 0 and empty.z.shape == (0, 2) and empty.Q.shape == (0, 2, 2)
 
 
@@ -464,7 +532,7 @@ def test_explain_segments_agrees_with_detect():
     rng = np.random.default_rng(16)
     r, _ = cast(POSTS, box(-1.0, 3.0, 1.0, 1.0, 0.3) + wall(9.0, 0.5))
     rr = noisy(r, rng)
-    d = detect(ANGLES, rr)
+    d = detect_one(ANGLES, rr)
     rep = explain_segments(ANGLES, rr)
     np.testing.assert_array_equal(rep.segment[rep.accepted], d.segment)
     np.testing.assert_allclose(rep.centre[rep.accepted], d.centre)
@@ -483,9 +551,11 @@ def test_detector_config_is_validated():
         with pytest.raises(ValueError):
             DetectorConfig(**bad)
     with pytest.raises(ValueError):
-        detect(ANGLES, np.ones(B), sigma=0.0)
+        detect_scans(ANGLES, np.ones((1, B)), sigma=0.0)
     with pytest.raises(ValueError):
-        detect(ANGLES, np.ones((2, B)))
+        detect_scans(ANGLES, np.ones(B))
+    with pytest.raises(ValueError):
+        fit_circle(facing_arc((3.0, 0.0), 0.2, 0.5, 5), sigma=SIGMA, algebraic="pratt")
 
 
 # ------------------------------------------------------------------ the recorded lidar world
@@ -537,14 +607,45 @@ def test_detect_log_round_trips_through_a_file(detected, tmp_path):
     assert back.meta["detector"] == detected.meta["detector"]
 
 
+def assert_same_detections(one, d: Detections) -> None:
+    """``detect``'s ``(z, Q, radius, segments)`` and ``detect_scans``' detections of the same scan agree."""
+    z, Q, radius, seg = one
+    np.testing.assert_array_equal(seg, d.segment)
+    np.testing.assert_allclose(z, d.z, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(Q, d.Q, rtol=1e-6, atol=1e-15)
+    np.testing.assert_allclose(radius, d.radius, rtol=1e-9, atol=1e-12)
+
+
 def test_detect_scans_equals_detect_scan_by_scan(lidar_log):
+    """The two variants of the detector: a loop over one scan's segments, and padded batches of many scans' segments."""
     s = lidar_log.scans
     many = detect_scans(s.angles, s.ranges[:40], sigma=s.sigma)
+    assert sum(len(d) for d in many) > 100
     for row, d in zip(s.ranges[:40], many):
-        one = detect(s.angles, row, sigma=s.sigma)
-        np.testing.assert_array_equal(one.segment, d.segment)
-        np.testing.assert_allclose(one.z, d.z, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(one.Q, d.Q, rtol=1e-9, atol=1e-18)
+        assert_same_detections(detect(s.angles, row, sigma=s.sigma), d)
+    # The vectorised detector on one scan finds what it finds in the stack.
+    one = detect_one(s.angles, s.ranges[7], sigma=s.sigma)
+    np.testing.assert_allclose(one.z, many[7].z, rtol=1e-9, atol=1e-12)
+
+
+def test_detect_log_runs_a_per_scan_detector_like_the_vectorised_one(lidar_log, detected):
+    mine = detect_log(lidar_log, detector=detect)
+    validate(mine)
+    np.testing.assert_array_equal(mine.obs_index, detected.obs_index)
+    np.testing.assert_allclose(mine.obs_z, detected.obs_z, rtol=1e-9, atol=1e-12)
+    assert set(detected.obs_extra) - set(mine.obs_extra) == {"quality"}
+    for name, a in mine.obs_extra.items():
+        np.testing.assert_allclose(a, detected.obs_extra[name], rtol=1e-6, atol=1e-15)
+    a, b = log_detection_metrics(mine), log_detection_metrics(detected)
+    assert (a.precision, a.recall, a.n_true_positive) == (b.precision, b.recall, b.n_true_positive)
+
+
+def test_the_kasa_start_finds_the_same_posts(lidar_log, detected):
+    """The refinement removes the bias of Kasa's start: the detector finds nearly the same posts from it."""
+    kasa = log_detection_metrics(detect_log(lidar_log, replace(CFG, algebraic="kasa")))
+    taubin = log_detection_metrics(detected)
+    assert abs(kasa.precision - taubin.precision) < 0.01 and abs(kasa.recall - taubin.recall) < 0.01
+    assert abs(kasa.median_error - taubin.median_error) < 0.002
 
 
 def test_detection_figures_on_the_lidar_world(detected):
@@ -565,8 +666,8 @@ def test_detection_covariances_are_consistent_on_the_lidar_world(detected):
     """Mean NEES of the detected centres against the truth within [1, 4] (2 dof: 2 if exact).
 
     The covariance includes the radius prior and a floor for grazing beams;
-    segments of three beams are somewhat overconfident, so the average lies a
-    little above 2 and a few percent of the values exceed the 99.9 % quantile.
+    segments of three beams are somewhat overconfident (their NEES is measured
+    by ``benchmarks/bench_detection.py``).
     """
     m = log_detection_metrics(detected)
     assert 1.0 <= m.mean_nees <= 4.0

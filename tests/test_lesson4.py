@@ -1,4 +1,6 @@
-"""Lesson 4 (landmark detection): the teaching reference, the hidden checks, the built notebooks, and grading them.
+"""Lesson 4 (landmark detection): the hidden checks, the built notebooks, and grading them.
+
+The lesson's functions are the kit's detector (solutions.detection), tested in test_detection.py.
 
 As for lesson 3, the hidden checks are tested twice: in this process against
 every realistic mistake (the checks get the notebook's functions in a
@@ -14,7 +16,6 @@ import time
 from pathlib import Path
 
 import nbformat
-import numpy as np
 import pytest
 
 from _course_fixtures import built_course, graded_course, register_lesson
@@ -23,14 +24,11 @@ from _notebooks import execute_notebook, function_body, notebook_problems
 from autograder.checks import lesson4 as hidden
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
-from sim.course.checks import lesson4 as detection_checks
 from sim.course.checks import CheckFailed
-from sim.metrics import log_detection_metrics
-from solutions import detection, lesson4
+from solutions import detection
 
 LESSON = "lesson4"
 NOTEBOOK = "lesson4_landmark_detection"
-CFG = lesson4.DetectorConfig()
 
 #: Realistic mistakes: (name, [(solution cell, old, new), ...], test cells expected to lose their points).
 MUTANTS = {
@@ -43,19 +41,19 @@ MUTANTS = {
         {"segments_ring"},
     ),
     "fit_returns_the_centroid": (
-        [("fit_circle_algebraic", "centre = c[..., 0, :] + ab", "centre = c[..., 0, :]")],
+        [("fit_circle_kasa", "centre = c[..., 0, :] + ab", "centre = c[..., 0, :]")],
         {"kasa_exact", "kasa_noisy"},
     ),
     "radius_and_centre_swapped": (
-        [("fit_circle_algebraic", "return centre, radius", "return radius, centre")],
+        [("fit_circle_kasa", "return centre, radius", "return radius, centre")],
         {"kasa_exact", "kasa_noisy"},
     ),
     "prior_ignored": (
-        [("refine_circle", "info = 0.0 if radius_prior is None else 1.0 / float(radius_prior[1]) ** 2", "info = 0.0")],
+        [("refine_circle", "P[2, 2] = 1.0 / s_R**2", "P[2, 2] = 0.0")],
         {"refine_prior"},
     ),
     "walls_not_rejected": (
-        [("classify_segment", 'return "straight"', "pass")],
+        [("classify_segment", "~np.isfinite(rss) | (rss_line - rss < config.straight_chi2 * s2)", "~np.isfinite(rss)")],
         {"reject_walls", "accept_posts"},  # other rules catch most wall pieces, but not as the first rule
     ),
     "bearing_off": (
@@ -79,8 +77,8 @@ COMBINED = {
 }
 AUTO = {c for cells in hidden.TASKS.values() for c in cells}
 MANUAL = {"q1_algebraic_fit", "q2_threshold", "q3_raw_data"}
-SOLUTION_CELLS = ("provided_config", "find_breaks", "segment_scan", "fit_circle_algebraic", "refine_circle",
-                  "provided_shapes", "classify_segment", "circle_measurement", "detect", "provided_log")
+SOLUTION_CELLS = ("provided_config", "find_breaks", "segment_scan", "fit_circle_kasa", "refine_circle",
+                  "provided_shapes", "provided_screen", "classify_segment", "circle_measurement", "detect", "provided_log")
 
 register_lesson(LESSON, NOTEBOOK, {name: ([e for m in ms for e in MUTANTS[m][0]], set().union(*(MUTANTS[m][1] for m in ms)))
                                    for name, ms in COMBINED.items()}, prefix="l4-")
@@ -94,90 +92,6 @@ def course(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def graded(tmp_path_factory):
     return graded_course(tmp_path_factory, LESSON)
-
-
-# ----------------------------------------------------------- the reference
-def test_teaching_segments_equal_the_kits():
-    rng = np.random.default_rng(0)
-    for i in range(30):
-        r = rng.uniform(1.0, 9.0, 360)
-        r[rng.integers(0, 360, 5)] = rng.uniform(1, 9, 5) + 3.0  # jumps
-        if i % 3 == 0:
-            r[rng.integers(0, 360, 10)] = np.inf
-        if i % 5 == 0:
-            r = np.full(360, 4.0) + rng.normal(0, 0.01, 360)  # no break at all
-        for circular in (True, False):
-            assert np.array_equal(lesson4.segment_scan(r, CFG, circular=circular), detection.segment_scan(r, CFG, circular=circular))
-
-
-@pytest.mark.parametrize("centre, radius, half_span", [((3.0, 1.0), 0.2, 0.3), ((-5.0, 2.0), 0.1, 1.2), ((0.5, -7.0), 2.0, 0.6)])
-def test_kasa_fit_is_exact_without_noise_and_biased_low_on_short_noisy_arcs(centre, radius, half_span):
-    p = detection_checks.arc_points(centre, radius, half_span, 6)
-    c, R = lesson4.fit_circle_algebraic(p)
-    np.testing.assert_allclose(c, centre, atol=1e-9)
-    assert abs(R - radius) < 1e-9
-    rng = np.random.default_rng(1)
-    short = detection_checks.arc_points((6.0, 0.0), 0.2, 0.5, 5)
-    radii = [lesson4.fit_circle_algebraic(short + rng.normal(0, 0.02, short.shape))[1] for _ in range(300)]
-    assert np.median(radii) < 0.17  # Kasa prefers small circles on short noisy arcs
-
-
-def test_geometric_fit_with_prior_is_unbiased_where_kasa_is_not():
-    rng = np.random.default_rng(2)
-    r_exact, _ = detection_checks.cast_scan([(6.0, 0.0, 0.2)])
-    on = np.flatnonzero(np.isfinite(r_exact))
-    centres = []
-    for _ in range(200):
-        p = lesson4.scan_points(detection_checks.ANGLES[on], r_exact[on] + 0.02 * rng.standard_normal(on.size))
-        centres.append(lesson4.fit_segment(p, CFG, 0.02)[0])
-    err = np.hypot(*(np.array(centres) - [6.0, 0.0]).T)
-    assert np.median(err) < 0.05
-
-
-def test_refine_covariance_matches_the_scatter_of_isotropic_noise():
-    rng = np.random.default_rng(3)
-    truth = detection_checks.arc_points((4.0, 0.5), 0.3, 1.0, 12)
-    fits = []
-    for _ in range(400):
-        p = truth + rng.normal(0, 0.01, truth.shape)
-        c0, R0 = lesson4.fit_circle_algebraic(p)
-        fits.append(lesson4.refine_circle(p, c0, R0, sigma=0.01, iterations=6))
-    emp = np.cov(np.array([f[0] for f in fits]).T)
-    cov = np.mean([f[2] for f in fits], axis=0)
-    np.testing.assert_allclose(np.diag(emp), np.diag(cov), rtol=0.25)
-
-
-def test_teaching_detector_rejects_walls_and_corners_and_finds_occluded_posts():
-    walls = [detection_checks.wall_segment(d, a) for d, a in ((3.0, 0.2), (6.0, 2.0), (2.0, 4.0))]
-    r, _ = detection_checks.cast_scan((), walls)
-    assert len(lesson4.detect(detection_checks.ANGLES, r, CFG)[0]) == 0
-    r, _ = detection_checks.cast_scan((), detection_checks.box_sides(3.0, 1.0, 0.6, 0.6, 0.5)
-                                      + detection_checks.box_sides(-2.0, 3.0, 0.4, 0.8, 1.0))
-    assert len(lesson4.detect(detection_checks.ANGLES, r, CFG)[0]) == 0
-    # A post half hidden behind a nearer one: both found, not merged (the radius prior pulls the short arcs a little).
-    r, _ = detection_checks.cast_scan([(5.0, 0.0, 0.3), (3.0, 0.25, 0.1)], [detection_checks.wall_segment(9.0, 0.0, 30.0)])
-    z, Q, radius, seg = lesson4.detect(detection_checks.ANGLES, r, CFG)
-    xy = np.stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])], axis=-1)
-    assert len(z) == 2
-    assert np.min(np.hypot(*(xy - [5.0, 0.0]).T)) < 0.05 and np.min(np.hypot(*(xy - [3.0, 0.25]).T)) < 0.05
-    assert np.all(np.linalg.eigvalsh(Q) > 0)
-
-
-@pytest.fixture(scope="module")
-def lidar_log():
-    from sim.record import record
-    from sim.scenario import load_scenario
-
-    return record(load_scenario("lidar"), seed=3, duration=25.0)
-
-
-def test_teaching_detector_scores_like_the_kits_on_a_recorded_log(lidar_log):
-    mine = log_detection_metrics(lesson4.detections_log(lidar_log, lesson4.detect, CFG))
-    kit = log_detection_metrics(detection.detect_log(lidar_log, CFG))
-    print(f"teaching: P {mine.precision:.3f} R {mine.recall:.3f} median {100 * mine.median_error:.1f} cm; "
-          f"kit: P {kit.precision:.3f} R {kit.recall:.3f} median {100 * kit.median_error:.1f} cm")
-    assert mine.precision >= 0.95 and mine.recall >= 0.9 and mine.median_error < 0.05
-    assert abs(mine.precision - kit.precision) < 0.02 and abs(mine.recall - kit.recall) < 0.02
 
 
 # --------------------------------------- the hidden checks, in this process
@@ -236,29 +150,30 @@ def test_heldout_check_passes_the_reference_and_fails_detectors_that_keep_walls_
     monkeypatch.setenv("FASTSLAM_COURSE_ROOT", str(course))
     hidden.detect_heldout(_namespace())
     # classify_segment is swapped for the reference inside the check: the mistakes must be in detect itself.
-    walls = _namespace([("detect", 'if classify_segment(p, centre, radius, rss, config, sigma) == "":',
-                         'if len(p) >= 3 and np.isfinite(rss):')])
+    walls = _namespace([("detect", 'if classify_segment(p, fit.centre, fit.radius, fit.rss, config, sigma) == "":',
+                         "if np.isfinite(fit.rss):")])
     with pytest.raises(CheckFailed, match="precision"):
         hidden.detect_heldout(walls)
-    centroid = _namespace([("detect", "z, Q = circle_measurement(centre, cov)",
-                            "z, Q = circle_measurement(p.mean(axis=0), cov)")])
+    centroid = _namespace([("detect", "z, Q = circle_measurement(fit.centre, fit.cov)",
+                            "z, Q = circle_measurement(p.mean(axis=0), fit.cov)")])
     with pytest.raises(CheckFailed, match="centre error"):
         hidden.detect_heldout(centroid)
 
 
 # ------------------------------------------------- the built notebooks
-STUDENT = {"find_breaks": detection.find_breaks, "segment_scan": lesson4.segment_scan,
-           "fit_circle_algebraic": lesson4.fit_circle_algebraic, "refine_circle": lesson4.refine_circle,
-           "classify_segment": lesson4.classify_segment, "circle_measurement": detection.circle_measurement,
-           "detect": lesson4.detect}
-PROVIDED = ("provided_config", "provided_shapes", "provided_log", "provided_lesson1", "provided_lesson3")
+STUDENT = {"find_breaks": detection.find_breaks, "segment_scan": detection.segment_scan,
+           "fit_circle_kasa": detection.fit_circle_kasa, "refine_circle": detection.refine_circle,
+           "classify_segment": detection.classify_segment, "circle_measurement": detection.circle_measurement,
+           "detect": detection.detect}
+PROVIDED = ("provided_config", "provided_shapes", "provided_screen", "provided_log", "provided_lesson1", "provided_lesson3")
 
 
 def test_solution_and_provided_cells_come_from_the_reference():
     cells, nb = _cells()
     for name, fn in STUDENT.items():
         assert function_body(fn) in cells[name] and "### BEGIN SOLUTION" in cells[name], name
-    for fn in (lesson4.fit_segment, lesson4.detections_log, detection.DetectorConfig):
+    for fn in (detection.DetectorConfig, detection.fit_circle, detection.fit_segment, detection.screen_segments,
+               detection.detect_log):
         assert inspect.getsource(fn).strip() in "\n".join(cells[g] for g in PROVIDED)
     meta = {c.metadata["nbgrader"]["grade_id"]: c.metadata["nbgrader"] for c in nb.cells if "nbgrader" in c.metadata}
     assert all(meta[g]["locked"] and not meta[g]["solution"] and not meta[g]["grade"] for g in PROVIDED)

@@ -99,6 +99,15 @@ def test_received_arrays_use_the_channels_buffer_once_and_copies_after():
 
 
 @pytest.mark.fast
+@pytest.mark.parametrize("shape", [(), (0,), (1,), (3, 1), (2, 0, 4)])
+def test_arrays_arrive_with_their_shape_and_values(shape):
+    a = np.arange(float(np.prod(shape, dtype=int))).reshape(shape) + 0.5
+    buffers: list[bytes] = []
+    out = wire.decode(wire.encode(a, buffers, wire.Refs()), [bytearray(b) for b in buffers], wire.Refs())
+    assert out.shape == a.shape and out.dtype == a.dtype and np.array_equal(out, a)
+
+
+@pytest.mark.fast
 def test_send_refuses_a_header_the_receiver_would_refuse(pair):
     chan, _ = pair
     with pytest.raises(wire.WireError, match="message header of"):

@@ -22,32 +22,34 @@ from sim.course.checks import lesson4 as public
 from sim.course.checks import CheckFailed, call
 from sim.log import load_log
 from sim.metrics import log_detection_metrics
-from solutions import detection as ref_det
-from solutions import lesson4 as ref4
+from solutions import detection as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
 
 #: The graded functions of the lesson, and the provided ones, with their reference implementations.
 REFERENCE = {
-    "scan_points": ref_det.scan_points,
-    "is_full_turn": ref_det.is_full_turn,
-    "find_breaks": ref_det.find_breaks,
-    "segment_scan": ref4.segment_scan,
-    "fit_circle_algebraic": ref4.fit_circle_algebraic,
-    "refine_circle": ref4.refine_circle,
-    "line_rss": ref4.line_rss,
-    "corner_rss": ref4.corner_rss,
-    "fit_segment": ref4.fit_segment,
-    "classify_segment": ref4.classify_segment,
-    "circle_measurement": ref_det.circle_measurement,
-    "detect": ref4.detect,
-    "detections_log": ref4.detections_log,
+    "scan_points": ref.scan_points,
+    "is_full_turn": ref.is_full_turn,
+    "find_breaks": ref.find_breaks,
+    "segment_scan": ref.segment_scan,
+    "fit_circle_kasa": ref.fit_circle_kasa,
+    "refine_circle": ref.refine_circle,
+    "fit_line": ref.fit_line,
+    "fit_corner": ref.fit_corner,
+    "fit_circle_taubin": ref.fit_circle_taubin,
+    "fit_circle": ref.fit_circle,
+    "fit_segment": ref.fit_segment,
+    "screen_segments": ref.screen_segments,
+    "classify_segment": ref.classify_segment,
+    "circle_measurement": ref.circle_measurement,
+    "detect": ref.detect,
+    "detect_log": ref.detect_log,
 }
 
-CONFIG = ref4.DetectorConfig()
+CONFIG = ref.DetectorConfig()
 SIGMA = public.SIGMA
 B = public.ANGLES.size
-VERDICTS = ("", "too_few_points", "too_large", "straight", "corner", "poor_fit", "radius", "in_front", "too_far")
+VERDICTS = ("",) + ref.REJECTIONS
 
 
 def _fail(msg: str) -> None:
@@ -59,7 +61,7 @@ def _get(ns: dict, name: str):
 
 
 def _config(ns: dict):
-    cls = ns.get("DetectorConfig", ref4.DetectorConfig)
+    cls = ns.get("DetectorConfig", ref.DetectorConfig)
     try:
         return cls()
     except Exception:  # the provided class was changed: take the reference one
@@ -93,7 +95,7 @@ def segments_breaks(ns: dict) -> None:
         stack = np.stack([_random_scan(rng)[0] for _ in range(4)])
         stack[0, rng.integers(0, B, 20)] = np.inf
         for circular in (True, False):
-            want = ref_det.find_breaks(stack, CONFIG, circular=circular)
+            want = ref.find_breaks(stack, CONFIG, circular=circular)
             for row, w in zip(stack, want):
                 got = np.asarray(call(f, row.copy(), config, circular=circular, name="find_breaks"))
                 if got.shape != w.shape or not np.array_equal(got, w):
@@ -119,7 +121,7 @@ def segments_ring(ns: dict) -> None:
                 r[rng.integers(0, B, 15)] = np.inf
             for circular in (True, False):
                 got = public._segments(f, r, config, circular)
-                want = ref4.segment_scan(r, CONFIG, circular=circular)
+                want = ref.segment_scan(r, CONFIG, circular=circular)
                 if not np.array_equal(got, want):
                     where = "across the seam of a full turn" if circular else "of a scan that is not a full turn"
                     _fail(f"segment_scan's segments are wrong for a random scan {where} (with posts, walls, boxes "
@@ -136,23 +138,23 @@ def _random_arcs(rng: np.random.Generator, n_arcs: int, n_points: int, span=(0.3
 
 
 def kasa_exact(ns: dict) -> None:
-    f, iso = _get(ns, "fit_circle_algebraic")
+    f, iso = _get(ns, "fit_circle_kasa")
     with iso:
-        public.check_fit_circle_algebraic(f)
+        public.check_fit_circle_kasa(f)
         rng = np.random.default_rng(403)
         arcs, centres, radii = _random_arcs(rng, 20, 6)
         for p, c, R in zip(arcs, centres, radii):
             gc, gR = public._fit(f, p)
             if not (np.allclose(gc, c, atol=1e-6 * (1 + R)) and np.isclose(gR, R, atol=1e-6 * (1 + R))):
-                _fail("fit_circle_algebraic is not exact on noise-free arcs of random circles (anywhere in the plane, "
+                _fail("fit_circle_kasa is not exact on noise-free arcs of random circles (anywhere in the plane, "
                       "radius 5 cm to 2 m)")
         gc, gR = public._fit(f, arcs.reshape(4, 5, 6, 2))
         if not (np.allclose(gc, centres.reshape(4, 5, 2), atol=1e-6) and np.allclose(gR, radii.reshape(4, 5), atol=1e-6)):
-            _fail("fit_circle_algebraic: a stack of stacks of arcs (4, 5, n, 2) should give (4, 5) circles")
+            _fail("fit_circle_kasa: a stack of stacks of arcs (4, 5, n, 2) should give (4, 5) circles")
 
 
 def kasa_noisy(ns: dict) -> None:
-    f, iso = _get(ns, "fit_circle_algebraic")
+    f, iso = _get(ns, "fit_circle_kasa")
     with iso:
         rng = np.random.default_rng(404)
         errs, errs_ref = [], []
@@ -162,9 +164,9 @@ def kasa_noisy(ns: dict) -> None:
             p = public.arc_points(c, R, 1.3, 15) + rng.normal(0, 0.005, (15, 2))
             gc, gR = public._fit(f, p)
             errs.append(np.hypot(*(gc - c)))
-            errs_ref.append(np.hypot(*(ref4.fit_circle_algebraic(p)[0] - c)))
+            errs_ref.append(np.hypot(*(ref.fit_circle_kasa(p)[0] - c)))
         if not np.median(errs) <= max(2.0 * np.median(errs_ref), 0.01):
-            _fail(f"fit_circle_algebraic: on noisy arcs (5 mm noise, 15 points) the median centre error is "
+            _fail(f"fit_circle_kasa: on noisy arcs (5 mm noise, 15 points) the median centre error is "
                   f"{100 * np.median(errs):.1f} cm; a least squares fit of the circle equation does much better")
 
 
@@ -184,8 +186,8 @@ def refine_exact(ns: dict) -> None:
         for _ in range(10):
             c = rng.uniform(2, 6, 2)
             p = public.arc_points(c, 0.2, 0.9, 7) + rng.normal(0, SIGMA, (7, 2))
-            c0, R0 = ref4.fit_circle_algebraic(p)
-            want = ref4.refine_circle(p, c0, R0, sigma=SIGMA, iterations=5)
+            c0, R0 = ref.fit_circle_kasa(p)
+            want = ref.refine_circle(p, c0, R0, sigma=SIGMA, iterations=5)
             gc, gR, _, rss = public._refine(f, p, c0, R0, SIGMA, None)
             if not (np.allclose(gc, want[0], atol=1e-5) and abs(gR - want[1]) < 1e-5 and abs(rss - want[3]) < 1e-8):
                 _fail("refine_circle: on noisy arcs, the Gauss-Newton iterations should reach the circle of least "
@@ -201,41 +203,39 @@ def refine_prior(ns: dict) -> None:
             c = rng.uniform(4, 8) * np.array([1.0, 0.0])
             p = public.arc_points(c, rng.choice([0.1, 0.2, 0.3]), 0.1, 3) + rng.normal(0, SIGMA, (3, 2))
             start = p.mean(axis=0) * (1 + prior[0] / np.hypot(*p.mean(axis=0)))
-            want = ref4.refine_circle(p, start, prior[0], sigma=SIGMA, radius_prior=prior, iterations=5)
-            gc, gR, cov, rss = public._refine(f, p, start, prior[0], SIGMA, prior)
+            want = ref.refine_circle(p, start, prior[0], sigma=SIGMA, radius_prior=prior, iterations=5)
+            gc, gR, A, rss = public._refine(f, p, start, prior[0], SIGMA, prior)
             if not (abs(gR - want[1]) < 1e-4 and np.allclose(gc, want[0], atol=1e-4)):
                 _fail("refine_circle: with a radius prior (R_0, s_R), three points of a far post should give the "
                       "circle of least cost including (R - R_0)^2 / s_R^2")
-            if not np.allclose(cov, want[2], rtol=1e-3, atol=1e-10):
-                _fail("refine_circle: the centre's covariance should be the centre block of the inverse of A at the "
-                      "solution, A including the prior's information on the radius")
+            if not np.allclose(A, want[2], rtol=1e-3, atol=1e-6):
+                _fail("refine_circle: A at the solution should include the prior's information 1 / s_R^2 on the "
+                      "radius")
 
 
 # ------------------------------------------------------ rejection (3 points)
 def _segments_of(r: np.ndarray, hit: np.ndarray, label):
-    """(points, ref circle, majority hit) of every segment of a scan for which ``label(hit ids)`` is true."""
-    pts = ref_det.scan_points(public.ANGLES, r)
+    """(points, reference circle) of every segment of a scan that passes the screening and ``label(hit ids)``."""
+    pts = ref.scan_points(public.ANGLES, r)
+    segments = ref.segment_scan(r, CONFIG, circular=True)
     out = []
-    for s0, s1 in ref4.segment_scan(r, CONFIG, circular=True):
+    for (s0, s1), screened in zip(segments, ref.screen_segments(public.ANGLES, r, segments, CONFIG)):
         idx = np.arange(s0, s1) % B
-        if not label(hit[idx]):
+        if screened or not label(hit[idx]):
             continue
-        p = pts[idx]
-        circle = (np.full(2, np.nan), np.nan, np.full((2, 2), np.nan), np.nan)
-        if len(p) >= 3 and np.hypot(*(p[-1] - p[0])) <= CONFIG.max_diameter:
-            circle = ref4.fit_segment(p, CONFIG, SIGMA)
-        out.append((p, circle))
+        fit = ref.fit_segment(pts[idx], CONFIG, SIGMA)
+        out.append((pts[idx], (fit.centre, float(fit.radius), float(fit.rss))))
     return out
 
 
 def _verdicts(f, config, segments) -> tuple[list[str], list[str]]:
     got, want = [], []
-    for p, (c, R, _, rss) in segments:
+    for p, (c, R, rss) in segments:
         v = call(f, p.copy(), c.copy(), R, rss, config, SIGMA, name="classify_segment")
         if not isinstance(v, str) or v not in VERDICTS:
             _fail(f"classify_segment should return '' or the name of a rule ({', '.join(VERDICTS[1:])}), got {v!r}")
         got.append(v)
-        want.append(ref4.classify_segment(p, c, R, rss, CONFIG, SIGMA))
+        want.append(ref.classify_segment(p, c, R, rss, CONFIG, SIGMA))
     return got, want
 
 
@@ -268,7 +268,7 @@ def reject_walls(ns: dict) -> None:
         got, want = _verdicts(f, config, segs)
         if _accepted(got) > _accepted(want) + 1:
             _fail(f"classify_segment took {_accepted(got)} of {len(segs)} pieces of straight walls for posts")
-        _same_rule(got, want, ("too_large", "straight"), "pieces of straight walls, short and long")
+        _same_rule(got, want, ("straight",), "pieces of straight walls, short and long")
 
 
 def reject_corners(ns: dict) -> None:
@@ -293,7 +293,7 @@ def accept_posts(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
     with iso:
-        public.check_classify_segment(f, config, lambda p: ref4.fit_segment(p, CONFIG, SIGMA))
+        public.check_classify_segment(f, config, lambda p: ref.fit_segment(p, CONFIG, SIGMA))
         rng = np.random.default_rng(409)
         segs = []
         for i in range(40):
@@ -332,7 +332,7 @@ def measurement_values(ns: dict) -> None:
         rng = np.random.default_rng(410)
         c, cov = _random_centres(rng, 30)
         z, _ = _measure(f, c, cov)
-        want, _ = ref_det.circle_measurement(c, cov)
+        want, _ = ref.circle_measurement(c, cov)
         if z.shape != want.shape or not np.allclose(z, want, atol=1e-9):
             _fail("circle_measurement: range and bearing are wrong for random centres around the robot")
 
@@ -343,7 +343,7 @@ def measurement_cov(ns: dict) -> None:
         rng = np.random.default_rng(411)
         c, cov = _random_centres(rng, 30)
         _, Q = _measure(f, c, cov)
-        _, want = ref_det.circle_measurement(c, cov)
+        _, want = ref.circle_measurement(c, cov)
         if Q.shape != want.shape or not np.allclose(Q, want, rtol=1e-7, atol=1e-14):
             _fail("circle_measurement: Q is wrong for random centres and covariances (propagate the centre's "
                   "covariance to range and bearing with the Jacobian)")
@@ -373,7 +373,7 @@ def detect_synthetic(ns: dict) -> None:
                 behind, _ = public.cast_scan([(-rng.uniform(2, 5), rng.uniform(-0.05, 0.05), 0.2)])
                 r = np.where(np.isfinite(behind) & ~(r < behind), _noisy(behind, rng), r)
             z, Q, radius, seg = public._detect(f, r, config)
-            want = ref4.detect(public.ANGLES, r, CONFIG, sigma=SIGMA)
+            want = ref.detect(public.ANGLES, r, CONFIG, sigma=SIGMA)
             if not _match(z, want[0]):
                 _fail(f"detect found {len(z)} posts where there are {len(want[0])} detectable ones (scans of posts, "
                       "walls and boxes, posts partly hidden and across the seam of the full turn)")
@@ -385,11 +385,10 @@ def detect_heldout(ns: dict) -> None:
     student_function(ns, "detect")
     folder, info = course_data("lesson4")
     with isolated(ns, REFERENCE, {"detect"}):
-        config = _config(ns)
         for item in info["logs"]:
             log = load_log(folder / item["file"])
             log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
-            det = call(ref4.detections_log, log, ns["detect"], config, seconds=item["seconds"],
+            det = call(ref.detect_log, log, CONFIG, detector=ns["detect"], seconds=item["seconds"],
                        name="detect (over the scans of a held-out log)")
             m = log_detection_metrics(det)
             if not m.precision >= item["min_precision"]:
@@ -445,7 +444,7 @@ def calibrate(log, n_particles: int = 0, **_: Any) -> dict[str, float]:
         raise ValueError("lesson 4 needs held-out logs with lidar scans: build the course with the PyBullet world")
     steps = int(get_lesson("lesson4").grading.get("steps", log.n_steps))
     log = log.head(min(steps, log.n_steps))
-    m = log_detection_metrics(ref4.detections_log(log, ref4.detect, CONFIG))
+    m = log_detection_metrics(ref.detect_log(log, CONFIG, detector=ref.detect))
     if not (m.precision > 0.9 and m.recall > 0.9):
         raise ValueError(f"held-out log unsuitable: the reference detector has precision {m.precision:.3f}, recall {m.recall:.3f}")
     # A correct detector passes with a margin; one that keeps walls or corners, misses posts, or measures

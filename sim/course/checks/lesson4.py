@@ -30,7 +30,7 @@ __all__ = [
     "arc_points",
     "check_find_breaks",
     "check_segment_scan",
-    "check_fit_circle_algebraic",
+    "check_fit_circle_kasa",
     "check_refine_circle",
     "check_classify_segment",
     "check_circle_measurement",
@@ -176,27 +176,27 @@ def check_segment_scan(segment_scan: Callable, config: Any) -> None:
 
 # ------------------------------------------------------------------ circle fits
 def _fit(f: Callable, points) -> tuple[NDArray, NDArray]:
-    out = _tuple(call(f, np.array(points, dtype=float), name="fit_circle_algebraic",
-                      pure="fit_circle_algebraic changed the points it was given"), 2, "fit_circle_algebraic")
+    out = _tuple(call(f, np.array(points, dtype=float), name="fit_circle_kasa",
+                      pure="fit_circle_kasa changed the points it was given"), 2, "fit_circle_kasa")
     lead = np.shape(points)[:-2]
-    return _array(out[0], "fit_circle_algebraic's centre", lead + (2,)), _array(out[1], "fit_circle_algebraic's radius", lead)
+    return _array(out[0], "fit_circle_kasa's centre", lead + (2,)), _array(out[1], "fit_circle_kasa's radius", lead)
 
 
-def check_fit_circle_algebraic(fit_circle_algebraic: Callable) -> None:
+def check_fit_circle_kasa(fit_circle_kasa: Callable) -> None:
     """Exact on noise-free arcs (long and short), a stack of arcs at once, inputs unchanged."""
     for centre, R, span in (((3.0, 1.0), 0.5, 1.2), ((-4.0, 6.0), 0.2, 0.5), ((0.0, -2.0), 1.5, 3.0)):
         p = arc_points(centre, R, span, 9)
-        c, r = _fit(fit_circle_algebraic, p)
+        c, r = _fit(fit_circle_kasa, p)
         if np.allclose(c, p.mean(axis=0), atol=1e-3):
-            _fail("fit_circle_algebraic returned the points' centroid: the centre of a circle through an arc lies "
+            _fail("fit_circle_kasa returned the points' centroid: the centre of a circle through an arc lies "
                   "behind the arc")
         if not (np.allclose(c, centre, atol=1e-6) and np.isclose(r, R, atol=1e-6)):
-            _fail(f"fit_circle_algebraic: points exactly on the circle with centre {centre} and radius {R} should "
+            _fail(f"fit_circle_kasa: points exactly on the circle with centre {centre} and radius {R} should "
                   f"give exactly that circle, got centre {np.round(c, 4).tolist()} and radius {float(r):.4f}")
     stack = np.stack([arc_points((5.0, 0.0), 0.3, 1.0, 7), arc_points((2.0, -3.0), 0.1, 0.8, 7)])
-    c, r = _fit(fit_circle_algebraic, stack)
+    c, r = _fit(fit_circle_kasa, stack)
     if not (np.allclose(c, [[5.0, 0.0], [2.0, -3.0]], atol=1e-6) and np.allclose(r, [0.3, 0.1], atol=1e-6)):
-        _fail("fit_circle_algebraic: a stack of arcs (2, n, 2) should give one circle per arc (use axis=-2 for the "
+        _fail("fit_circle_kasa: a stack of arcs (2, n, 2) should give one circle per arc (use axis=-2 for the "
               "points, and operations that broadcast over leading axes)")
 
 
@@ -205,25 +205,28 @@ def _refine(f: Callable, p, c0, R0, sigma, prior, iterations=5):
                       radius_prior=prior, iterations=iterations, name="refine_circle"), 4, "refine_circle")
     c = _array(out[0], "refine_circle's centre", (2,))
     R = float(_array(out[1], "refine_circle's radius", ()))
-    cov = _array(out[2], "refine_circle's cov", (2, 2))
+    A = _array(out[2], "refine_circle's A", (3, 3))
     rss = float(_array(out[3], "refine_circle's rss", ()))
-    return c, R, cov, rss
+    return c, R, A, rss
 
 
 def check_refine_circle(refine_circle: Callable) -> None:
-    """Converges onto an exact circle from a poor start, lowers the geometric cost, a sane covariance."""
+    """Converges onto an exact circle from a poor start, lowers the geometric cost, the information A."""
     p = arc_points((4.0, 1.0), 0.25, 1.0, 8)
-    c, R, cov, rss = _refine(refine_circle, p, (4.1, 1.05), 0.2, SIGMA, None)
+    c, R, A, rss = _refine(refine_circle, p, (4.1, 1.05), 0.2, SIGMA, None)
     if not (np.allclose(c, (4.0, 1.0), atol=1e-6) and abs(R - 0.25) < 1e-6):
         _fail("refine_circle: from a start 10 cm off, points exactly on a circle should converge onto it "
               f"(centre (4, 1), radius 0.25), got centre {np.round(c, 4).tolist()}, radius {R:.4f}")
     if not rss < 1e-12:
         _fail("refine_circle: rss is the sum of squared distances |p - c| - R, which is 0 on the exact circle")
-    if not (np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)):
-        _fail("refine_circle: cov should be symmetric positive definite (the centre block of the inverse of A)")
-    cov2 = _refine(refine_circle, p, (4.1, 1.05), 0.2, 2 * SIGMA, None)[2]
-    if not np.allclose(cov2, 4 * cov, rtol=1e-3):
-        _fail("refine_circle: the centre's covariance should grow with sigma^2 (A = J^T J / sigma^2)")
+    v = p - np.array([4.0, 1.0])
+    J = np.concatenate([-v / np.hypot(v[:, 0], v[:, 1])[:, None], -np.ones((len(p), 1))], axis=1)
+    if not np.allclose(A, J.T @ J / SIGMA**2, rtol=1e-4):
+        _fail("refine_circle: A at the solution should be J^T J / sigma^2 (plus the prior's information on the "
+              "radius), with the Jacobian rows J_i = [-(p_i - c) / |p_i - c|, -1]")
+    A2 = _refine(refine_circle, p, (4.1, 1.05), 0.2, 2 * SIGMA, None)[2]
+    if not np.allclose(A2, A / 4, rtol=1e-3):
+        _fail("refine_circle: A = J^T J / sigma^2 should shrink with sigma^2")
     rng = np.random.default_rng(4)
     q = p + rng.normal(0, SIGMA, p.shape)
     c0, R0 = np.array([3.95, 1.1]), 0.3
@@ -235,11 +238,16 @@ def check_refine_circle(refine_circle: Callable) -> None:
 
 # ------------------------------------------------------------------ rejection rules
 def check_classify_segment(classify_segment: Callable, config: Any, fit: Callable) -> None:
-    """A wall, a box corner, a small piece and a post, each with its circle from ``fit(points)``."""
+    """A post, a wall, a box corner and a segment without a circle; the circles from ``fit(points)`` (a ``CircleFit``)."""
 
-    def verdict(p):
-        c, R, _, rss = call(fit, p, name="fit_segment (with your fit_circle_algebraic and refine_circle)")
-        return call(classify_segment, p, c, R, rss, config, SIGMA, name="classify_segment")
+    def verdict(p, circle=None):
+        if circle is None:
+            f = call(fit, p, name="fit_segment (with your refine_circle)")
+            circle = (np.asarray(f.centre, dtype=float).reshape(2), float(f.radius), float(f.rss))
+        v = call(classify_segment, p, *circle, config, SIGMA, name="classify_segment")
+        if not isinstance(v, str):
+            _fail(f"classify_segment should return a str for one segment ('' or the name of a rule), got {type(v).__name__}")
+        return v
 
     post = arc_points((4.0, 0.5), 0.2, 1.2, 12)
     if verdict(post) != "":
@@ -247,12 +255,8 @@ def check_classify_segment(classify_segment: Callable, config: Any, fit: Callabl
     line = np.stack([np.full(6, 3.0), np.linspace(-0.3, 0.3, 6)], axis=-1)
     if verdict(line) != "straight":
         _fail(f"classify_segment: a straight piece of wall 0.6 m long should be 'straight', got {verdict(line)!r}")
-    long_wall = np.stack([np.full(40, 3.0), np.linspace(-2.0, 2.0, 40)], axis=-1)
-    if verdict(long_wall) != "too_large":
-        _fail(f"classify_segment: a 4 m long wall should be 'too_large' (end points farther apart than "
-              f"max_diameter), got {verdict(long_wall)!r}")
-    if verdict(post[:2]) != "too_few_points":
-        _fail("classify_segment: two points are 'too_few_points'")
+    if verdict(post, (np.full(2, np.nan), np.nan, np.nan)) != "straight":
+        _fail("classify_segment: a segment without a circle (nan) is no post: 'straight', the first rule")
     corner = np.concatenate([np.stack([np.linspace(4.3, 4.0, 7), np.linspace(-0.3, 0.0, 7)], -1),
                              np.stack([np.linspace(4.0, 4.3, 7)[1:], np.linspace(0.0, 0.3, 7)[1:]], -1)])
     if verdict(corner) not in ("corner", "poor_fit", "in_front"):

@@ -1,0 +1,125 @@
+"""A log whose landmark observations are the posts detected in its lidar scans."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.log import UNKNOWN_ID, Log, make_log
+from solutions.detection.config import DetectorConfig
+from solutions.detection.detector import detect_scans
+from solutions.detection.segments import is_full_turn
+
+__all__ = ["detect_log", "detection_covariances"]
+
+
+def detect_log(log: Log, config: DetectorConfig = DetectorConfig(), *, detector: Callable | None = None) -> Log:
+    """Replace a log's landmark observations by the posts detected in its scans.
+
+    Parameters
+    ----------
+    log : Log
+        A log with lidar scans (``log.scans``); their ``sigma`` is the range
+        noise given to the detector.
+    config : DetectorConfig
+    detector : callable or None
+        ``detector(angles, ranges, config, sigma=...)`` for one scan, returning
+        ``z (K, 2), Q (K, 2, 2), radius (K,), segments (K, 2)`` as
+        :func:`~solutions.detection.detector.detect` does (e.g. a student's
+        ``detect`` in lesson 4), run on every scan. ``None``: the kit's
+        vectorised :func:`~solutions.detection.detector.detect_scans`, which
+        also gives each detection's quality.
+
+    Returns
+    -------
+    Log
+        The same run (odometry, truth, true landmarks, scans, world) whose
+        observations are the detections of each scan, at the scan's step, with
+        ``obs_id = -1`` (the association is unknown). ``obs_extra`` holds per
+        detection ``"q_rr"``, ``"q_rb"``, ``"q_bb"`` (its covariance ``Q``,
+        [m^2, m rad, rad^2]; see :func:`detection_covariances`), ``"radius"``
+        [m], ``"n_points"``, ``"beam_start"``, ``"beam_stop"`` (its segment, see
+        :func:`~solutions.detection.segments.segment_scan`) and, from
+        ``detect_scans``, ``"quality"``. The log's ``Q`` is the element-wise
+        median of the detections' covariances (a representative one), its
+        ``max_range`` the detector's (at most the lidar's) and its ``fov`` the
+        scan's. ``meta["detector"]`` records the configuration and
+        ``meta["observations"]`` where the observations come from.
+    """
+    scans = log.scans
+    if scans is None:
+        raise ValueError("detect_log needs a log with lidar scans (log.scans is None)")
+    sigma = float(scans.sigma)
+    if detector is None:
+        dets = detect_scans(scans.angles, scans.ranges, config, sigma=sigma)
+        found = [(d.z, d.Q, d.radius, d.segment) for d in dets]
+        quality = [d.quality for d in dets]
+    else:
+        found = []
+        for row in scans.ranges:
+            z, Q, radius, seg = detector(scans.angles, row, config, sigma=sigma)
+            found.append((np.asarray(z, dtype=float).reshape(-1, 2), np.asarray(Q, dtype=float).reshape(-1, 2, 2),
+                          np.asarray(radius, dtype=float).reshape(-1), np.asarray(seg, dtype=np.int64).reshape(-1, 2)))
+        quality = None
+    counts = np.array([len(f[0]) for f in found], dtype=np.int64)
+
+    def cat(parts: list[NDArray], empty: tuple[int, ...]) -> NDArray:
+        parts = [p for p, k in zip(parts, counts) if k]
+        return np.concatenate(parts) if parts else np.zeros(empty)
+
+    z, Q, radius, seg = (cat([f[i] for f in found], e) for i, e in enumerate(((0, 2), (0, 2, 2), (0,), (0, 2))))
+    if Q.shape[0]:
+        Q_rep = np.median(Q, axis=0)
+        if not np.all(np.linalg.eigvalsh(Q_rep) > 0):
+            Q_rep = np.diag(np.diag(Q_rep))
+    else:
+        Q_rep = np.diag([sigma**2, (2.0 * np.pi / scans.angles.size) ** 2])
+    extra = {
+        "q_rr": Q[:, 0, 0].copy(),
+        "q_rb": Q[:, 0, 1].copy(),
+        "q_bb": Q[:, 1, 1].copy(),
+        "radius": radius.astype(float),
+        "n_points": (seg[:, 1] - seg[:, 0]).astype(float),
+        "beam_start": seg[:, 0].astype(float),
+        "beam_stop": seg[:, 1].astype(float),
+    }
+    if quality is not None:
+        extra["quality"] = cat(quality, (0,)).astype(float)
+    fov = 2.0 * np.pi if is_full_turn(scans.angles) else float(np.ptp(scans.angles))
+    meta = {
+        **log.meta,
+        "detector": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()},
+        "observations": "posts detected in the lidar scans (solutions.detection.detect_log)",
+    }
+    return make_log(
+        source=log.source,
+        t=log.t,
+        u=log.u,
+        initial_pose=log.initial_pose,
+        obs_step=np.repeat(scans.step, counts),
+        obs_z=z,
+        obs_id=np.full(z.shape[0], UNKNOWN_ID, dtype=np.int64),
+        alpha=log.alpha,
+        Q=Q_rep,
+        truth=log.truth,
+        landmark_id=log.landmark_id,
+        landmark_xy=log.landmark_xy,
+        max_range=min(float(config.max_range), float(scans.max_range)),
+        fov=fov,
+        scans=scans,
+        world=log.world,
+        meta=meta,
+        obs_extra=extra,
+    )
+
+
+def detection_covariances(log: Log) -> NDArray[np.float64]:
+    """The per-detection covariances ``(K, 2, 2)`` stored by :func:`detect_log` in ``obs_extra``."""
+    missing = [k for k in ("q_rr", "q_rb", "q_bb") if k not in log.obs_extra]
+    if missing:
+        raise ValueError(f"the log has no per-detection covariances (obs_extra lacks {', '.join(missing)}); use detect_log")
+    rr, rb, bb = (log.obs_extra[k] for k in ("q_rr", "q_rb", "q_bb"))
+    return np.stack([np.stack([rr, rb], axis=-1), np.stack([rb, bb], axis=-1)], axis=-2)
