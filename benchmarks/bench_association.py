@@ -1,4 +1,4 @@
-"""Benchmark of unknown data association (lesson 3's reference) on the ambiguous world.
+"""Benchmark of unknown data association (lesson 3) on the ambiguous world and on Victoria Park.
 
 Usage::
 
@@ -9,17 +9,22 @@ Usage::
     python benchmarks/bench_association.py --confirmed-margin none   # one round over all landmarks
     python benchmarks/bench_association.py --sample   # associations drawn in proportion to the likelihoods
     python benchmarks/bench_association.py --confirm 3 6   # landmarks confirmed at 3 log-odds, capped at 6
+    python benchmarks/bench_association.py --weigh-tentative   # tentative landmarks weigh by their likelihood
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
-    python benchmarks/bench_association.py --seeds 20 --filter-seeds 2 --oracle   # what clutter-begun landmarks cost
+    python benchmarks/bench_association.py --part lesson3 --seeds 6   # lesson 3's filter, as the notebook runs it
     python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
     python benchmarks/bench_association.py --part victoria --filter-seeds 3 --confirmed-margin 2
     python benchmarks/bench_association.py --part all
 
-For each seed the ambiguous scenario is recorded (recording seed = filter
-seed, unless ``--filter-seeds`` asks for more) and FastSLAM 1.0 (2.0 with
-``--variant 2.0``) runs twice on it: with the known ids and with
-maximum-likelihood association. Reported, as mean +- std over the runs:
+Each part writes its section of ``benchmarks/RESULTS.md`` (``association.ambiguous``,
+``association.lesson3``, ``association.victoria``), stamped with the command.
+
+Part ``ambiguous`` (the default): for each seed the ambiguous scenario is
+recorded (recording seed = filter seed, unless ``--filter-seeds`` asks for
+more) and the kit's FastSLAM 1.0 (2.0 with ``--variant 2.0``) runs twice on
+it: with the known ids and with maximum-likelihood association. Reported, per
+run and as mean +- std over the runs:
 
 - the share of real observations that the final best particle's lineage
   associated correctly / wrongly / to a duplicate ("false new") landmark
@@ -44,14 +49,19 @@ with another filter seed often flips it. ``--filter-seeds K`` runs each world
 with K filter seeds (seed, seed + 1000, ...) so that a comparison of settings
 rests on enough runs; ``--no-clutter`` removes the false detections from each
 recorded log (:meth:`sim.log.Log.select_observations`), keeping everything
-else, to measure what clutter costs. ``--oracle`` runs :class:`ClutterOracle` instead of the reference:
-told the true ids, it lets no real sighting pair with a landmark that a false detection began, which
-measures how much of that cost comes from such pairings (a diagnostic: no filter knows the ids).
+else, to measure what clutter costs.
+
+Part ``lesson3``: lesson 3's own filter (:func:`solutions.lesson3.run_filter`:
+one round over each particle's whole map, every pairing weighed by its
+likelihood) on the ambiguous world as the lesson uses it: the first 70 s with
+M=20 (what the hidden checks grade, on other seeds) and the whole log with
+M=30 (the notebook's run). The reported map is the landmarks at
+``ExistenceConfig.confirm`` or above. ``--confirm`` applies here too.
 
 Part ``victoria``: FastSLAM 1.0 (or 2.0) with maximum-likelihood association on the
 whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
 message when absent), with the loader's noise model and range cut-off and
-the demo's gate; prints the best particle's path RMSE against the GPS (also
+the demo's gate; reports the best particle's path RMSE against the GPS (also
 after rigid alignment), dead reckoning's, the run time and the number of
 landmarks in the reported map. ``--filter-seeds K`` runs it K times (filter
 seeds 0, 1000, ...) and ``--confirmed-margin`` applies here too, so that a
@@ -66,37 +76,46 @@ from dataclasses import replace
 
 import numpy as np
 
+from results import record
 from sim.log import UNKNOWN_ID
 from sim.metrics import association_metrics, ate, format_table, map_error, summarize_runs
-from sim.record import record
+from sim.record import record as record_log
 from sim.scenario import load_scenario
-from solutions.association import AssociationConfig
-from solutions.fastslam import ExistenceConfig, FastSLAM, FastSLAMConfig, run_fastslam
+from solutions.association import AssociationConfig, ExistenceConfig, chi2_gate
+from solutions.fastslam import FastSLAMConfig, run_fastslam
+from solutions.lesson3 import run_filter
 
 
-def victoria(particles: int = 100, seed: int = 0, confirmed_margin: float | None = AssociationConfig().confirmed_margin,
-             existence: ExistenceConfig = ExistenceConfig(), variant: str = "1.0") -> None:
-    """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks."""
+def victoria(particles: int, seeds: range, da: AssociationConfig, existence: ExistenceConfig, variant: str) -> str | None:
+    """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks (Markdown)."""
     from sim.datasets import MissingDataError, load_dataset
     from solutions.evaluate import score_run
-    from solutions.fastslam import chi2_gate
 
     try:
         log = load_dataset("victoria_park")
     except MissingDataError as e:
         print(f"Victoria Park skipped: {e}")
-        return
-    print(f"Victoria Park, FastSLAM {variant} with ML association, M={particles}, seed {seed}, confirmed_margin={confirmed_margin}, "
-          f"confirmed at {existence.confirm:g}: {log.n_steps} steps, "
-          f"{log.n_observations} detections within {log.max_range:g} m", flush=True)
-    t0 = time.perf_counter()
-    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin)
-    res = run_fastslam(log, FastSLAMConfig(particles, variant, gate=chi2_gate(0.999), association="ml", da=da, existence=existence), rng=seed)
-    secs = time.perf_counter() - t0
-    s = score_run(log, res)
-    print(f"path RMSE vs GPS {s.path_rmse:.2f} m (rigidly aligned {s.path_rmse_aligned:.2f} m), final {s.path_final:.2f} m; "
-          f"dead reckoning {s.dr_rmse:.2f} m (aligned {s.dr_rmse_aligned:.2f} m)")
-    print(f"run time {secs:.1f} s, {len(res.landmark_mu)} landmarks mapped")
+        return None
+    head = (f"Victoria Park, FastSLAM {variant} with ML association, M={particles}, confirmed_margin={da.confirmed_margin}, "
+            f"confirmed at {existence.confirm:g} (capped at {existence.max_odds:g}): {log.n_steps} steps, "
+            f"{log.n_observations} detections within {log.max_range:g} m")
+    print(head, flush=True)
+    lines = ["| filter seed | path RMSE vs GPS [m] | aligned [m] | final [m] | dead reckoning [m] (aligned) | time [s] | landmarks |",
+             "|---|---|---|---|---|---|---|"]
+    rmse = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        res = run_fastslam(log, FastSLAMConfig(particles, variant, gate=chi2_gate(0.999), association="ml", da=da,
+                                               existence=existence), rng=seed)
+        secs = time.perf_counter() - t0
+        s = score_run(log, res)
+        rmse.append(s.path_rmse)
+        lines.append(f"| {seed} | {s.path_rmse:.2f} | {s.path_rmse_aligned:.2f} | {s.path_final:.2f} | {s.dr_rmse:.2f} "
+                     f"({s.dr_rmse_aligned:.2f}) | {secs:.0f} | {len(res.landmark_mu)} |")
+        print(lines[-1], flush=True)
+    lines.append(f"\npath RMSE vs GPS over {len(rmse)} run(s): {np.mean(rmse):.2f} +- {np.std(rmse):.2f} m")
+    print(lines[-1])
+    return head + "\n\n" + "\n".join(lines)
 
 
 def _margin(text: str) -> float | None:
@@ -113,7 +132,7 @@ def _margin(text: str) -> float | None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--part", choices=["ambiguous", "victoria", "all"], default="ambiguous")
+    p.add_argument("--part", choices=["ambiguous", "lesson3", "victoria", "all"], default="ambiguous")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("-M", "--particles", type=int, default=100)
     p.add_argument("--variant", choices=["1.0", "2.0"], default="1.0", help="FastSLAM 1.0 or 2.0, for both filters (default: 1.0)")
@@ -129,60 +148,37 @@ def main() -> None:
     p.add_argument("--confirm", type=float, nargs=2, metavar=("CONFIRM", "MAX"), default=None,
                    help="ExistenceConfig.confirm and .max_odds (default: the reference's, "
                         f"{ExistenceConfig().confirm:g} and {ExistenceConfig().max_odds:g})")
-    p.add_argument("--oracle", action="store_true",
-                   help="diagnostic: run ClutterOracle, which never lets a real sighting feed a landmark begun by clutter")
+    p.add_argument("--weigh-tentative", action="store_true", help="ExistenceConfig.weigh_tentative")
     a = p.parse_args()
     if a.seeds < 1 or a.particles < 1 or a.filter_seeds < 1:
         p.error("--seeds, --filter-seeds and --particles must be positive")
     if a.first_seed < 0:
         p.error("--first-seed must not be negative")
-    existence = ExistenceConfig()
-    if a.confirm is not None:
-        try:
+    try:
+        existence = ExistenceConfig(weigh_tentative=a.weigh_tentative)
+        if a.confirm is not None:
             existence = replace(existence, confirm=a.confirm[0], max_odds=a.confirm[1])
-        except ValueError as e:
-            p.error(f"--confirm: {e}")
+    except ValueError as e:
+        p.error(f"--confirm: {e}")
+    da = AssociationConfig(confirmed_margin=a.confirmed_margin, sample=a.sample)
+    seeds = range(a.first_seed, a.first_seed + a.seeds)
+    # Runs with other settings than the reference's get sections of their own.
+    changed = [f.replace("_", "-") for f in ("variant", "scenario", "confirmed_margin", "sample", "no_clutter", "confirm",
+                                             "weigh_tentative") if getattr(a, f) != p.get_default(f)]
+    suffix = "".join(f".{c}" for c in changed)
     if a.part in ("ambiguous", "all"):
-        ambiguous(a.scenario, range(a.first_seed, a.first_seed + a.seeds), a.particles, a.confirmed_margin, a.sample,
-                  a.filter_seeds, not a.no_clutter, a.oracle, existence, a.variant)
+        body = ambiguous(a.scenario, seeds, a.particles, da, a.filter_seeds, not a.no_clutter, existence, a.variant)
+        record(f"association.ambiguous{suffix}", "Unknown data association on the ambiguous world (the kit's filter)"
+               + (f", {', '.join(changed)} changed" if changed else ""), body)
+    if a.part in ("lesson3", "all"):
+        body = lesson3(a.scenario, seeds, existence)
+        record(f"association.lesson3{suffix}", "Lesson 3's filter on the ambiguous world"
+               + (f", {', '.join(changed)} changed" if changed else ""), body)
     if a.part in ("victoria", "all"):
-        for j in range(a.filter_seeds):
-            victoria(a.particles, 1000 * j, a.confirmed_margin, existence, a.variant)
-
-
-class ClutterOracle(FastSLAM):
-    """A diagnostic, not a filter: FastSLAM told the true ids, so that no real sighting pairs with a landmark
-    that a false detection began (in any particle); clutter sightings and everything else are as in the
-    reference. How much better this does than the reference is what those pairings cost."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self._ids = np.zeros(0, dtype=np.int64)
-        self._by_clutter = np.zeros((self.n_particles, 0), dtype=bool)  # (M, slots): begun by a false detection
-
-    def update(self, u, z, ids) -> int:
-        self._ids = np.asarray(ids).reshape(-1)
-        before = self.n_slots.copy()
-        n = super().update(u, z, ids)
-        grow = int(self.n_slots.max()) - self._by_clutter.shape[1]
-        if grow > 0:
-            self._by_clutter = np.pad(self._by_clutter, ((0, 0), (0, grow)))
-        slots = self.last_slots
-        if slots is not None and slots.size:
-            m, k = np.nonzero(slots >= before[:, None])  # the landmarks this scan began
-            self._by_clutter[m, slots[m, k]] = self._ids[k] == UNKNOWN_ID
-        return n
-
-    def resample(self, idx) -> None:
-        super().resample(idx)
-        self._by_clutter = self._by_clutter[idx]
-
-    def _allowed_pairings(self, cand, ll, d2):
-        if not cand.size or not self._by_clutter.shape[1]:
-            return ll, d2
-        begun = np.take_along_axis(self._by_clutter, np.maximum(cand, 0), axis=1) & (cand >= 0)  # (M, C)
-        block = (self._ids != UNKNOWN_ID)[None, :, None] & begun[:, None, :]
-        return np.where(block, -np.inf, ll), np.where(block, np.inf, d2)
+        body = victoria(a.particles, range(0, 1000 * a.filter_seeds, 1000), da, existence, a.variant)
+        if body is not None:
+            record(f"association.victoria{suffix}", "Unknown data association on the whole Victoria Park run"
+                   + (f", {', '.join(changed)} changed" if changed else ""), body)
 
 
 def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_steps: int = 100) -> slice:
@@ -201,23 +197,25 @@ def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_st
     return slice(max(back - seconds_steps, 0), back)
 
 
-def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: float | None = AssociationConfig().confirmed_margin, sample: bool = False,
-              filter_seeds: int = 1, clutter: bool = True, oracle: bool = False, existence: ExistenceConfig = ExistenceConfig(),
-              variant: str = "1.0") -> None:
-    """The ambiguous world over seeds: association accuracy, map count, RMSE against known association."""
-    da = replace(AssociationConfig(), confirmed_margin=confirmed_margin, sample=sample)
+_COLUMNS = ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio", "drift ml", "drift known",
+            "nearest ml", "seconds ml")
+
+
+def ambiguous(scenario: str, seeds: range, particles: int, da: AssociationConfig, filter_seeds: int = 1, clutter: bool = True,
+              existence: ExistenceConfig = ExistenceConfig(), variant: str = "1.0") -> str:
+    """The ambiguous world over seeds: association accuracy, map count, RMSE against known association (Markdown)."""
     sc = load_scenario(scenario)
-    cols: dict[str, list[float]] = {k: [] for k in ("correct", "wrong", "false new", "count / true", "RMSE ml", "RMSE known", "RMSE ratio",
-                                                     "drift ml", "drift known", "nearest ml", "seconds ml")}
-    print(f"{scenario} world, FastSLAM {variant} with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
-          f" x {filter_seeds} filter seed(s), confirmed_margin={confirmed_margin}, sampled association={sample}"
-          f", confirmed at {existence.confirm:g} (capped at {existence.max_odds:g})"
-          + ("" if clutter else ", false detections removed")
-          + (", ClutterOracle (told the true ids: not a filter)" if oracle else ""))
-    print(f"{'seed':>6}  {'obs':>5}  {'clutter':>7}  {'correct':>7}  {'wrong':>6}  {'dup':>6}  {'mapped':>6}  {'true':>4}  {'RMSE ml':>7}  {'known':>6}"
-          f"  {'drift ml':>8}  {'known':>6}  {'nearest':>7}  {'time':>5}")
+    cols: dict[str, list[float]] = {k: [] for k in _COLUMNS}
+    head = (f"{scenario} world, FastSLAM {variant} with M={particles}, seeds {seeds.start}-{seeds.stop - 1}"
+            f" x {filter_seeds} filter seed(s), confirmed_margin={da.confirmed_margin}, sampled association={da.sample}"
+            f", confirmed at {existence.confirm:g} (capped at {existence.max_odds:g}), weigh_tentative={existence.weigh_tentative}"
+            + ("" if clutter else ", false detections removed"))
+    print(head)
+    lines = ["| run | obs | clutter | correct | wrong | dup | mapped | true | RMSE ml [m] | known [m] | drift ml [m] "
+             "| known [m] | nearest [m] | time [s] | matched within 1 m | spurious |", "|" + "---|" * 16]
+    print(lines[0])
     for seed in seeds:
-        log = record(sc, seed=seed)
+        log = record_log(sc, seed=seed)
         if not clutter:
             log = log.select_observations(log.obs_id != UNKNOWN_ID)
         back = revisit(log.truth)
@@ -227,8 +225,8 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
             rng = seed + 1000 * j
             known = run_fastslam(log, FastSLAMConfig(particles, variant, keep_history=True), rng=rng)
             t0 = time.perf_counter()
-            ml = run_fastslam(log, FastSLAMConfig(particles, variant, association="ml", keep_history=True, da=da, existence=existence), rng=rng,
-                              filter_class=ClutterOracle if oracle else None)
+            ml = run_fastslam(log, FastSLAMConfig(particles, variant, association="ml", keep_history=True, da=da,
+                                                  existence=existence), rng=rng)
             secs = time.perf_counter() - t0
             am = association_metrics(log.obs_id, ml.obs_slot)
             me = map_error(ml.landmark_mu, truth_xy, max_distance=1.0)
@@ -237,19 +235,59 @@ def ambiguous(scenario: str, seeds: range, particles: int, confirmed_margin: flo
             d_ml, d_known = (float(np.mean(np.hypot(*(r.mean[back] - log.truth[back])[:, :2].T))) for r in (ml, known))
             k_back = back.stop - 1  # the last step before the return
             nearest = float(np.hypot(*(ml.particles[k_back, :, :2] - log.truth[k_back, :2]).T).min())
-            for k, v in zip(cols, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known, d_ml, d_known, nearest, secs)):
+            for k, v in zip(_COLUMNS, (am.correct, am.wrong, am.false_new, n_est / len(seen), e_ml, e_known, e_ml / e_known,
+                                       d_ml, d_known, nearest, secs)):
                 cols[k].append(v)
             run = f"{seed}" if filter_seeds == 1 else f"{seed}/{j}"
-            print(f"{run:>6}  {am.n_observations:>5}  {am.n_clutter:>7}  {am.correct:>7.3f}  {am.wrong:>6.3f}  {am.false_new:>6.3f}  {n_est:>6}  {len(seen):>4}"
-                  f"  {e_ml:>6.3f}m  {e_known:>5.3f}m  {d_ml:>7.2f}m  {d_known:>5.2f}m  {nearest:>6.2f}m  {secs:>4.1f}s"
-                  f"  (matched {me.n_matched}, spurious {me.n_spurious})", flush=True)
+            lines.append(f"| {run} | {am.n_observations} | {am.n_clutter} | {am.correct:.3f} | {am.wrong:.3f} "
+                         f"| {am.false_new:.3f} | {n_est} | {len(seen)} | {e_ml:.3f} | {e_known:.3f} | {d_ml:.2f} "
+                         f"| {d_known:.2f} | {nearest:.2f} | {secs:.1f} | {me.n_matched} | {me.n_spurious} |")
+            print(lines[-1], flush=True)
     lost = "the loop did not close: under 80 % correct"
-    rows = {k: summarize_runs(v, failure=(lambda c: c < 0.8) if k == "correct" else None,
+    rows = {k: summarize_runs(v, failure=(lambda x: x < 0.8) if k == "correct" else None,
                               failure_description=lost if k == "correct" else None) for k, v in cols.items()}
-    print(format_table(rows, title="\nsummary over runs"))
     e_ml, e_known = np.mean(cols["RMSE ml"]), np.mean(cols["RMSE known"])
-    print(f"mean trajectory RMSE: {e_ml:.3f} m with unknown association, {e_known:.3f} m with known (ratio of the means"
-          f" {e_ml / e_known:.2f}; the per-run ratio above is dominated by the runs whose known-association RMSE is small)")
+    summary = (format_table(rows, title="summary over runs") + f"\nmean trajectory RMSE: {e_ml:.3f} m with unknown "
+               f"association, {e_known:.3f} m with known (ratio of the means {e_ml / e_known:.2f})")
+    print("\n" + summary)
+    return "\n".join([head, "", *lines, "", "```", summary, "```"])
+
+
+def lesson3(scenario: str, seeds: range, existence: ExistenceConfig) -> str:
+    """Lesson 3's filter on the ambiguous world, as the lesson grades it and as its notebook runs it (Markdown)."""
+    sc = load_scenario(scenario)
+    head = (f"{scenario} world, lesson 3's run_filter (default AssociationConfig), confirmed at {existence.confirm:g}, "
+            f"capped at {existence.max_odds:g}; worlds {seeds.start}-{seeds.stop - 1}, filter seed = world")
+    print(head)
+    lines = ["| world | steps | M | correct | wrong | dup | ATE [m] | reported | true | matched within 1 m | time [s] |",
+             "|" + "---|" * 11]
+    print(lines[0])
+    cols: dict[str, dict[str, list[float]]] = {}
+    for seed in seeds:
+        full = record_log(sc, seed=seed)
+        for what, steps, M in (("the first 70 s", 700, 20), ("the whole log", full.n_steps, 30)):
+            log = full.head(min(steps, full.n_steps))
+            seen = np.unique(log.obs_id[log.obs_id >= 0])
+            t0 = time.perf_counter()
+            est, _, final, assoc = run_filter(log, M, np.random.default_rng(seed), existence=existence)
+            secs = time.perf_counter() - t0
+            best = int(np.argmax(final[1]))
+            am = association_metrics(log.obs_id, assoc[best])
+            reported = final[4][best] & (final[5][best] >= existence.confirm)
+            me = map_error(final[2][best][reported], log.landmark_xy[np.isin(log.landmark_id, seen)], max_distance=1.0)
+            err = ate(est, log.truth).rmse_xy
+            c = cols.setdefault(f"{what}, M={M}", {"correct": [], "ATE": []})
+            c["correct"].append(am.correct)
+            c["ATE"].append(err)
+            lines.append(f"| {seed} | {log.n_steps} | {M} | {am.correct:.3f} | {am.wrong:.3f} | {am.false_new:.3f} | {err:.3f} "
+                         f"| {int(reported.sum())} | {len(seen)} | {me.n_matched} | {secs:.1f} |")
+            print(lines[-1], flush=True)
+    out = [head, "", *lines, ""]
+    for what, c in cols.items():
+        out.append(f"- {what}: correct {np.mean(c['correct']):.3f} +- {np.std(c['correct']):.3f}, "
+                   f"ATE {np.mean(c['ATE']):.3f} +- {np.std(c['ATE']):.3f} m over {len(c['ATE'])} worlds")
+    print("\n".join(out[-len(cols):]))
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

@@ -7,24 +7,44 @@ Usage::
     python benchmarks/bench_fastslam.py accuracy --odometry-noise 4   # the same with 4x noisier wheels
     python benchmarks/bench_fastslam.py accuracy --many-particles 1000   # and 1.0 with M=1000 (slow)
     python benchmarks/bench_fastslam.py real         # MR.CLAM robots 1-5 and Freiburg
+    python benchmarks/bench_fastslam.py real --robots 3 --seeds 1   # one robot, one filter seed (minutes)
     python benchmarks/bench_fastslam.py speed        # time per update vs particles and observations
 
-Prints plain-text tables; numbers are what the issue notes report.
+Prints plain-text tables and writes each part's into ``benchmarks/RESULTS.md``
+(sections ``fastslam.speed``, ``fastslam.accuracy`` (``.wheels-xK`` with
+``--odometry-noise K``) and ``fastslam.real``; see ``benchmarks/results.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
+from results import record
 
 from sim.metrics import format_table, summarize_runs
 from sim.synthetic import SyntheticWorld, simulate
 from solutions.evaluate import score_run
-from solutions.fastslam import FastSLAM, FastSLAMConfig, chi2_gate, run_fastslam
+from solutions.association import chi2_gate
+from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
+
+
+class Printed:
+    """Print lines and keep them, to record what a part of the benchmark printed as a section of RESULTS.md."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def __call__(self, text: str = "") -> None:
+        print(text)
+        self.lines.extend(str(text).splitlines() or [""])
+
+    def record(self, key: str, title: str) -> None:
+        record(key, title, "```\n" + "\n".join(self.lines).strip("\n") + "\n```", argv=sys.argv)
 
 
 def noisier_odometry(sc, factor: float):
@@ -69,6 +89,7 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
     from sim.record import record
     from sim.scenario import load_scenario
 
+    out = Printed()
     sc = load_scenario(scenario)
     if odometry_noise != 1.0:
         sc = noisier_odometry(sc, odometry_noise)
@@ -95,20 +116,22 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
         rows["dead reckoning"].append(s.dr_rmse)
     dr = np.mean(rows["dead reckoning"])
     noise = "" if odometry_noise == 1.0 else f", wheel noise x{odometry_noise:g} (alpha x{odometry_noise**2:g})"
-    print(f"\n{scenario} world{noise}, {seeds} seeds (recording seed = filter seed); recording took {np.mean(t_rec):.1f} s on average")
-    print(f"sensor noise: sigma_range = {np.sqrt(log.Q[0, 0]):.3f} m, sigma_bearing = {np.sqrt(log.Q[1, 1]):.3f} rad")
+    out(f"\n{scenario} world{noise}, {seeds} seeds (recording seed = filter seed); recording took {np.mean(t_rec):.1f} s on average")
+    out(f"sensor noise: sigma_range = {np.sqrt(log.Q[0, 0]):.3f} m, sigma_bearing = {np.sqrt(log.Q[1, 1]):.3f} rad")
     x, y, th = np.mean(narrowing, axis=0)
-    print(f"one step's sightings narrow the motion prior to {x:.2f} (x), {y:.2f} (y), {th:.2f} (heading) of its standard "
+    out(f"one step's sightings narrow the motion prior to {x:.2f} (x), {y:.2f} (y), {th:.2f} (heading) of its standard "
           "deviation (median; true poses, exact map): FastSLAM 2.0's proposal gains over 1.0's only where these are well below 1")
     fail = 0.1 * dr
-    print(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
-    print(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
+    out(format_table({k: summarize_runs(v, failure=fail, failure_description=f"RMSE > a tenth of dead reckoning's mean ({fail:.2f} m)") for k, v in rows.items()}, unit="m", title="trajectory RMSE (best particle, no alignment)"))
+    out(format_table({k: summarize_runs(v) for k, v in maps.items()}, unit="m", title="\nmap RMSE (best particle, by id)"))
     if seeds > 1:
-        print()
+        out()
         for m in (10, 100):
             diff = np.subtract(rows[f"FastSLAM 2.0, M={m}"], rows["FastSLAM 1.0, M=100"])
-            print(f"2.0 (M={m}) minus 1.0 (M=100), paired by seed: trajectory RMSE {diff.mean():+.3f} +- {diff.std(ddof=1) / np.sqrt(seeds):.3f} m"
+            out(f"2.0 (M={m}) minus 1.0 (M=100), paired by seed: trajectory RMSE {diff.mean():+.3f} +- {diff.std(ddof=1) / np.sqrt(seeds):.3f} m"
                   f" (mean +- standard error; 2.0 lower in {np.sum(diff < 0)} of {seeds} seeds)")
+    key = "fastslam.accuracy" if odometry_noise == 1.0 else f"fastslam.accuracy.wheels-x{odometry_noise:g}"
+    out.record(key, f"FastSLAM accuracy: {scenario} world{noise}")
 
 
 #: Calibration of the MR.CLAM Dataset 6 records (see :func:`sim.datasets.load_mrclam`): the commands
@@ -116,23 +139,25 @@ def accuracy(seeds: int = 10, scenario: str = "loop", odometry_noise: float = 1.
 MRCLAM_CALIBRATION = dict(command_delay=0.2, odometry_scale=(0.95, 0.95), range_is_depth=True, range_scale=1.039)
 
 
-def real(root: str | None = None, seeds: int = 4) -> None:
+def real(root: str | None = None, seeds: int = 4, robots: tuple[int, ...] = (1, 2, 3, 4, 5)) -> None:
+    """MR.CLAM Dataset 6 (known association, outlier gate): the gate's flat and Huber tails, Q inflated, 2.0; Freiburg."""
     from sim.datasets import load_dataset
 
-    #: (label, M, variant, Q factor, gate tail); the last is the configuration the issue reports.
+    out = Printed()
+    #: (label, M, variant, Q factor, gate tail)
     runs = (
         ("1.0 M=100 flat", 100, "1.0", 1.0, "flat"),
         ("1.0 M=100", 100, "1.0", 1.0, "huber"),
         ("1.0 M=100 Qx4", 100, "1.0", 4.0, "huber"),
         ("2.0 M=20 Qx4", 20, "2.0", 4.0, "huber"),
     )
-    print(f"\nMR.CLAM Dataset 6, known association, outlier gate chi2(0.999); mean +- std over {seeds} filter seeds")
-    print("  as logged: the records unchanged; calibrated: MRCLAM_CALIBRATION; Qx4: the estimated Q inflated 4x")
-    print("  flat: the old gate (every particle beyond the gate gets the same weight); the others: Huber tail (gate_tail='huber', the default)")
-    print("  map: landmark RMSE of the last configuration")
+    out(f"\nMR.CLAM Dataset 6, known association, outlier gate chi2(0.999); mean +- std over {seeds} filter seeds")
+    out("  as logged: the records unchanged; calibrated: MRCLAM_CALIBRATION; Qx4: the estimated Q inflated 4x")
+    out("  flat: the old gate (every particle beyond the gate gets the same weight); the others: Huber tail (gate_tail='huber', the default)")
+    out("  map: landmark RMSE of the last configuration")
     head = "".join(f"  {r[0]:>14}" for r in runs)
-    print(f"{'robot':>5}  {'loader':>10}  {'steps':>6}  {'obs':>5}  {'DR RMSE':>8}{head}  {'map':>7}")
-    for robot in range(1, 6):
+    out(f"{'robot':>5}  {'loader':>10}  {'steps':>6}  {'obs':>5}  {'DR RMSE':>8}{head}  {'map':>7}")
+    for robot in robots:
         for name, kw in (("as logged", {}), ("calibrated", MRCLAM_CALIBRATION)):
             log = load_dataset("mrclam", root, dataset=6, robot=robot, **kw)
             cells, dr, maps = [], 0.0, []
@@ -146,24 +171,26 @@ def real(root: str | None = None, seeds: int = 4) -> None:
                     dr = s.dr_rmse
                 cells.append(f"{np.mean(rmse):.3f}+-{np.std(rmse):.3f}")
                 maps.append(float(np.mean(mp)))
-            print(f"{robot:>5}  {name:>10}  {log.n_steps:>6}  {log.n_observations:>5}  {dr:>7.3f}m" + "".join(f"  {c:>14}" for c in cells) + f"  {maps[-1]:>6.3f}m")
+            out(f"{robot:>5}  {name:>10}  {log.n_steps:>6}  {log.n_observations:>5}  {dr:>7.3f}m" + "".join(f"  {c:>14}" for c in cells) + f"  {maps[-1]:>6.3f}m")
     log = load_dataset("freiburg", root)
-    print("\nFreiburg robot-mapping course data (no robot truth): map error against world.dat")
+    out("\nFreiburg robot-mapping course data (no robot truth): map error against world.dat")
     for variant, M in (("1.0", 100), ("2.0", 20)):
         s = score_run(log, run_fastslam(log, FastSLAMConfig(M, variant), rng=0))
-        print(f"  FastSLAM {variant} M={M}: map RMSE {s.map_rmse:.3f} m over {s.n_mapped} landmarks ({s.seconds:.2f} s)")
+        out(f"  FastSLAM {variant} M={M}: map RMSE {s.map_rmse:.3f} m over {s.n_mapped} landmarks ({s.seconds:.2f} s)")
+    out.record("fastslam.real", "FastSLAM on real data: MR.CLAM Dataset 6 (known association) and Freiburg")
 
 
 def speed() -> None:
-    print("\nspeed: time per step and per particle-observation update (FastSLAM 1.0, dense map)")
-    print(f"{'M':>6}  {'obs/step':>8}  {'ms/step':>8}  {'us/update':>9}")
+    out = Printed()
+    out("\nspeed: time per step and per particle-observation update (FastSLAM 1.0, dense map)")
+    out(f"{'M':>6}  {'obs/step':>8}  {'ms/step':>8}  {'us/update':>9}")
     for K in (5, 10, 40):
         world = SyntheticWorld(n_landmarks=K, n_steps=200, max_range=60.0, fov=2 * np.pi)
         log = simulate(world, rng=0)
         obs = log.n_observations / log.n_steps
         for M in (10, 100, 1000):
             res = run_fastslam(log, FastSLAMConfig(M, "1.0", keep_history=False), rng=0)
-            print(f"{M:>6}  {obs:>8.1f}  {1e3 * res.elapsed / log.n_steps:>8.3f}  {1e6 * res.elapsed / res.n_updates:>9.3f}")
+            out(f"{M:>6}  {obs:>8.1f}  {1e3 * res.elapsed / log.n_steps:>8.3f}  {1e6 * res.elapsed / res.n_updates:>9.3f}")
     # The update itself, without the per-step bookkeeping of run_fastslam.
     log = simulate(SyntheticWorld(n_landmarks=40, n_steps=200, max_range=60.0, fov=2 * np.pi), rng=0)
     for variant in ("1.0", "2.0"):
@@ -175,13 +202,16 @@ def speed() -> None:
             n += f.update(log.u[k], z, ids)
             t += time.perf_counter() - t0
             f.resample_if_needed()
-        print(f"FastSLAM {variant} update alone, M=1000, {log.n_observations / log.n_steps:.0f} obs/step: {1e6 * t / n:.3f} us per particle-observation")
+        out(f"FastSLAM {variant} update alone, M=1000, {log.n_observations / log.n_steps:.0f} obs/step: {1e6 * t / n:.3f} us per particle-observation")
+    out.record("fastslam.speed", "FastSLAM speed: time per step and per particle-observation update")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("parts", nargs="*", choices=["accuracy", "real", "speed", []], default=[])
-    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seeds", type=int, default=None, help="filter seeds (default: accuracy 10, real 4)")
+    p.add_argument("--robots", type=int, nargs="+", default=[1, 2, 3, 4, 5], choices=range(1, 6), metavar="R",
+                   help="real: the MR.CLAM robots (default 1 2 3 4 5)")
     p.add_argument("--data-root", default=None)
     p.add_argument("--odometry-noise", type=float, default=1.0, metavar="K",
                    help="accuracy: K times the loop world's wheel noise (and the filter's alpha K^2 times), default 1")
@@ -196,9 +226,9 @@ def main() -> None:
     if "speed" in parts:
         speed()
     if "accuracy" in parts:
-        accuracy(a.seeds, odometry_noise=a.odometry_noise, many_particles=a.many_particles)
+        accuracy(a.seeds or 10, odometry_noise=a.odometry_noise, many_particles=a.many_particles)
     if "real" in parts:
-        real(a.data_root)
+        real(a.data_root, a.seeds or 4, tuple(a.robots))
 
 
 if __name__ == "__main__":

@@ -491,7 +491,7 @@ with demo("low_variance_resample", low_variance_resample):
 #
 # **Task 8a.** Implement `fastslam_step`. **Task 8b.** Implement `run_filter`.
 
-# %% kind="solution" grade_id="fastslam_step" source="solutions.lesson1.fastslam_step"
+# %% kind="solution" grade_id="fastslam_step" source="solutions.models.fastslam_step"
 # filled in at build time
 
 # %% kind="selfcheck"

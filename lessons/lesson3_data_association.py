@@ -46,7 +46,7 @@
 # | $S = H \Sigma H^T + Q$ | innovation covariance | `S (..., 2, 2)` |
 # | $d^2 = \nu^T S^{-1} \nu$ | squared Mahalanobis distance | `d2 (M, K, N)` |
 # | $\gamma$ | gate on $d^2$ | `gate` |
-# | $p_0$ | new-landmark likelihood (threshold) | `log_p0` |
+# | $p_0$ | new-landmark likelihood (threshold) | `new_log_likelihood` ($\log p_0$) |
 # | $\ell$ | a landmark's existence log-odds | `log_odds (M, N)` |
 # | | the slot each particle gave each observation | `slots (M, K)` |
 #
@@ -115,8 +115,26 @@ plt.show()
 # holds lesson 1's reference functions (motion sampling, landmark EKF, weights, resampling), so that
 # everything works even if your lesson 1 had a bug. Read it, run it, do not change it.
 
-# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
+# %% kind="provided" grade_id="provided_lesson1" source="solutions.models.motion_std solutions.models.sample_motion solutions.models.measurement_jacobians solutions.models.measurement_model solutions.models.innovation solutions.models.mahalanobis2 solutions.models.landmark_init solutions.models.ekf_update solutions.models.update_landmarks solutions.models.normalize_log_weights solutions.models.effective_sample_size solutions.models.low_variance_resample"
 # Lesson 1's reference functions (provided).
+
+# %% [markdown]
+# ### The settings, provided
+#
+# The settings of this lesson's filter are the kit's own (the reference filter `solutions.fastslam`
+# uses the same classes, with the same defaults): `AssociationConfig` for the association (the gate,
+# the new-landmark threshold, mutual exclusion; the other fields are the kit filter's refinements,
+# unused here) and `ExistenceConfig` for the existence estimate of step 3. `chi2_gate` turns a
+# probability into a gate (step 1). The cell also holds `make_room`, which grows the map arrays
+# (step 4).
+
+# %% kind="provided" grade_id="provided_lesson3" source="solutions.association.chi2_gate solutions.association.AssociationConfig solutions.association.ExistenceConfig solutions.lesson3.make_room"
+# The settings of the filter, and the growth of the map arrays (provided).
+
+# %%
+da, existence = AssociationConfig(), ExistenceConfig()
+print(da)
+print(existence)
 
 # %% [markdown]
 # ## Step 1: How likely is an observation to come from a landmark?
@@ -139,22 +157,25 @@ plt.show()
 # is known: an uncertain landmark may be farther away and still be the more likely one.
 #
 # **Gating.** If $z$ really came from landmark $n$, $d_n^2$ is $\chi^2$-distributed with 2 degrees of
-# freedom: $d^2 > 13.8$ happens in only 0.1 % of the cases. Pairs beyond such a **gate** $\gamma$ are
-# treated as impossible: their log-likelihood is $-\infty$. This saves work and protects against
-# absurd pairings.
+# freedom: $d^2 > 13.8$ (`chi2_gate(0.999)`, the default `da.gate`) happens in only 0.1 % of the cases.
+# Pairs beyond such a **gate** $\gamma$ are treated as impossible: their log-likelihood is $-\infty$. This
+# saves work and protects against absurd pairings.
 #
 # **Task 1.** Implement `association_log_likelihoods`: for every particle $m$, observation $k$ and
 # map slot $n$ return $\log p(z_k \mid n)$ and $d^2$, shape `(M, K, N)`. Unmapped slots
 # (`exists` False) hold garbage: they get $-\infty$ and $d^2 = \infty$, without warnings or NaN (replace
 # their mean by any harmless point first). Broadcasting does the loops: `pose[:, None, None, :]` is
 # `(M, 1, 1, 3)`, `mu[:, None, :, :]` is `(M, 1, N, 2)`, `z[None, :, None, :]` is `(1, K, 1, 2)`.
-# `np.einsum("...i,...ij,...j->...", nu, S_inv, nu)` computes $\nu^T S^{-1} \nu$ for stacks.
+# Lesson 1's pieces do the algebra: `measurement_model` ($\hat z$), `measurement_jacobians` ($H$),
+# `innovation(z, z_hat)` ($\nu$, bearing wrapped), `inv2(S)` ($S^{-1}$ and $\det S$) and
+# `mahalanobis2(nu, S_inv)` ($\nu^T S^{-1} \nu$ for stacks). Leave `pose_cov` alone: the kit's
+# FastSLAM 2.0 (session 5) uses it, the checks of this lesson never pass it.
 
-# %% kind="solution" grade_id="association_log_likelihoods" source="solutions.lesson3.association_log_likelihoods"
+# %% kind="solution" grade_id="association_log_likelihoods" source="solutions.association.association_log_likelihoods"
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods)
+checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods, gate=da.gate)
 
 # %% [markdown]
 # **Mahalanobis against Euclidean.** Two mapped landmarks 1.2 m apart: a well-known one (small
@@ -170,7 +191,7 @@ with demo("association_log_likelihoods", association_log_likelihoods):
     gx, gy = np.meshgrid(np.linspace(3.5, 6.5, 121), np.linspace(-1.8, 2.2, 161))
     pts = np.column_stack([gx.ravel(), gy.ravel()])
     z_grid = range_bearing(np.zeros(3), pts)
-    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, 13.8)
+    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, da.gate)
     pick = np.where(np.isfinite(ll_grid[0]).any(axis=1), np.argmax(ll_grid[0], axis=1), -1).reshape(gx.shape)
     fig, ax = new_figure(figsize=(6, 5))
     ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["white", "#56B4E9", "#E69F00"], alpha=0.6)
@@ -237,7 +258,7 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
     Sig = np.tile(np.eye(2) * 0.1**2, (1, 2, 1, 1))
     gx, gy = np.meshgrid(np.linspace(4.5, 7.5, 121), np.linspace(-1.6, 1.6, 129))
     z_grid = range_bearing(np.zeros(3), np.column_stack([gx.ravel(), gy.ravel()]))
-    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, 13.8)
+    ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, da.gate)
     fig, axes = new_figure(1, 3, figsize=(12, 4))
     for ax, lp0 in zip(axes, (-12.0, -4.0, 0.0)):
         # every grid point on its own: one "scan" of one observation each
@@ -270,19 +291,20 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
 #    0 & \text{out of view: no evidence either way} \end{cases} $$
 #
 # A new landmark starts at $\ell = 0$ and gets its first hit at once. The log-odds are capped at
-# $\ell_{max}$ (a landmark that really disappears is then forgotten in bounded time), and a landmark
-# whose log-odds fall below `remove_below` is **removed** from the particle's map. With
-# $\ell_{hit} = 1$, $\ell_{miss} = -0.25$: a phantom seen once is gone after five scans in view; a
-# real post detected with probability $0.85$ gains $0.85 \cdot 1 - 0.15 \cdot 0.25 \approx 0.8$ per scan.
+# $\ell_{max}$ (`max_odds`: a landmark that really disappears is then forgotten in bounded time), and a
+# landmark whose log-odds fall below `remove_below` is **removed** from the particle's map. With the
+# settings' $\ell_{hit} = 1$, $\ell_{miss} = -0.25$: a phantom seen once is gone after five scans in view;
+# a real post detected with probability $0.85$ gains $0.85 \cdot 1 - 0.15 \cdot 0.25 \approx 0.8$ per scan.
 #
 # "In view" means: the landmark's predicted range is at most `view_range` and its predicted bearing
-# within $\pm$ `fov`/2. We pass a view range a bit below the sensor's maximum range: near the
-# limit, a real landmark that the particle places slightly too close would count as missed.
+# within $\pm$ `fov`/2. The filter passes a view range a bit below the sensor's maximum range
+# (`existence.range_fraction` of it): near the limit, a real landmark that the particle places slightly
+# too close would count as missed.
 #
 # **Task 3.** Implement `update_existence`. Return new arrays: the updated log-odds, and `exists`
 # without the removed landmarks (their log-odds reset to 0).
 
-# %% kind="solution" grade_id="update_existence" source="solutions.lesson3.update_existence"
+# %% kind="solution" grade_id="update_existence" source="solutions.association.update_existence"
 # filled in at build time
 
 # %% kind="selfcheck"
@@ -300,7 +322,8 @@ with demo("update_existence", update_existence):
     history = []
     for k in range(40):
         seen = np.array([[rng.random() < 0.85, k == 0]])
-        lo_e, ex_e = update_existence(np.zeros((1, 3)), mu_e, ex_e, lo_e, seen & ex_e, 9.0, np.pi)
+        lo_e, ex_e = update_existence(np.zeros((1, 3)), mu_e, ex_e, lo_e, seen & ex_e, 9.0, np.pi, existence.hit,
+                                      existence.miss, existence.remove_below, existence.max_odds)
         history.append(np.where(ex_e[0], lo_e[0], np.nan))
     history = np.array(history)
     fig, ax = new_figure(figsize=(6, 3.5))
@@ -326,8 +349,8 @@ with demo("update_existence", update_existence):
 #
 # One step of FastSLAM 1.0 with unknown association, for the scan `z (K, 2)`:
 # 1. sample every particle's new pose (`sample_motion`);
-# 2. make sure every particle has at least $K$ free slots (`make_room`, provided below);
-# 3. `association_log_likelihoods` against each particle's own map, then `associate`;
+# 2. make sure every particle has at least $K$ free slots (`make_room`, provided above);
+# 3. `association_log_likelihoods` against each particle's own map, then `associate` (settings `da`);
 # 4. observations that start a new landmark get the particle's **free slots** (`exists` False), in
 #    order: `np.argsort(exists, axis=1, kind="stable")` lists each particle's free slots first;
 # 5. gather each particle's chosen slots (`mu[rows, slots]` with `rows = np.arange(M)[:, None]`),
@@ -335,20 +358,18 @@ with demo("update_existence", update_existence):
 #    the new landmarks exist now, with log-odds 0;
 # 6. the weight factor: the matches' log-likelihoods (from `update_landmarks`) plus $\log p_0$ for
 #    every new landmark; add it to `log_w` and normalise;
-# 7. `update_existence` with the slots observed in this scan.
+# 7. `update_existence` with the slots observed in this scan (settings `existence`, the view range
+#    `existence.range_fraction * max_range`, the field of view `fov`).
 #
 # Return the new particle set and `slots (M, K)`, the slot each particle gave each observation.
 # Resampling stays in the loop (`run_filter`, provided): it gathers every particle's map, its
 # existence log-odds *and its association history*.
 
-# %% kind="provided" grade_id="provided_lesson3" source="solutions.lesson3.AssociationSettings solutions.lesson3.make_room"
-# The settings of the filter, and the growth of the map arrays (provided).
-
-# %% kind="solution" grade_id="fastslam_step" source="solutions.lesson3.fastslam_step"
+# %% kind="solution" grade_id="fastslam_step_unknown" source="solutions.lesson3.fastslam_step_unknown"
 # filled in at build time
 
 # %% kind="selfcheck"
-checks.run(checks3.check_fastslam_step, fastslam_step, settings=AssociationSettings())
+checks.run(checks3.check_fastslam_step_unknown, fastslam_step_unknown, da=da, existence=existence)
 
 # %% [markdown]
 # The loop over the log is given: it is lesson 1's `run_filter` with the existence log-odds and each
@@ -358,7 +379,7 @@ checks.run(checks3.check_fastslam_step, fastslam_step, settings=AssociationSetti
 # The filter loop (provided).
 
 # %% kind="tests" grade_id="step_update" points=1
-# Graded: fastslam_step's motion, landmark updates and weights, with matches and new landmarks (1 point).
+# Graded: fastslam_step_unknown's motion, landmark updates and weights, with matches and new landmarks (1 point).
 
 # %% kind="tests" grade_id="step_new_landmarks" points=1
 # Graded: new landmarks in free slots, initialised where they were seen, existence kept per particle (1 point).
@@ -370,18 +391,17 @@ checks.run(checks3.check_fastslam_step, fastslam_step, settings=AssociationSetti
 # known association (the kit's reference), and score every association decision of the best particle
 # against the truth: **correct**, **wrong** (another landmark's slot), or a **duplicate** new landmark
 # (see `sim.metrics.association_metrics`). The reported map holds the landmarks the particle is
-# confident about ($\ell \ge 3$).
+# confident about ($\ell \ge$ `existence.confirm`).
 
 # %%
-settings = AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
 result = None
 if not grading():  # the grader runs your filter on other recordings
-    with demo("fastslam_step (and everything it uses)", fastslam_step, association_log_likelihoods, associate,
-              update_existence, seconds=60):
-        result = run_filter(log, 30, np.random.default_rng(0), settings)
+    with demo("fastslam_step_unknown (and everything it uses)", fastslam_step_unknown, association_log_likelihoods,
+              associate, update_existence, seconds=60):
+        result = run_filter(log, 30, np.random.default_rng(0), da, existence)
         estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = result
         best = int(np.argmax(log_w_T))
-        confident = exists_T[best] & (odds_T[best] >= 3.0)
+        confident = exists_T[best] & (odds_T[best] >= existence.confirm)
         am = association_metrics(log.obs_id, assoc[best])
         err, err_dr = ate(estimate, log.truth).rmse_xy, ate(log.dead_reckoning(), log.truth).rmse_xy
         seen = np.unique(log.obs_id[log.obs_id >= 0])
@@ -421,31 +441,31 @@ if result is not None:
     plt.show()
 
 # %% kind="tests" grade_id="filter_accuracy" points=2
-# Graded: your fastslam_step in run_filter on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
+# Graded: your fastslam_step_unknown in run_filter on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
 
 # %% [markdown]
 # ## Closing experiment: the threshold, mutual exclusion and the existence estimate
 #
 # The same filter (20 particles, the first 70 s) with one rule changed at a time. Watch the share of
 # correct associations, the duplicates, and the number of landmarks in the best particle's map
-# (confident ones, $\ell \ge 3$, and all, tentative ones included). (Skipped while grading.)
+# (confident ones, $\ell \ge$ `existence.confirm`, and all, tentative ones included). (Skipped while grading.)
 
 # %%
 if result is not None and not grading():
     short = log.head(min(700, log.n_steps))
-    variants = {
-        "as above": settings,
-        "log p0 = -20": replace(settings, log_p0=-20.0),
-        "log p0 = 0": replace(settings, log_p0=0.0),
-        "no mutual exclusion": replace(settings, mutual_exclusion=False),
-        "no existence (miss = 0)": replace(settings, miss=0.0),
+    variants = {  # (association settings, existence settings)
+        "as above": (da, existence),
+        "log p0 = -20": (replace(da, new_log_likelihood=-20.0), existence),
+        "log p0 = 0": (replace(da, new_log_likelihood=0.0), existence),
+        "no mutual exclusion": (replace(da, mutual_exclusion=False), existence),
+        "no existence (miss = 0)": (da, replace(existence, miss=0.0)),
     }
     rows = []
-    for name, s in variants.items():
-        est_v, _, final_v, assoc_v = run_filter(short, 20, np.random.default_rng(1), s)
+    for name, (da_v, existence_v) in variants.items():
+        est_v, _, final_v, assoc_v = run_filter(short, 20, np.random.default_rng(1), da_v, existence_v)
         b = int(np.argmax(final_v[1]))
         m = association_metrics(short.obs_id, assoc_v[b])
-        n_conf = int((final_v[4][b] & (final_v[5][b] >= 3.0)).sum())
+        n_conf = int((final_v[4][b] & (final_v[5][b] >= existence_v.confirm)).sum())
         rows.append((name, m.correct, m.wrong, m.false_new, n_conf, int(final_v[4][b].sum()), ate(est_v, short.truth).rmse_xy))
     print(f"{'variant':<26}{'correct':>9}{'wrong':>8}{'dupl.':>8}{'confident':>11}{'all':>6}{'ATE [m]':>9}")
     for name, c, w, f, n, n_all, e in rows:

@@ -21,6 +21,7 @@ from sim.metrics import association_metrics, ate
 from sim.plotting import PALETTE, plot_estimate, plot_landmarks, plot_world
 from slides.figkit import FULL, HALF, FigureContext, _fig, figure
 from solutions import lesson3
+from solutions.association import AssociationConfig, ExistenceConfig, associate, association_log_likelihoods, update_existence
 
 __all__ = ["ambiguous_log", "ambiguous_run"]
 
@@ -51,20 +52,18 @@ def ambiguous_log(ctx: FigureContext) -> Log:
 def ambiguous_run(ctx: FigureContext) -> tuple:
     """Lesson 3's reference filter on :func:`ambiguous_log` (run once per build)."""
     if "ambiguous_run" not in ctx._cache:
-        log = ambiguous_log(ctx)
-        settings = lesson3.AssociationSettings(view_range=0.9 * log.max_range, fov=min(log.fov, 2 * np.pi))
-        ctx._cache["ambiguous_run"] = lesson3.run_filter(log, N_PARTICLES, ctx.rng("ambiguous_run"), settings)
+        ctx._cache["ambiguous_run"] = lesson3.run_filter(ambiguous_log(ctx), N_PARTICLES, ctx.rng("ambiguous_run"))
     return ctx._cache["ambiguous_run"]
 
 
-def _grid(pose_lm: np.ndarray, Sigma: np.ndarray, xs: np.ndarray, ys: np.ndarray, log_p0: float, gate: float = 13.8):
+def _grid(pose_lm: np.ndarray, Sigma: np.ndarray, xs: np.ndarray, ys: np.ndarray, log_p0: float):
     """The decision of one particle at the origin for an observation at every grid point: landmark index or -1."""
     gx, gy = np.meshgrid(xs, ys)
     z = range_bearing(np.zeros(3), np.column_stack([gx.ravel(), gy.ravel()]))
     N = len(pose_lm)
-    ll, _ = lesson3.association_log_likelihoods(np.zeros((1, 3)), pose_lm[None], Sigma[None], np.ones((1, N), bool),
-                                                z, Q_DEMO, gate)
-    pick = lesson3.associate(ll.reshape(-1, 1, N), log_p0)[:, 0]
+    ll, _ = association_log_likelihoods(np.zeros((1, 3)), pose_lm[None], Sigma[None], np.ones((1, N), bool), z, Q_DEMO,
+                                        AssociationConfig().gate)
+    pick = associate(ll.reshape(-1, 1, N), log_p0)[:, 0]
     return gx, gy, pick.reshape(gx.shape)
 
 
@@ -132,13 +131,15 @@ def fig_da_threshold(ctx: FigureContext) -> Figure:
 def fig_da_existence(ctx: FigureContext) -> Figure:
     """Existence log-odds of a real post (detected 85 % of the time) and of a phantom seen once."""
     rng = ctx.rng("da_existence")
+    ex = ExistenceConfig()
     mu = np.array([[[5.0, 1.0], [4.0, -1.5]]])
     exists, odds = np.array([[True, True]]), np.zeros((1, 2))
     hist, seen_real = [], []
     for k in range(40):
         seen = np.array([[rng.random() < 0.85, k == 0]])
         seen_real.append(bool(seen[0, 0]))
-        odds, exists = lesson3.update_existence(np.zeros((1, 3)), mu, exists, odds, seen & exists, 9.0, np.pi)
+        odds, exists = update_existence(np.zeros((1, 3)), mu, exists, odds, seen & exists, 9.0, np.pi, ex.hit, ex.miss,
+                                        ex.remove_below, ex.max_odds)
         hist.append(np.where(exists[0], odds[0], np.nan))
     hist = np.array(hist)
     fig, ax = _fig(*HALF)
@@ -146,7 +147,7 @@ def fig_da_existence(ctx: FigureContext) -> Figure:
     ax.plot(hist[:, 1], "s-", ms=5, color=PALETTE.dead_reckoning, label="phantom, seen once")
     missed = np.flatnonzero(~np.array(seen_real))
     ax.plot(missed, hist[missed, 0], "x", ms=9, mew=2, color=PALETTE.truth, label="post missed")
-    ax.axhline(0.0, color="k", lw=1, ls="--", label="removed below 0")
+    ax.axhline(ex.remove_below, color="k", lw=1, ls="--", label=f"removed below {ex.remove_below:g}")
     ax.set_xlabel("scan")
     ax.set_ylabel("existence log-odds $\\ell$")
     fig.legend(loc="outside lower center", ncols=2, fontsize=11, frameon=False)
@@ -160,7 +161,7 @@ def fig_da_run(ctx: FigureContext) -> Figure:
     est, _, final, assoc = ambiguous_run(ctx)
     pose, log_w, mu, Sigma, exists, odds = final
     best = int(np.argmax(log_w))
-    conf = exists[best] & (odds[best] >= 3.0)
+    conf = exists[best] & (odds[best] >= ExistenceConfig().confirm)
     am = association_metrics(log.obs_id, assoc[best])
     fig, axes = _fig(*FULL, 1, 2)
     plot_estimate(axes[0], log, est, mu[best][conf], Sigma[best][conf], dead_reckoning=log.dead_reckoning(), legend=False)

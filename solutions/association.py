@@ -4,19 +4,25 @@ Each particle decides for itself which of its landmarks each observation
 belongs to, so wrong decisions die out with the particles that made them
 (Montemerlo et al. 2002; Nieto, Guivant, Nebot 2003):
 
-- **likelihood**: observation ``z_k`` against landmark ``n`` of particle
-  ``m`` has innovation ``nu = z_k - h(x_m, mu_mn)`` (bearing wrapped) and
-  covariance ``S = H Sigma H^T + Q``; its log-likelihood is
-  ``-d2/2 - log det(2 pi S)/2`` with the squared Mahalanobis distance
-  ``d2 = nu^T S^-1 nu``;
-- **gating**: pairs with ``d2`` above a chi-square gate are impossible;
-- **new-landmark threshold**: an observation whose best likelihood is below
-  ``p0`` starts a new landmark, and contributes ``p0`` to the weight;
+- **likelihood** (:func:`association_log_likelihoods`, lesson 3's task 1):
+  observation ``z_k`` against landmark ``n`` of particle ``m`` has innovation
+  ``nu = z_k - h(x_m, mu_mn)`` (bearing wrapped) and covariance
+  ``S = H Sigma H^T + Q``; its log-likelihood is ``-d2/2 - log det(2 pi S)/2``
+  with the squared Mahalanobis distance ``d2 = nu^T S^-1 nu``;
+- **gating**: pairs with ``d2`` above a chi-square gate (:func:`chi2_gate`)
+  are impossible;
+- **new-landmark threshold** (:func:`associate`, task 2): an observation
+  whose best likelihood is below ``p0`` starts a new landmark, and
+  contributes ``p0`` to the weight;
 - **mutual exclusion**: within one scan a landmark explains at most one
   observation. The joint decision that maximises the product of likelihoods
   (each new landmark counting ``p0``) is an assignment problem, solved per
   particle with the Hungarian method
-  (:func:`scipy.optimize.linear_sum_assignment`).
+  (:func:`scipy.optimize.linear_sum_assignment`);
+- **existence** (:func:`update_existence`, task 3; :class:`ExistenceConfig`):
+  each landmark's log-odds of existing grow when it is observed and shrink
+  when it should have been seen but was not, and landmarks begun by clutter
+  are removed.
 
 - **sampled association** (optional, ``AssociationConfig.sample``): instead
   of the most likely decision, each particle draws one in proportion to the
@@ -32,9 +38,13 @@ belongs to, so wrong decisions die out with the particles that made them
   chosen pairing's, since the choice was sampled (Montemerlo et al. 2002;
   Nieto, Guivant, Nebot 2003).
 
-Everything is vectorised across particles except the assignment itself; only
-landmarks near each particle's pose are considered, so the cost does not grow
-with the size of the map.
+Everything is vectorised across particles except the assignment itself. The
+filter (:class:`solutions.fastslam.FastSLAM`) considers only the landmarks
+near each particle's pose (:func:`candidate_landmarks`), so the cost does not
+grow with the size of the map; lesson 3's filter (:mod:`solutions.lesson3`)
+considers every landmark of each particle's map. How well the settings
+associate is measured by ``benchmarks/bench_association.py`` (results in
+``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -45,31 +55,49 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
+from sim.geometry import range_bearing
 from sim.linalg import inv2
-from solutions.models import LOG_2PI, innovation, measurement_jacobians, measurement_model
+from solutions.models import innovation, mahalanobis2, measurement_jacobians, measurement_model
 
 __all__ = [
+    "NEW",
+    "chi2_gate",
     "AssociationConfig",
+    "ExistenceConfig",
     "candidate_landmarks",
     "association_log_likelihoods",
     "associate",
     "sample_association",
     "gumbel_perturbed",
     "association_log_weight",
+    "update_existence",
 ]
 
 NEW = -1  #: association of an observation that starts a new landmark
+
+
+def chi2_gate(probability: float) -> float:
+    """Squared Mahalanobis distance below which a 2D innovation falls with ``probability``.
+
+    The quantile of the chi-square distribution with 2 degrees of freedom,
+    ``-2 log(1 - probability)``: ``chi2_gate(0.999)`` is about 13.8.
+    """
+    return float(-2.0 * np.log1p(-probability))
 
 
 @dataclass(frozen=True)
 class AssociationConfig:
     """Settings of maximum-likelihood data association.
 
+    Lesson 3's filter (:func:`solutions.lesson3.fastslam_step`) uses ``gate``,
+    ``new_log_likelihood`` and ``mutual_exclusion``; the kit's filter
+    (:class:`solutions.fastslam.FastSLAM`) all of them.
+
     Attributes
     ----------
     gate : float
-        Squared Mahalanobis distance beyond which a pairing is impossible
-        (``chi2_gate(0.999)``, about 13.8 for 2 dof).
+        Squared Mahalanobis distance beyond which a pairing is impossible:
+        99.9 % of the innovations of correct pairings fall inside.
     new_log_likelihood : float
         ``log p0``: an observation whose best pairing is less likely starts
         a new landmark (and this is its weight factor).
@@ -88,46 +116,25 @@ class AssociationConfig:
     confirmed_margin : float or None
         With an existence estimate: associate each scan with the confirmed
         landmarks first, and only the observations left over with the
-        tentative ones (see :class:`solutions.fastslam.ExistenceConfig`).
-        Otherwise a tentative landmark started by clutter next to a real
-        post, whose covariance is still wide, often explains the post's next
-        observation better than the post's own tight estimate, takes it, and
-        lives on as a copy of the post. A confirmed landmark takes part in
-        the first round only if its log-likelihood is within this margin of
-        the observation's best tentative one, so that a newly found post
-        next to a confirmed one still gets its own observations. ``None``:
-        one round over all landmarks. Measured while landmarks were confirmed
-        at 3 log-odds (now 6, see :class:`~solutions.fastslam.ExistenceConfig`):
-        on the ambiguous world
-        (``benchmarks/bench_association.py --seeds 20 --filter-seeds 2``,
-        M=100, worlds 0-19 and, with ``--first-seed 20``, worlds 20-39: 80
-        runs) the default of 5 associates 0.925 and 0.936 of the real
-        observations correctly against 0.875 and 0.884 in one round
-        (``--confirmed-margin none``), leaves 10 loops of 80 open instead of
-        19, and maps 1.04 instead of 1.09-1.10 times the true number of
-        landmarks; paired run by run on worlds 20-39 it is better in 24,
-        worse in 6. With M=50 (worlds 0-19) it is 0.888 against 0.832, 8
-        loops open against 12. On the whole Victoria Park run (``--part
-        victoria --filter-seeds 10``) the path is 11.4 +- 1.8 m from the GPS
-        against 12.1 +- 2.3 m. Margins of 2 and 10 did worse (0.896 and
-        0.898 on worlds 0-19). With landmarks confirmed at 6 it still counts
-        (worlds 0-19): 0.949 correct and 3 loops of 40 open, against 0.900
-        and 7 in one round. Pairings of real sightings with landmarks that
-        clutter began are what still opens loops: ``--oracle``, which forbids
-        them (it knows the true ids), associates 0.966 and leaves 2 loops of
-        40 open on the same runs (0.953 and 1 in one round, confirmed at 3).
+        tentative ones (:class:`ExistenceConfig`). Otherwise a tentative
+        landmark started by clutter next to a real post, whose covariance is
+        still wide, often explains the post's next observation better than
+        the post's own tight estimate, takes it, and lives on as a copy of the
+        post. A confirmed landmark takes part in the first round only if its
+        log-likelihood is within this margin of the observation's best
+        tentative one, so that a newly found post next to a confirmed one
+        still gets its own observations. ``None``: one round over all
+        landmarks, as in lesson 3.
     sample : bool
         Draw each particle's association in proportion to the likelihoods
         (:func:`sample_association`) instead of taking the most likely one;
         the weight factor is then :func:`association_log_weight`. Off by
-        default: on the ambiguous world (one round, confirmed at 3, seeds 0-19) it associated
-        only 0.53 of the observations correctly and mapped 1.8 times the true
-        number of landmarks, since it starts a new landmark for about one in
-        a hundred sightings that a mapped one explains well, and the
-        marginalised weight does not penalise the copy.
+        default: the marginalised weight does not penalise a particle that
+        starts a new landmark for a sighting that a mapped one explains well,
+        so copies of landmarks accumulate.
     """
 
-    gate: float = 13.8
+    gate: float = chi2_gate(0.999)
     new_log_likelihood: float = -8.0
     mutual_exclusion: bool = True
     search_margin: float = 2.0
@@ -144,6 +151,60 @@ class AssociationConfig:
             raise ValueError("new_log_likelihood must be finite")
         if self.confirmed_margin is not None and not (np.isfinite(self.confirmed_margin) and self.confirmed_margin >= 0):
             raise ValueError(f"confirmed_margin must be None or a finite number >= 0, got {self.confirmed_margin}")
+
+
+@dataclass(frozen=True)
+class ExistenceConfig:
+    """Existence log-odds of landmarks under unknown data association (see :func:`update_existence`).
+
+    A new landmark starts at ``hit``; each scan adds ``hit`` when it is
+    observed and ``miss`` (not positive) when it should have been seen - within
+    ``range_fraction`` of the sensor's maximum range and within its field of
+    view from the particle's pose - but was not. It is removed when its
+    log-odds fall below ``remove_below``; they never exceed ``max_odds``, so
+    that a landmark that disappears is forgotten in bounded time, after
+    ``(max_odds - remove_below) / -miss`` scans in view. Clutter seen once is
+    gone after ``(hit - remove_below) / -miss`` scans in view, while a real
+    landmark detected with probability ``p`` gains ``p hit + (1 - p) miss``
+    per scan. ``range_fraction`` stays below 1 because a real landmark near
+    the range limit that a particle places slightly too close would count as
+    missed.
+
+    Landmarks below ``confirm`` are tentative. The kit's filter
+    (:class:`solutions.fastslam.FastSLAM`) keeps and uses them, but its
+    reported map leaves them out (clutter seen once far away may never be
+    checked again), it associates the confirmed ones first
+    (:attr:`AssociationConfig.confirmed_margin`), and unless
+    ``weigh_tentative`` a sighting that a tentative landmark explains weighs
+    the particle like a new landmark (``p0``), not by its likelihood (and, in
+    FastSLAM 2.0, does not steer the particle's proposal). A tentative
+    landmark may be clutter, or a copy of a post begun by a sighting that fell
+    just outside the post's gate; weighted by its likelihood, such a copy,
+    still wide and so explaining the next sighting well, wins its particle the
+    resampling over the particles that gave the sighting to the confirmed
+    post, and lives on as a duplicate. A real post in view is confirmed after
+    about ``confirm / (p hit + (1 - p) miss)`` scans, and stays confirmed
+    through ``(max_odds - confirm) / -miss`` scans in view without a sighting.
+    Lesson 3's filter reports the landmarks at ``confirm`` or above too, but
+    associates in one round and weighs every pairing by its likelihood.
+    """
+
+    hit: float = 1.0
+    miss: float = -0.25
+    remove_below: float = 0.0
+    confirm: float = 6.0
+    max_odds: float = 8.0
+    range_fraction: float = 0.9
+    weigh_tentative: bool = False
+
+    def __post_init__(self) -> None:
+        if not (self.hit > 0 >= self.miss):
+            raise ValueError(f"existence hit must be positive and miss not positive, got {self.hit}, {self.miss}")
+        if not (self.remove_below < self.hit and self.remove_below < self.confirm <= self.max_odds):
+            raise ValueError(f"existence thresholds must satisfy remove_below < hit and remove_below < confirm <= "
+                             f"max_odds, got {self.remove_below}, {self.hit}, {self.confirm}, {self.max_odds}")
+        if not 0 < self.range_fraction <= 1:
+            raise ValueError(f"range_fraction must be in (0, 1], got {self.range_fraction}")
 
 
 def candidate_landmarks(
@@ -176,47 +237,54 @@ def association_log_likelihoods(
     pose: NDArray[np.float64],
     mu: NDArray[np.float64],
     Sigma: NDArray[np.float64],
-    valid: NDArray[np.bool_],
+    exists: NDArray[np.bool_],
     z: NDArray[np.float64],
     Q: ArrayLike,
     gate: float,
     pose_cov: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Log-likelihood of every observation against every candidate landmark, gated.
+    """Log-likelihood of every observation against every landmark of every particle, gated.
 
     Parameters
     ----------
-    pose : (M, 3)
-    mu : (M, C, 2), Sigma : (M, C, 2, 2), valid : (M, C) bool
-        Each particle's candidate landmarks (invalid entries are padding).
-    z : (K, 2)
-    Q : (2, 2)
+    pose : (M, 3) ndarray, the particles' poses [m, m, rad]
+    mu : (M, N, 2) ndarray, Sigma : (M, N, 2, 2) ndarray, exists : (M, N) bool
+        Every particle's landmarks (slots with ``exists`` False hold none).
+    z : (K, 2) ndarray, the observations of one scan [m, rad]
+    Q : (2, 2) array_like, measurement noise
     gate : float
-    pose_cov : (M, 3, 3) or None
-        The pose's uncertainty, for FastSLAM 2.0, which associates before it
-        draws the pose: ``pose`` is then the motion model's mean and the
-        innovation covariance gains the pose term, ``S = H_x P H_x^T + H Sigma H^T + Q``.
-        ``None``: the pose is known (FastSLAM 1.0, after sampling).
+        Largest squared Mahalanobis distance of a possible pairing.
+    pose_cov : (M, 3, 3) ndarray or None
+        Not used in lesson 3 (leave it ``None``): the pose's uncertainty, for
+        FastSLAM 2.0, which associates before it draws the pose. ``pose`` is
+        then the motion model's mean and the innovation covariance gains the
+        pose term, ``S = H_x P H_x^T + H Sigma H^T + Q``.
 
     Returns
     -------
-    log_lik : (M, K, C) ndarray, ``-inf`` for padding and for pairs outside the gate
-    d2 : (M, K, C) ndarray, squared Mahalanobis distances (``inf`` for padding)
+    log_lik : (M, K, N) ndarray
+        ``log N(z_k; h(x_m, mu_mn), S_mn)`` with ``S = H Sigma H^T + Q``;
+        ``-inf`` for empty slots and for pairs outside the gate.
+    d2 : (M, K, N) ndarray
+        Squared Mahalanobis distances ``nu^T S^-1 nu``; ``inf`` for empty slots.
     """
     Q = np.asarray(Q, dtype=float)
-    safe_mu = np.where(valid[..., None], mu, pose[:, None, :2] + 1.0)  # padding: any point off the pose
-    H, H_x = measurement_jacobians(pose[:, None, :], safe_mu)
-    S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q  # (M, C, 2, 2): the same for every observation
+    z = np.asarray(z, dtype=float)
+    # Empty slots hold no landmark: put a harmless point there so that the algebra stays finite.
+    mu = np.where(exists[..., None], mu, pose[:, None, :2] + 1.0)
+    # The landmark terms, (M, N, ...): they do not depend on the observation.
+    H, H_x = measurement_jacobians(pose[:, None, :], mu)
+    S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q  # innovation covariance
     if pose_cov is not None:
         S = S + H_x @ pose_cov[:, None] @ np.swapaxes(H_x, -1, -2)
-    S_inv, det = inv2(S)
-    nu = innovation(z[None, :, None, :], measurement_model(pose[:, None, None, :], safe_mu[:, None, :, :]))
-    n0, n1 = nu[..., 0], nu[..., 1]
-    Si = S_inv[:, None]
-    d2 = n0 * (Si[..., 0, 0] * n0 + Si[..., 0, 1] * n1) + n1 * (Si[..., 1, 0] * n0 + Si[..., 1, 1] * n1)
-    d2 = np.where(valid[:, None, :], d2, np.inf)
-    ll = -0.5 * d2 - 0.5 * np.log(det)[:, None, :] - LOG_2PI
-    return np.where(d2 <= gate, ll, -np.inf), d2
+    S_inv, det_S = inv2(S)
+    # Axes (particle m, observation k, landmark n): (M, K, N, 2) innovations, the bearing wrapped.
+    nu = innovation(z[None, :, None, :], measurement_model(pose[:, None, None, :], mu[:, None, :, :]))
+    d2 = mahalanobis2(nu, S_inv[:, None])  # squared Mahalanobis distance
+    d2 = np.where(exists[:, None, :], d2, np.inf)
+    log_lik = -0.5 * d2 - 0.5 * np.log(det_S[:, None]) - np.log(2.0 * np.pi)
+    log_lik = np.where(d2 <= gate, log_lik, -np.inf)  # the gate (and no empty slot)
+    return log_lik, d2
 
 
 def associate(log_lik: NDArray[np.float64], new_log_likelihood: float, mutual_exclusion: bool = True) -> NDArray[np.intp]:
@@ -316,3 +384,45 @@ def association_log_weight(log_lik: NDArray[np.float64], new_log_likelihood: flo
     options = np.concatenate([log_lik, np.full((M, K, 1), float(new_log_likelihood))], axis=2)
     top = options.max(axis=2, keepdims=True)  # finite: p0 is always an option
     return (top[..., 0] + np.log(np.exp(options - top).sum(axis=2))).sum(axis=1)
+
+
+def update_existence(
+    pose: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    exists: NDArray[np.bool_],
+    log_odds: NDArray[np.float64],
+    observed: NDArray[np.bool_],
+    view_range: float,
+    fov: float,
+    hit: float,
+    miss: float,
+    remove_below: float,
+    max_odds: float,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Update every mapped landmark's existence log-odds after a scan; remove the unlikely.
+
+    A landmark observed in the scan gains ``hit``; one that the particle
+    expected to see (within ``view_range`` and the field of view ``fov`` from
+    its pose) but did not observe gains ``miss`` (negative); others keep their
+    log-odds. The log-odds are capped at ``max_odds``. Landmarks whose log-odds
+    fall below ``remove_below`` are removed (``exists`` False, log-odds 0).
+
+    Parameters
+    ----------
+    pose : (M, 3) ndarray
+    mu : (M, N, 2) ndarray, exists : (M, N) bool, log_odds : (M, N) ndarray
+    observed : (M, N) bool, the landmarks each particle associated an observation with
+    view_range : float, [m], fov : float, [rad]
+    hit, miss, remove_below, max_odds : float
+        As in :class:`ExistenceConfig`.
+
+    Returns
+    -------
+    log_odds : (M, N) ndarray, exists : (M, N) bool, new arrays
+    """
+    z_hat = range_bearing(pose[:, None, :], mu)  # (M, N, 2)
+    in_view = exists & (z_hat[..., 0] <= view_range) & (np.abs(z_hat[..., 1]) <= 0.5 * fov)
+    log_odds = np.where(observed, log_odds + hit, np.where(in_view, log_odds + miss, log_odds))
+    log_odds = np.minimum(log_odds, max_odds)
+    keep = exists & (log_odds >= remove_below)
+    return np.where(keep, log_odds, 0.0), keep

@@ -28,9 +28,10 @@ import numpy as np
 
 from sim.cli import CommandError, Interrupted, check_writable_folder, deferred_interrupts, display_problem
 from sim.log import Log, format_bytes, load_log, memory_available, save_log
+from solutions.association import chi2_gate
 from solutions.cli import kept_message
 from solutions.evaluate import RunScore, format_score, score_run
-from solutions.fastslam import FastSLAM, FastSLAMConfig, FastSLAMResult, chi2_gate, run_fastslam
+from solutions.fastslam import FastSLAM, FastSLAMConfig, FastSLAMResult, run_fastslam
 
 __all__ = ["DemoError", "DemoOptions", "OutputFolder", "load_source", "run_demo", "demo_memory", "check_log", "main_demo", "MARKER", "KIT_FILES"]
 

@@ -3,7 +3,9 @@
 One core serves both variants; only the proposal differs:
 
 - FastSLAM 1.0 samples each particle's pose from the motion model and weights
-  it by the measurement likelihood of its landmark EKFs.
+  it by the measurement likelihood of its landmark EKFs. With known data
+  association its step is lesson 1's :func:`solutions.models.fastslam_step`,
+  run on the observed landmarks gathered from the map backend.
 - FastSLAM 2.0 (Montemerlo et al. 2003) samples from the proposal that also
   includes the current measurements: starting from the motion model's
   Gaussian ``N(g(x, u), R)``, each observed, already-mapped landmark refines
@@ -34,24 +36,26 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import apply_motion, wrap_angle
+from sim.linalg import inv2
 from sim.log import Log
 from sim.metrics import particle_mean_cov
 from solutions.association import (
     AssociationConfig,
+    ExistenceConfig,
     associate,
     association_log_likelihoods,
     association_log_weight,
     candidate_landmarks,
     gumbel_perturbed,
+    update_existence,
 )
 from solutions.maps import DenseMap
 from solutions.tree import TreeMap
 from solutions.models import (
-    LOG_2PI,
     effective_sample_size,
+    fastslam_step,
     gated_log_likelihood,
     innovation,
-    inv2,
     low_variance_resample,
     measurement_jacobians,
     measurement_model,
@@ -59,80 +63,9 @@ from solutions.models import (
     normalize_log_weights,
     sample_motion,
     update_landmarks,
-    update_landmarks_gated,
 )
 
-__all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam", "chi2_gate"]
-
-
-def chi2_gate(probability: float) -> float:
-    """Squared Mahalanobis distance below which a 2D innovation falls with ``probability``."""
-    return float(-2.0 * np.log1p(-probability))
-
-
-@dataclass(frozen=True)
-class ExistenceConfig:
-    """Existence log-odds of landmarks under unknown data association.
-
-    A landmark starts at ``hit``; each scan adds ``hit`` when it is observed
-    and ``miss`` (negative) when it should have been seen (within the
-    sensor's range and field of view from the particle's pose) but was not.
-    It is removed when its log-odds fall below ``remove_below``; they never
-    exceed ``max_odds``, so that a landmark that disappears is forgotten in
-    bounded time. Landmarks below ``confirm`` are tentative: the filter keeps
-    and uses them, but the reported map (:meth:`FastSLAM.landmarks`) leaves
-    them out, since clutter seen once far away may never be checked again. Clutter seen once is gone after a couple of scans, while a
-    real landmark detected with probability ``p`` gains ``p hit + (1-p) miss``
-    per scan.
-
-    Unless ``weigh_tentative``, a sighting that a tentative landmark explains
-    weighs the particle like a new landmark (``p0``), not by its likelihood
-    (and, in FastSLAM 2.0, does not steer the particle's proposal).
-    A tentative landmark may be clutter, or a copy of a post begun by a
-    sighting that fell just outside the post's gate. Weighted by its
-    likelihood, such a copy, still wide and so explaining the next sighting
-    well, wins its particle the resampling over particles that gave the
-    sighting to the confirmed post, and lives on as a duplicate; at a loop
-    closure the copies made from the first sightings of the old place win
-    over the particles that recognise it. On the ambiguous world (M=100,
-    ``benchmarks/bench_association.py``, seeds 0-9 and 10-19, associating in
-    one round: ``confirmed_margin=None``) leaving tentative landmarks out of
-    the weights raised the share of correctly associated observations from
-    0.73 and 0.69 to 0.85 and 0.85, the loops closed from 10 to 13 of the 20
-    runs, and the landmark count came down from 1.31 to 1.10 times the truth.
-
-    A landmark is confirmed at 6 and capped at 8. A real post in view gains
-    about 0.8 per scan and is confirmed in under a second at 10 Hz, and
-    the cap keeps a confirmed post confirmed through 8 scans in view
-    without a sighting. A copy that clutter began beside a post, though,
-    must take five of the post's sightings before it counts in the weights
-    and takes part in the first round of confirmed-first association
-    (:attr:`AssociationConfig.confirmed_margin`); at 3 (capped at 6) two
-    were enough. On the ambiguous world (``benchmarks/bench_association.py``,
-    M=100, 120 runs: worlds 0-19 and 20-39 with ``--filter-seeds 2``, worlds
-    40-79 with one) this associates 0.949, 0.976 and 0.951 of the real
-    observations correctly against 0.925, 0.936 and 0.946, and leaves 7
-    loops of the 120 open against 14 (better in 26 runs, worse in 15); with
-    M=50 (worlds 0-19, 40 runs) 0.915 against 0.888. The final map holds
-    0.98 times the true number of landmarks (1.04 before). On the whole
-    Victoria Park run (``--part victoria --filter-seeds 10``) the path is
-    12.1 +- 3.3 m from the GPS against 11.4 +- 1.8 m, within the spread.
-    """
-
-    hit: float = 1.0
-    miss: float = -0.25
-    remove_below: float = 0.0
-    confirm: float = 6.0
-    max_odds: float = 8.0
-    range_fraction: float = 0.9  # "should have been seen" within this fraction of max_range
-    weigh_tentative: bool = False
-
-    def __post_init__(self) -> None:
-        if not (self.hit > 0 > self.miss):
-            raise ValueError("existence hit must be positive and miss negative")
-        if not (self.remove_below < self.confirm <= self.max_odds):
-            raise ValueError(f"existence thresholds must satisfy remove_below < confirm <= max_odds, got "
-                             f"{self.remove_below}, {self.confirm}, {self.max_odds}")
+__all__ = ["FastSLAMConfig", "FastSLAM", "FastSLAMResult", "run_fastslam"]
 
 
 @dataclass(frozen=True)
@@ -153,17 +86,19 @@ class FastSLAMConfig:
         Measurement noise; ``None`` takes the log's.
     gate : float or None
         Squared Mahalanobis distance beyond which a particle treats an
-        observation as an outlier (see :func:`solutions.models.ekf_update_gated`);
-        ``None`` accepts everything. ``chi2_gate(0.999)`` suits real data.
+        observation as an outlier: it leaves the landmark unchanged and
+        weighs the particle by ``gate_tail`` (the ``gate`` of
+        :func:`solutions.models.ekf_update`); ``None`` accepts everything.
+        :func:`solutions.association.chi2_gate` ``(0.999)`` suits real data.
     gate_tail : "huber" or "flat"
         The weight of an observation beyond the gate
         (:func:`solutions.models.gated_log_likelihood`): ``"huber"`` keeps
         telling the particles apart (log-likelihood linear in the
         Mahalanobis distance), ``"flat"`` gives every particle beyond the
-        gate the same weight. With ``"flat"`` a filter whose whole cloud has
-        drifted beyond the gate of correct sightings ignores them and stays
-        lost (MR.CLAM Dataset6 Robot3: 3.6 m trajectory RMSE against 0.24 m
-        with ``"huber"``).
+        gate the same weight, so a filter whose whole cloud has drifted
+        beyond the gate of correct sightings ignores them and stays lost.
+        ``benchmarks/bench_fastslam.py real`` compares the two on MR.CLAM
+        (``benchmarks/RESULTS.md``, section ``fastslam.real``).
     keep_history : bool
         Keep every step's particle poses and resampling ancestry, needed for
         the best particle's path and animations (``T M`` poses of memory).
@@ -179,9 +114,11 @@ class FastSLAMConfig:
         and mutual exclusion (:mod:`solutions.association`, settings ``da``);
         observation ids are then ignored.
     da : AssociationConfig
+        With ``association="ml"``: the association's settings.
     existence : ExistenceConfig or None
         With ``association="ml"``: the existence estimate that removes
-        spurious landmarks (``None`` keeps every landmark).
+        spurious landmarks (:func:`solutions.association.update_existence`;
+        ``None`` keeps every landmark).
     """
 
     n_particles: int = 100
@@ -305,10 +242,9 @@ class FastSLAM:
         if self.config.variant == "2.0" and len(slots):
             self.pose, log_lik = self._propose_fastslam2(u, z, slots)
             self._update_landmarks(z, slots)
+            self.log_w = normalize_log_weights(self.log_w + log_lik)
         else:
-            self.pose = sample_motion(self.pose, u, self.alpha, self.rng)
-            log_lik = self._update_landmarks(z, slots)
-        self.log_w = normalize_log_weights(self.log_w + log_lik)
+            self._fastslam1_step(u, z, slots)
         return len(slots) * self.n_particles
 
     def resample_if_needed(self) -> NDArray[np.intp] | None:
@@ -364,6 +300,24 @@ class FastSLAM:
         self.map.reserve(len(self.landmark_ids))
         return slots
 
+    def _fastslam1_step(self, u: NDArray, z: NDArray, slots: NDArray[np.intp]) -> None:
+        """FastSLAM 1.0: lesson 1's step (:func:`solutions.models.fastslam_step`) on the observed landmarks.
+
+        They are gathered from the map backend and scattered back. The step does not resample
+        (``resample_threshold=0``): :meth:`resample_if_needed` does, with the same rule, and hands out the
+        indices for the history. Further sightings of a landmark seen twice in one scan update it in turn.
+        """
+        first, *later = _unique_passes(slots)
+        mu, Sigma, exists = self.map.gather(slots[first])
+        self.pose, self.log_w, mu, Sigma, _, _ = fastslam_step(
+            self.pose, self.log_w, mu, Sigma, exists, u, z[first], np.arange(len(first)), self.alpha, self.Q,
+            self.rng, resample_threshold=0.0, gate=self.config.gate, tail=self.config.gate_tail,
+        )
+        self.map.scatter(slots[first], mu, Sigma)
+        if later:
+            rest = np.concatenate(later)
+            self.log_w = normalize_log_weights(self.log_w + self._update_landmarks(z[rest], slots[rest]))
+
     def _update_landmarks(self, z: NDArray, slots: NDArray[np.intp]) -> NDArray[np.float64]:
         """EKF-update (or initialise) the observed landmarks from the current poses.
 
@@ -373,10 +327,7 @@ class FastSLAM:
         for sel in _unique_passes(slots):
             s = slots[sel]
             mu, Sigma, exists = self.map.gather(s)
-            if self.config.gate is None:
-                mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q)
-            else:
-                mu, Sigma, ll = update_landmarks_gated(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate, self.config.gate_tail)
+            mu, Sigma, ll = update_landmarks(self.pose, mu, Sigma, exists, z[sel], self.Q, self.config.gate, self.config.gate_tail)
             log_lik += ll
             self.map.scatter(s, mu, Sigma)
         return log_lik
@@ -403,13 +354,14 @@ class FastSLAM:
         cand = candidate_landmarks(pose, mu_all, exists_all, reach)  # (M, C), -1 padded
         valid = cand >= 0
         cand0 = np.where(valid, cand, 0)
+        C = cand.shape[1]
         mu_c, Sigma_c, _ = self.map.gather(cand0)
         ll, d2 = association_log_likelihoods(pose, mu_c, Sigma_c, valid, z, self.Q, da.gate, pose_cov=P)
-        ll, d2 = self._allowed_pairings(cand, ll, d2)
         ex = self.config.existence
+        odds_c = self.map.gather_odds(cand0) if ex is not None and C else None  # (M, C) existence log-odds
         tentative = None  # (M, C): candidates below the confirmation odds, where needed
-        if ex is not None and cand.shape[1] and (da.confirmed_margin is not None or (da.sample and not ex.weigh_tentative)):
-            tentative = valid & (self.map.gather_odds(cand0) < ex.confirm)
+        if odds_c is not None and (da.confirmed_margin is not None or (da.sample and not ex.weigh_tentative)):
+            tentative = valid & (odds_c < ex.confirm)
         if da.sample:
             # Draw the decisions (see sample_association): perturb the log-likelihoods, then decide as below.
             ll_w = ll if tentative is None or ex.weigh_tentative else np.where(tentative[:, None, :], -np.inf, ll)
@@ -434,7 +386,7 @@ class FastSLAM:
         ignored = unexplained & (d2.min(axis=2, initial=np.inf) <= (da.new_gate if da.new_gate is not None else -1.0))
         new = unexplained & ~ignored
         fresh = self.n_slots[:, None] + np.cumsum(new, axis=1) - 1
-        old = np.take_along_axis(cand0, np.maximum(choice, 0), axis=1) if cand.shape[1] else fresh
+        old = np.take_along_axis(cand0, np.maximum(choice, 0), axis=1) if C else fresh
         slots = np.where(new, fresh, np.where(ignored, -1, old))
         self.n_slots = self.n_slots + new.sum(axis=1)
         self.map.reserve(int(self.n_slots.max()) if M else 0)
@@ -453,6 +405,14 @@ class FastSLAM:
                     steer &= prior_odds >= ex.confirm
                 mean, P, ll_steer = self._refine_proposal(pose, P, z, mu, Sigma, steer, None)
                 self.pose = _draw(mean, P, self.rng)
+        if odds_c is not None:
+            # The existence estimate, from the final poses: candidates observed gain, those missed lose.
+            seen = np.zeros((M, C + 1), dtype=bool)
+            np.put_along_axis(seen, np.where(choice >= 0, choice, C), True, axis=1)
+            seen = seen[:, :C]
+            odds_new, keep = update_existence(self.pose, mu_c, valid, odds_c, seen, ex.range_fraction * self.max_range,
+                                              self.fov, ex.hit, ex.miss, ex.remove_below, ex.max_odds)
+        if used.any():
             mu, Sigma, ll_upd = update_landmarks(self.pose, mu, Sigma, exists & used, z, self.Q)
             if fastslam2:
                 # The weight is the proposal's predictive likelihood; a tentative landmark's sighting weighs p0.
@@ -466,38 +426,21 @@ class FastSLAM:
                     ll_upd = ll_upd + np.where(on_tentative, da.new_log_likelihood - picked, 0.0).sum(axis=1)
             log_lik = log_lik + ll_upd
             odds = None
-            if ex is not None:
-                odds = np.where(new, ex.hit, np.minimum(prior_odds + ex.hit, ex.max_odds))
+            if ex is not None:  # a new landmark starts at one hit; the others as update_existence says
+                odds = np.where(new, ex.hit, np.take_along_axis(odds_new, np.maximum(choice, 0), axis=1) if C else 0.0)
             self.map.scatter(slots0, mu, Sigma, mask=None if used.all() else used, odds=odds)
-        if self.config.existence is not None and cand.shape[1]:
-            self._forget_missed(cand0, valid, mu_c, choice)
+        if odds_c is not None:
+            self._forget_missed(cand0, mu_c, Sigma_c, keep & ~seen & (odds_new != odds_c), valid & ~keep, odds_new)
         return weight if da.sample else log_lik
 
-    def _allowed_pairings(self, cand: NDArray[np.intp], ll: NDArray, d2: NDArray) -> tuple[NDArray, NDArray]:
-        """Hook for diagnostics: the association log-likelihoods ``(M, K, C)`` of the candidates ``cand (M, C)``.
+    def _forget_missed(self, cand: NDArray, mu: NDArray, Sigma: NDArray, lowered: NDArray, gone: NDArray,
+                       odds: NDArray) -> None:
+        """Store the ``lowered`` log-odds ``odds`` of candidates ``cand (M, C)`` that a scan missed; remove the ``gone``.
 
-        The filter uses them as they are; a subclass may rule pairings out (``ll = -inf``, ``d2 = inf``), as
-        the oracle of ``benchmarks/bench_association.py`` does with the true ids.
+        ``mu``, ``Sigma``: the candidates' landmarks (unchanged by the scan, since it did not observe them).
         """
-        return ll, d2
-
-    def _forget_missed(self, cand: NDArray, valid: NDArray, mu_c: NDArray, choice: NDArray) -> None:
-        """Lower the log-odds of candidates that should have been seen but were not; drop the unlikely."""
-        ex = self.config.existence
-        M, C = cand.shape
-        r, b = np.moveaxis(measurement_model(self.pose[:, None, :], mu_c), -1, 0)
-        expected = valid & (r <= ex.range_fraction * self.max_range) & (np.abs(b) <= 0.5 * self.fov)
-        seen = np.zeros((M, C + 1), dtype=bool)
-        np.put_along_axis(seen, np.where(choice >= 0, choice, C), True, axis=1)
-        missed = expected & ~seen[:, :C]
-        if not missed.any():
-            return
-        odds = self.map.gather_odds(cand) + ex.miss
-        gone = missed & (odds < ex.remove_below)
-        keep = missed & ~gone
-        if keep.any():
-            mu, Sigma, _ = self.map.gather(cand)
-            self.map.scatter(cand, mu, Sigma, mask=keep, odds=odds)
+        if lowered.any():
+            self.map.scatter(cand, mu, Sigma, mask=lowered, odds=odds)
         if gone.any():
             self.map.remove(cand, gone)
 
@@ -541,11 +484,7 @@ class FastSLAM:
             new_P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ Z @ np.swapaxes(K, -1, -2)
             mean = np.where(ok[:, None], new_mean, mean)
             P = np.where(ok[:, None, None], 0.5 * (new_P + np.swapaxes(new_P, -1, -2)), P)
-            if gate is None:
-                ll = -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
-            else:
-                ll = gated_log_likelihood(d2, det, gate, self.config.gate_tail)
-            log_w += np.where(ok_j, ll, 0.0)
+            log_w += np.where(ok_j, gated_log_likelihood(d2, det, gate, self.config.gate_tail), 0.0)
         return mean, P, log_w
 
 
@@ -637,7 +576,6 @@ def run_fastslam(
     *,
     progress: bool = False,
     callback: Callable[[int, FastSLAM], None] | None = None,
-    filter_class: type[FastSLAM] | None = None,
 ) -> FastSLAMResult:
     """Run FastSLAM over a whole log.
 
@@ -651,11 +589,9 @@ def run_fastslam(
     callback : callable(step, filter) or None
         Called after every step's update, before resampling decisions are
         recorded; use it to take animation frames.
-    filter_class : subclass of FastSLAM or None
-        The filter to run (default :class:`FastSLAM`), e.g. a diagnostic subclass.
     """
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    slam = (filter_class or FastSLAM)(config, log.initial_pose, log.alpha, log.Q, rng, max_range=log.max_range, fov=log.fov)
+    slam = FastSLAM(config, log.initial_pose, log.alpha, log.Q, rng, max_range=log.max_range, fov=log.fov)
     T, M = log.n_steps, config.n_particles
     mean = np.empty((T, 3))
     cov = np.empty((T, 3, 3))

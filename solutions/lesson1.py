@@ -1,10 +1,12 @@
-"""Reference of lesson 1's complete filter: FastSLAM 1.0, known data association.
+"""Lesson 1, the basic filter (FastSLAM 1.0, known data association): which reference functions are its tasks.
 
-The filter step and loop that students write last, composed of the pieces in
-:mod:`solutions.models`, on plain arrays: ``pose (M, 3)``, ``log_w (M,)``,
-``mu (M, N, 2)``, ``Sigma (M, N, 2, 2)``, ``exists (M, N)``. The lesson's
-notebook gets these functions' bodies as its solution cells; the kit's full
-filter with history, FastSLAM 2.0 and gating is :mod:`solutions.fastslam`.
+Tasks 1 to 8a are functions of :mod:`solutions.models`, which the kit's filter
+(:class:`solutions.fastslam.FastSLAM`) calls: its FastSLAM 1.0 step is
+:func:`solutions.models.fastslam_step` on the observed landmarks gathered from
+its map. Task 8b, :func:`run_filter`, is the lesson's own loop over a log on
+plain arrays; the kit's loop, with map backends, history and FastSLAM 2.0, is
+:func:`solutions.fastslam.run_fastslam` (the two are tested against each other).
+The notebook gets these functions' bodies as its solution cells.
 """
 
 from __future__ import annotations
@@ -12,75 +14,14 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from sim.log import Log
+from sim.log import Log, landmark_slots
 from sim.metrics import particle_mean_cov
-from sim.log import landmark_slots
-from solutions.models import (
-    effective_sample_size,
-    low_variance_resample,
-    normalize_log_weights,
-    sample_motion,
-    update_landmarks,
-)
+from solutions import models
+from solutions.models import fastslam_step
 
-__all__ = ["fastslam_step", "run_filter"]
-
-
-def fastslam_step(
-    pose: NDArray[np.float64],
-    log_w: NDArray[np.float64],
-    mu: NDArray[np.float64],
-    Sigma: NDArray[np.float64],
-    exists: NDArray[np.bool_],
-    u: ArrayLike,
-    z: NDArray[np.float64],
-    slots: NDArray[np.intp],
-    alpha: ArrayLike,
-    Q: ArrayLike,
-    rng: np.random.Generator,
-    resample_threshold: float = 0.5,
-) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, float]:
-    """One step of FastSLAM 1.0 with known data association.
-
-    Sample every particle's new pose, update (or initialise) the observed
-    landmarks in every particle's map, multiply the weights by the
-    measurement likelihoods, and resample (low variance) when the effective
-    sample size falls below ``resample_threshold * M``.
-
-    Parameters
-    ----------
-    pose : (M, 3) ndarray, log_w : (M,) ndarray
-    mu : (M, N, 2) ndarray, Sigma : (M, N, 2, 2) ndarray, exists : (M, N) bool
-        The particle set before the step (not modified).
-    u : (3,) array_like, the odometry increments ``(rot1, trans, rot2)``
-    z : (K, 2) ndarray, the observations of this step
-    slots : (K,) int, the map slot of each observation (no slot twice)
-    alpha : (4,) array_like, Q : (2, 2) array_like
-    rng : numpy.random.Generator
-    resample_threshold : float
-
-    Returns
-    -------
-    pose, log_w, mu, Sigma, exists : the particle set after the step (new arrays),
-        with normalised log-weights
-    n_eff : float, the effective sample size before resampling
-    """
-    pose = sample_motion(pose, u, alpha, rng)
-    mu, Sigma, exists = mu.copy(), Sigma.copy(), exists.copy()
-    if len(slots):
-        mu_k, Sigma_k, log_lik = update_landmarks(pose, mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q)
-        mu[:, slots], Sigma[:, slots], exists[:, slots] = mu_k, Sigma_k, True
-        log_w = log_w + log_lik  # weights multiply: log-weights add
-    log_w = normalize_log_weights(log_w)
-    n_eff = effective_sample_size(log_w)
-    M = len(log_w)
-    if n_eff < resample_threshold * M:
-        idx = low_variance_resample(log_w, rng)
-        pose, mu, Sigma, exists = pose[idx], mu[idx], Sigma[idx], exists[idx]
-        log_w = np.full(M, -np.log(M))
-    return pose, log_w, mu, Sigma, exists, n_eff
+__all__ = ["FUNCTIONS", "run_filter"]
 
 
 def run_filter(
@@ -124,3 +65,22 @@ def run_filter(
         if callback is not None:
             callback(k, pose, log_w, mu, Sigma, exists)
     return estimate, n_eff, (pose, log_w, mu, Sigma, exists)
+
+
+#: The graded functions of lesson 1 by name, in the notebook's order: the reference's own functions.
+FUNCTIONS: dict[str, Callable] = {
+    f.__name__: f
+    for f in (
+        models.motion_std,
+        models.sample_motion,
+        models.measurement_jacobians,
+        models.landmark_init,
+        models.ekf_update,
+        models.update_landmarks,
+        models.normalize_log_weights,
+        models.effective_sample_size,
+        models.low_variance_resample,
+        models.fastslam_step,
+        run_filter,
+    )
+}

@@ -1,4 +1,12 @@
-"""The pieces of FastSLAM that students write in lesson 1, as the reference.
+"""FastSLAM's models and its FastSLAM 1.0 step: the functions students write in lesson 1, as the reference.
+
+The functions of lesson 1's tasks (see :data:`solutions.lesson1.FUNCTIONS`)
+are the ones the reference filter :class:`solutions.fastslam.FastSLAM` calls.
+Where the kit needs more than the lesson teaches (an outlier gate for real
+data), that is a parameter whose default is the lesson's behaviour. The other
+functions here (the motion model's Jacobian and covariance, the innovation,
+the Mahalanobis distance and the gated likelihood) serve FastSLAM 2.0, data
+association and the gate.
 
 Every function is pure and vectorised: leading axes broadcast, so one call
 handles one particle or all ``M`` particles, one observation or ``K`` of
@@ -14,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
-from sim.linalg import inv2  # re-exported: solutions.models.inv2 stays valid
+from sim.linalg import inv2
 
 __all__ = [
     "motion_std",
@@ -26,15 +34,14 @@ __all__ = [
     "landmark_init",
     "innovation",
     "ekf_update",
-    "ekf_update_gated",
+    "mahalanobis2",
+    "outlier_gate",
     "gated_log_likelihood",
     "update_landmarks",
-    "update_landmarks_gated",
-    "gaussian_log_likelihood",
-    "inv2",
     "normalize_log_weights",
     "effective_sample_size",
     "low_variance_resample",
+    "fastslam_step",
 ]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -205,49 +212,14 @@ def innovation(z: ArrayLike, z_hat: ArrayLike) -> NDArray[np.float64]:
     return nu
 
 
-def gaussian_log_likelihood(nu: NDArray[np.float64], S: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``log N(nu; 0, S)`` for 2D innovations.
-
-    Parameters
-    ----------
-    nu : (..., 2) ndarray
-    S : (..., 2, 2) ndarray, positive definite
-
-    Returns
-    -------
-    (...) ndarray
-    """
-    S_inv, det = inv2(S)
-    return _log_normal(nu, S_inv, det)
-
-
-def _ekf(mu, Sigma, pose, z, Q):
-    """The EKF algebra of :func:`ekf_update`, also returning the innovation, S^-1 and det S (for gating).
-
-    :func:`ekf_update` spells the same algebra out in full, because its body is
-    lesson 1's reference solution and must stand on its own.
-    """
-    z_hat = measurement_model(pose, mu)
-    H, _ = measurement_jacobians(pose, mu)
-    Ht = np.swapaxes(H, -1, -2).copy()
-    Sigma_Ht = Sigma @ Ht
-    S = H @ Sigma_Ht + Q
-    S_inv, det = inv2(S)
-    K = Sigma_Ht @ S_inv
-    nu = innovation(z, z_hat)
-    mu_new = mu + (K @ nu[..., None])[..., 0]
-    # Sigma - K S K^T = (I - K H) Sigma, written so that it is symmetric by construction.
-    Sigma_new = Sigma - K @ (S @ np.swapaxes(K, -1, -2))
-    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))
-    return mu_new, Sigma_new, nu, S_inv, det
-
-
 def ekf_update(
     mu: NDArray[np.float64],
     Sigma: NDArray[np.float64],
     pose: NDArray[np.float64],
     z: NDArray[np.float64],
     Q: ArrayLike,
+    gate: float | None = None,
+    tail: str = "huber",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """EKF update of landmarks observed from known poses.
 
@@ -258,6 +230,12 @@ def ekf_update(
     pose : (..., 3) ndarray, broadcastable against ``mu``
     z : (..., 2) ndarray, broadcastable against ``mu``
     Q : (2, 2) array_like
+    gate, tail : float or None, "huber" or "flat"
+        Not used in lesson 1 (leave them). The kit's filter on real data
+        treats an observation whose squared Mahalanobis distance
+        ``nu^T S^-1 nu`` exceeds ``gate`` as an outlier: its landmark stays
+        unchanged, and its ``log_lik`` follows the heavier ``tail`` of
+        :func:`solutions.models.gated_log_likelihood`.
 
     Returns
     -------
@@ -282,51 +260,64 @@ def ekf_update(
     Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))
     d2 = (nu[..., None, :] @ S_inv @ nu[..., :, None])[..., 0, 0]  # squared Mahalanobis distance
     log_lik = -0.5 * d2 - 0.5 * np.log(det_S) - np.log(2.0 * np.pi)
+    if gate is not None:  # the kit's outlier gate (not part of lesson 1)
+        inside, log_lik = outlier_gate(nu, S_inv, det_S, gate, tail)
+        mu_new = np.where(inside[..., None], mu_new, mu)
+        Sigma_new = np.where(inside[..., None, None], Sigma_new, Sigma)
     return mu_new, Sigma_new, log_lik
 
 
-def ekf_update_gated(
-    mu: NDArray[np.float64],
-    Sigma: NDArray[np.float64],
-    pose: NDArray[np.float64],
-    z: NDArray[np.float64],
-    Q: ArrayLike,
-    gate: float,
-    tail: str = "flat",
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """:func:`ekf_update` that rejects outliers by their Mahalanobis distance.
+def mahalanobis2(nu: NDArray[np.float64], S_inv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Squared Mahalanobis distances ``d2 = nu^T S^-1 nu`` of 2D innovations.
 
-    An observation whose squared Mahalanobis distance ``d2 = nu^T S^-1 nu``
-    exceeds ``gate`` leaves its landmark unchanged, so one outlier does not
-    drag the landmark away. Its likelihood (see :func:`gated_log_likelihood`)
-    is either the value at the gate's boundary (``tail="flat"``) or a Huber
-    tail that keeps falling, more slowly than the Gaussian
-    (``tail="huber"``), so that it bounds an outlier's influence without
-    wiping out the particles, yet still favours the particles that explain
-    the observation better.
+    Parameters
+    ----------
+    nu : (..., 2) ndarray, innovations (bearing wrapped, see :func:`innovation`)
+    S_inv : (..., 2, 2) ndarray, inverse innovation covariances, broadcastable against ``nu``
 
     Returns
     -------
-    mu, Sigma, log_lik : as :func:`ekf_update`
-    accepted : (...) bool ndarray
+    (...) ndarray
     """
-    mu_new, Sigma_new, nu, S_inv, det = _ekf(mu, Sigma, pose, z, np.asarray(Q, dtype=float))
-    d2 = _mahalanobis2(nu, S_inv)
-    ok = d2 <= gate
-    log_lik = gated_log_likelihood(d2, det, gate, tail)
-    return (
-        np.where(ok[..., None], mu_new, mu),
-        np.where(ok[..., None, None], Sigma_new, Sigma),
-        log_lik,
-        ok,
-    )
+    n0, n1 = nu[..., 0], nu[..., 1]
+    return n0 * (S_inv[..., 0, 0] * n0 + S_inv[..., 0, 1] * n1) + n1 * (S_inv[..., 1, 0] * n0 + S_inv[..., 1, 1] * n1)
 
 
-def gated_log_likelihood(d2: NDArray[np.float64], det_S: NDArray[np.float64], gate: float, tail: str = "flat") -> NDArray[np.float64]:
-    """Log-likelihood of 2D innovations with an outlier tail beyond the gate.
+def outlier_gate(
+    nu: NDArray[np.float64], S_inv: NDArray[np.float64], det_S: NDArray[np.float64], gate: float, tail: str = "huber"
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Which innovations fall inside a gate, and their log-likelihood with an outlier tail.
 
-    Inside the gate (``d2 <= gate``) it is the Gaussian ``-d2/2 - log(det S)/2 - log(2 pi)``.
-    Beyond it, ``tail`` chooses the squared distance used in its place:
+    The gate of :func:`ekf_update`: an innovation whose squared Mahalanobis
+    distance (:func:`mahalanobis2`) exceeds ``gate`` is an outlier; its
+    log-likelihood follows ``tail`` (:func:`gated_log_likelihood`). The gate
+    measures the distance itself, with the one formula that data association
+    uses too, whatever way the lesson's :func:`ekf_update` writes its ``d2``.
+
+    Parameters
+    ----------
+    nu : (..., 2) ndarray, S_inv : (..., 2, 2) ndarray, det_S : (...) ndarray
+        Innovations and the inverses and determinants of their covariances ``S``.
+    gate : float, positive
+    tail : "huber" or "flat"
+
+    Returns
+    -------
+    inside : (...) bool ndarray, ``d2 <= gate``
+    log_lik : (...) ndarray
+    """
+    d2 = mahalanobis2(nu, S_inv)
+    return d2 <= gate, gated_log_likelihood(d2, det_S, gate, tail)
+
+
+def gated_log_likelihood(
+    d2: NDArray[np.float64], det_S: NDArray[np.float64], gate: float | None = None, tail: str = "huber"
+) -> NDArray[np.float64]:
+    """Log-likelihood of 2D innovations from their Mahalanobis distance, with an outlier tail beyond a gate.
+
+    Inside the gate (``d2 <= gate``, or everywhere when ``gate`` is ``None``)
+    it is the Gaussian ``-d2/2 - log(det S)/2 - log(2 pi)``. Beyond it,
+    ``tail`` chooses the squared distance used in its place:
 
     - ``"flat"``: ``gate``, the value at the boundary. Every particle farther
       than the gate gets the same factor, so the observation no longer tells
@@ -345,31 +336,22 @@ def gated_log_likelihood(d2: NDArray[np.float64], det_S: NDArray[np.float64], ga
     ----------
     d2 : (...) ndarray, squared Mahalanobis distances ``nu^T S^-1 nu``
     det_S : (...) ndarray, ``det S``
-    gate : float, positive
-    tail : "flat" or "huber"
+    gate : float (positive) or None
+    tail : "huber" or "flat"
 
     Returns
     -------
     (...) ndarray
     """
-    if tail == "flat":
-        q = np.minimum(d2, gate)
-    elif tail == "huber":
-        q = np.where(d2 <= gate, d2, 2.0 * np.sqrt(gate * np.maximum(d2, gate)) - gate)
-    else:
+    if tail not in ("flat", "huber"):
         raise ValueError(f"tail must be 'flat' or 'huber', got {tail!r}")
+    if gate is None:
+        q = d2
+    elif tail == "flat":
+        q = np.minimum(d2, gate)
+    else:
+        q = np.where(d2 <= gate, d2, 2.0 * np.sqrt(gate * np.maximum(d2, gate)) - gate)
     return -0.5 * q - 0.5 * np.log(det_S) - LOG_2PI
-
-
-def _mahalanobis2(nu, S_inv):
-    """``nu^T S^-1 nu`` for stacks of 2-vectors."""
-    n0, n1 = nu[..., 0], nu[..., 1]
-    return n0 * (S_inv[..., 0, 0] * n0 + S_inv[..., 0, 1] * n1) + n1 * (S_inv[..., 1, 0] * n0 + S_inv[..., 1, 1] * n1)
-
-
-def _log_normal(nu, S_inv, det):
-    d2 = _mahalanobis2(nu, S_inv)
-    return -0.5 * d2 - 0.5 * np.log(det) - LOG_2PI
 
 
 # ------------------------------------------------------- landmark updates
@@ -380,6 +362,8 @@ def update_landmarks(
     exists: NDArray[np.bool_],
     z: NDArray[np.float64],
     Q: ArrayLike,
+    gate: float | None = None,
+    tail: str = "huber",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """FastSLAM's measurement step for the landmarks observed in one scan.
 
@@ -396,6 +380,7 @@ def update_landmarks(
     exists : (M, K) bool, whether each particle has mapped each landmark
     z : (K, 2) ndarray, the observations (no landmark twice)
     Q : (2, 2) array_like
+    gate, tail : not used in lesson 1 (leave them); passed to :func:`ekf_update`
 
     Returns
     -------
@@ -411,37 +396,7 @@ def update_landmarks(
         mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
         mu, Sigma = mu.copy(), Sigma.copy()
         mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
-    mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
-    if len(new_m):
-        mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
-    return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
-
-
-def update_landmarks_gated(
-    pose: NDArray[np.float64],
-    mu: NDArray[np.float64],
-    Sigma: NDArray[np.float64],
-    exists: NDArray[np.bool_],
-    z: NDArray[np.float64],
-    Q: ArrayLike,
-    gate: float,
-    tail: str = "flat",
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """:func:`update_landmarks` with outlier gating (see :func:`ekf_update_gated`).
-
-    An observation farther than ``gate`` (squared Mahalanobis distance) from a
-    mapped landmark leaves it unchanged and contributes the likelihood of
-    :func:`gated_log_likelihood` with ``tail``. Parameters and returns as
-    :func:`update_landmarks`.
-    """
-    pose = np.asarray(pose, dtype=float)
-    z = np.asarray(z, dtype=float)
-    new_m, new_k = np.nonzero(~exists)
-    if len(new_m):
-        mu_0, Sigma_0 = landmark_init(pose[new_m], z[new_k], Q)
-        mu, Sigma = mu.copy(), Sigma.copy()
-        mu[new_m, new_k], Sigma[new_m, new_k] = mu_0, Sigma_0
-    mu_u, Sigma_u, ll, _ = ekf_update_gated(mu, Sigma, pose[:, None, :], z[None], Q, gate, tail)
+    mu_u, Sigma_u, ll = ekf_update(mu, Sigma, pose[:, None, :], z[None], Q, gate, tail)
     if len(new_m):
         mu_u[new_m, new_k], Sigma_u[new_m, new_k] = mu_0, Sigma_0
     return mu_u, Sigma_u, np.where(exists, ll, 0.0).sum(axis=1)
@@ -488,3 +443,63 @@ def low_variance_resample(log_w: ArrayLike, rng: np.random.Generator) -> NDArray
     cumulative = np.cumsum(w)
     cumulative[-1] = 1.0  # guard against round-off leaving the last pointer unmatched
     return np.searchsorted(cumulative, pointers, side="right").astype(np.intp)
+
+
+# ------------------------------------------------------------ the filter step
+def fastslam_step(
+    pose: NDArray[np.float64],
+    log_w: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    exists: NDArray[np.bool_],
+    u: ArrayLike,
+    z: NDArray[np.float64],
+    slots: NDArray[np.intp],
+    alpha: ArrayLike,
+    Q: ArrayLike,
+    rng: np.random.Generator,
+    resample_threshold: float = 0.5,
+    gate: float | None = None,
+    tail: str = "huber",
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, float]:
+    """One step of FastSLAM 1.0 with known data association.
+
+    Sample every particle's new pose, update (or initialise) the observed
+    landmarks in every particle's map, multiply the weights by the
+    measurement likelihoods, and resample (low variance) when the effective
+    sample size falls below ``resample_threshold * M``.
+
+    Parameters
+    ----------
+    pose : (M, 3) ndarray, log_w : (M,) ndarray
+    mu : (M, N, 2) ndarray, Sigma : (M, N, 2, 2) ndarray, exists : (M, N) bool
+        The particle set before the step (not modified).
+    u : (3,) array_like, the odometry increments ``(rot1, trans, rot2)``
+    z : (K, 2) ndarray, the observations of this step
+    slots : (K,) int, the map slot of each observation (no slot twice)
+    alpha : (4,) array_like, Q : (2, 2) array_like
+    rng : numpy.random.Generator
+    resample_threshold : float
+        Resample when ``N_eff < resample_threshold * M`` (0: never).
+    gate, tail : not used in lesson 1 (leave them); passed to :func:`update_landmarks`
+
+    Returns
+    -------
+    pose, log_w, mu, Sigma, exists : the particle set after the step (new arrays),
+        with normalised log-weights
+    n_eff : float, the effective sample size before resampling
+    """
+    pose = sample_motion(pose, u, alpha, rng)
+    mu, Sigma, exists = mu.copy(), Sigma.copy(), exists.copy()
+    if len(slots):
+        mu_k, Sigma_k, log_lik = update_landmarks(pose, mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q, gate, tail)
+        mu[:, slots], Sigma[:, slots], exists[:, slots] = mu_k, Sigma_k, True
+        log_w = log_w + log_lik  # weights multiply: log-weights add
+    log_w = normalize_log_weights(log_w)
+    n_eff = effective_sample_size(log_w)
+    M = len(log_w)
+    if n_eff < resample_threshold * M:
+        idx = low_variance_resample(log_w, rng)
+        pose, mu, Sigma, exists = pose[idx], mu[idx], Sigma[idx], exists[idx]
+        log_w = np.full(M, -np.log(M))
+    return pose, log_w, mu, Sigma, exists, n_eff

@@ -11,13 +11,17 @@ from sim.synthetic import SyntheticWorld, simulate
 from solutions.association import (
     NEW,
     AssociationConfig,
+    ExistenceConfig,
     associate,
     association_log_likelihoods,
     association_log_weight,
     candidate_landmarks,
+    chi2_gate,
     sample_association,
+    update_existence,
 )
-from solutions.fastslam import ExistenceConfig, FastSLAM, FastSLAMConfig, run_fastslam
+from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
+from solutions.lesson3 import run_filter
 
 Q = np.diag([0.1**2, 0.02**2])
 
@@ -97,9 +101,12 @@ def test_sampled_association_runs_in_the_filter_and_is_seeded():
     cfg = replace(cfg, da=replace(cfg.da, sample=True))
     a, b = run_fastslam(log, cfg, rng=3), run_fastslam(log, cfg, rng=3)
     np.testing.assert_array_equal(a.path, b.path)
-    am = association_metrics(log.obs_id, a.obs_slot)
-    assert am.correct > 0.8
-    assert ate(a.path, log.truth).rmse_xy < 0.5
+    runs = [a] + [run_fastslam(log, cfg, rng=seed) for seed in range(3)]
+    assert all(association_metrics(log.obs_id, r.obs_slot).correct > 0.95 for r in runs)
+    # The path of a single run is a matter of luck with sampled decisions (from 0.1 m to the dead reckoning's
+    # error on this log): on average it is better than dead reckoning.
+    errors = [ate(r.path, log.truth).rmse_xy for r in runs]
+    assert np.mean(errors) < ate(log.dead_reckoning(), log.truth).rmse_xy, errors
 
 
 def test_candidates_are_the_landmarks_near_each_particle():
@@ -130,10 +137,10 @@ def test_clutter_created_landmarks_are_removed_while_real_ones_stay(variant):
     assert f.map.exists.sum(axis=1).max() == 2  # the clutter landmark is gone from every particle
 
 
-def _post_and_clutter(margin, clutter_y, cls=FastSLAM):
+def _post_and_clutter(margin, clutter_y):
     """One particle: a confirmed, tight landmark at (6, 0) and a tentative, wide one from clutter at (6, clutter_y)."""
     cfg = FastSLAMConfig(1, association="ml")
-    f = cls(replace(cfg, da=replace(cfg.da, confirmed_margin=margin)), [0, 0, 0], np.zeros(4), Q,
+    f = FastSLAM(replace(cfg, da=replace(cfg.da, confirmed_margin=margin)), [0, 0, 0], np.zeros(4), Q,
                  np.random.default_rng(0), max_range=10.0, fov=np.pi)
     for _ in range(30):
         f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.0]]), [-1])
@@ -168,34 +175,80 @@ def test_association_settings_are_checked():
         AssociationConfig(new_gate=1.0)
     with pytest.raises(ValueError, match="gate must be positive"):
         AssociationConfig(gate=0.0)
-    for confirm, max_odds in ((7.0, 6.0), (0.0, 6.0)):
-        with pytest.raises(ValueError, match="remove_below < confirm <= max_odds"):
-            ExistenceConfig(confirm=confirm, max_odds=max_odds)
+    for kw in ({"confirm": 7.0, "max_odds": 6.0}, {"confirm": 0.0}, {"remove_below": 1.5, "confirm": 2.0}):
+        with pytest.raises(ValueError, match="remove_below < hit and remove_below < confirm <= max_odds"):
+            ExistenceConfig(**kw)
+    with pytest.raises(ValueError, match="miss not positive"):
+        ExistenceConfig(miss=0.1)
+    ExistenceConfig(miss=0.0)  # no evidence from misses: landmarks are never removed
+    with pytest.raises(ValueError, match="range_fraction"):
+        ExistenceConfig(range_fraction=0.0)
 
 
-class _NoTentative(FastSLAM):
-    """Rules out every pairing with a tentative landmark through the diagnostic hook, once ``block`` is set."""
+def test_the_gate_is_the_chi_square_quantile():
+    from scipy.stats import chi2
 
-    block = True
-
-    def _allowed_pairings(self, cand, ll, d2):
-        if not self.block:
-            return ll, d2
-        tentative = (cand >= 0) & (self.map.gather_odds(np.maximum(cand, 0)) < self.config.existence.confirm)
-        return np.where(tentative[:, None, :], -np.inf, ll), np.where(tentative[:, None, :], np.inf, d2)
+    for p in (0.95, 0.99, 0.999):
+        assert chi2_gate(p) == pytest.approx(chi2.ppf(p, 2), rel=1e-12)
+    assert AssociationConfig().gate == chi2_gate(0.999)
 
 
-def test_a_subclass_can_rule_pairings_out_and_run_fastslam_runs_it():
-    # The sighting that the tentative landmark takes in the reference (see above) goes to the post instead.
-    f, post, clutter = _post_and_clutter(None, 0.35, cls=type("Later", (_NoTentative,), {"block": False}))
-    f.block = True
-    f.step([0, 0, 0], range_bearing(np.zeros(3), [[6.0, 0.25]]), [-1])
-    assert f.last_slots[0, 0] == post
-    log = simulate(SyntheticWorld(n_steps=60), rng=2)
-    kinds = set()
-    res = run_fastslam(log, FastSLAMConfig(5, association="ml"), rng=0, filter_class=_NoTentative,
-                       callback=lambda k, slam: kinds.add(type(slam)))
-    assert kinds == {_NoTentative} and np.isfinite(res.path).all()
+def test_the_likelihoods_of_candidates_are_those_of_the_whole_map():
+    # The kit's filter passes each particle's candidate landmarks (padded, in its own order), the lesson the whole
+    # map: every pairing gets the same log-likelihood and distance either way.
+    rng = np.random.default_rng(0)
+    M, N, K = 6, 9, 4
+    pose = np.column_stack([rng.normal(0, 1, (M, 2)), rng.uniform(-3, 3, M)])
+    mu = rng.uniform(-8, 8, (M, N, 2))
+    A = rng.normal(0, 0.3, (M, N, 2, 2))
+    Sigma = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
+    exists = rng.random((M, N)) < 0.7
+    z = np.column_stack([rng.uniform(1, 8, K), rng.uniform(-3.1, 3.1, K)])
+    ll, d2 = association_log_likelihoods(pose, mu, Sigma, exists, z, Q, 1e3)
+    cand = candidate_landmarks(pose, mu, exists, 6.0)
+    valid = cand >= 0
+    rows = np.arange(M)[:, None]
+    c0 = np.where(valid, cand, 0)
+    ll_c, d2_c = association_log_likelihoods(pose, mu[rows, c0], Sigma[rows, c0], valid, z, Q, 1e3)
+    for m in range(M):
+        cols = cand[m][valid[m]]
+        np.testing.assert_array_equal(ll_c[m][:, valid[m]], ll[m][:, cols])
+        np.testing.assert_array_equal(d2_c[m][:, valid[m]], d2[m][:, cols])
+        assert np.all(np.isneginf(ll_c[m][:, ~valid[m]])) and np.all(np.isposinf(d2_c[m][:, ~valid[m]]))
+    # No pose uncertainty is the same as none given (FastSLAM 2.0's variant against lesson 3's).
+    ll_0, d2_0 = association_log_likelihoods(pose, mu, Sigma, exists, z, Q, 1e3, pose_cov=np.zeros((M, 3, 3)))
+    np.testing.assert_allclose(ll_0, ll, rtol=1e-12)
+    np.testing.assert_allclose(d2_0, d2, rtol=1e-12)
+
+
+def test_existence_hits_misses_and_removal():
+    ex = ExistenceConfig()
+    pose = np.zeros((1, 3))
+    # 0: observed (at the cap), 1: in view and missed, 2: behind, 3: beyond the view range, 4: missed and removed
+    mu = np.array([[[3.0, 0.0], [4.0, 1.0], [-3.0, 0.0], [9.5, 0.0], [5.0, -1.0]]])
+    exists = np.ones((1, 5), bool)
+    odds = np.array([[ex.max_odds, 2.0, 2.0, 2.0, 0.1]])
+    observed = np.array([[True, False, False, False, False]])
+    out, keep = update_existence(pose, mu, exists, odds, observed, 9.0, np.pi, ex.hit, ex.miss, ex.remove_below,
+                                 ex.max_odds)
+    np.testing.assert_allclose(out[0], [ex.max_odds, 2.0 + ex.miss, 2.0, 2.0, 0.0])
+    assert keep[0].tolist() == [True, True, True, True, False]
+    assert odds[0, 1] == 2.0  # inputs unchanged
+
+
+@pytest.mark.parametrize("world", [dict(n_landmarks=25, n_steps=300), dict(n_steps=200)])
+def test_lesson3s_filter_is_the_kits_filter_in_one_round_with_every_pairing_weighed(world):
+    # The lesson's filter (plain arrays, the whole map, free slots reused) and the kit's (candidate landmarks, a map
+    # backend, slots appended) with the lesson's variant of the settings: the same estimate, draw for draw.
+    log = simulate(SyntheticWorld(**world), rng=5)
+    da, ex = AssociationConfig(confirmed_margin=None), ExistenceConfig(weigh_tentative=True)
+    est, n_eff, _, assoc = run_filter(log, 20, np.random.default_rng(3), da, ex)
+    res = run_fastslam(log, FastSLAMConfig(20, association="ml", da=da, existence=ex), rng=3)
+    np.testing.assert_array_equal(est, res.mean)
+    np.testing.assert_array_equal(n_eff, res.n_eff)
+    best = int(np.argmax(res.log_w[-1]))
+    np.testing.assert_array_equal(association_metrics(log.obs_id, assoc[best]).correct,
+                                  association_metrics(log.obs_id, res.obs_slot).correct)
 
 
 @pytest.mark.parametrize("weigh_tentative", [False, True])

@@ -521,8 +521,9 @@ def test_real_victoria_park_fastslam_prefix_follows_gps():
     1.8 m (seed 0), 2.5 m (seed 1); confirmed at 3, 3.2 and 2.7 m, and in
     one round 2.7 and 3.1 m; dead reckoning 102 m.
     """
+    from solutions.association import chi2_gate
     from solutions.evaluate import score_run
-    from solutions.fastslam import FastSLAMConfig, chi2_gate, run_fastslam
+    from solutions.fastslam import FastSLAMConfig, run_fastslam
 
     log = load_victoria_park(real_folder("victoria_park")).head(1500)
     result = run_fastslam(log, FastSLAMConfig(n_particles=50, gate=chi2_gate(0.999), association="ml"), rng=0)

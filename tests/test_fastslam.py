@@ -5,7 +5,8 @@ import pytest
 
 from sim.synthetic import SyntheticWorld, simulate
 from solutions import models as m
-from solutions.fastslam import FastSLAM, FastSLAMConfig, chi2_gate, run_fastslam
+from solutions.association import chi2_gate
+from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
 from solutions.maps import DenseMap
 
 
@@ -80,6 +81,46 @@ def test_negative_ids_are_ignored_with_known_association():
     f = make_filter(M=3)
     f.update([0, 0, 0], [[3, 0.2], [2, 0.1]], [-1, 7])
     assert f.landmark_ids == [7]
+
+
+@pytest.mark.parametrize("backend", ["dense", "tree"])
+def test_the_filter_steps_exactly_as_lesson_1s_loop(backend):
+    """FastSLAM 1.0's step is lesson 1's: the class and lesson 1's run_filter (same seed) agree bit for bit.
+
+    run_filter resamples in every step where N_eff is low, the last one included, as FastSLAM.step does.
+    """
+    from solutions.lesson1 import run_filter
+
+    log = simulate(SyntheticWorld(n_landmarks=15, n_steps=120), rng=2)
+    frames = []
+    estimate, n_eff, (pose, log_w, mu, Sigma, exists) = run_filter(
+        log, 20, np.random.default_rng(5), callback=lambda k, *particles: frames.append(particles))
+    f = FastSLAM(FastSLAMConfig(20, map_backend=backend), log.initial_pose, log.alpha, log.Q, np.random.default_rng(5))
+    resampled = 0
+    for k in range(log.n_steps):
+        info = f.step(log.u[k], *log.observations(k))
+        resampled += info.resampled
+        assert info.n_eff == n_eff[k]
+        np.testing.assert_array_equal(f.pose, frames[k][0])
+        np.testing.assert_array_equal(f.log_w, frames[k][1])
+        np.testing.assert_array_equal(f.mean_and_cov()[0], estimate[k])
+    assert 0 < resampled < log.n_steps
+    slot_of = {int(i): n for n, i in enumerate(log.landmark_id)}  # run_filter's slots (sim.log.landmark_slots)
+    for i in range(20):
+        ids, mu_i, Sigma_i = f.landmarks(i)
+        cols = [slot_of[int(j)] for j in ids]
+        assert sorted(cols) == np.flatnonzero(exists[i]).tolist()
+        np.testing.assert_array_equal(mu_i, mu[i, cols])
+        np.testing.assert_array_equal(Sigma_i, Sigma[i, cols])
+
+
+def test_fastslam_step_with_threshold_zero_never_resamples():
+    M = 8
+    args = (np.zeros((M, 3)), np.linspace(-30, 0, M), np.zeros((M, 1, 2)), np.zeros((M, 1, 2, 2)), np.zeros((M, 1), bool))
+    out = m.fastslam_step(*args, [0, 1.0, 0], np.array([[3.0, 0.1]]), np.array([0]), np.full(4, 0.01), np.diag([0.01, 0.001]),
+                          np.random.default_rng(0), resample_threshold=0.0)
+    assert out[5] < 2  # N_eff: almost one particle carries the weight
+    np.testing.assert_allclose(out[1], m.normalize_log_weights(args[1]))  # a first sighting: weights kept, no resampling
 
 
 @pytest.mark.parametrize("variant,M", [("1.0", 50), ("2.0", 10)])
@@ -233,8 +274,9 @@ def test_real_mrclam_robot3_the_flat_gate_locks_in_the_huber_tail_recovers():
     for tail in ("flat", "huber"):
         cfg = FastSLAMConfig(100, "1.0", gate=chi2_gate(0.999), gate_tail=tail, keep_history=False)
         rmse[tail] = score_run(log, run_fastslam(log, cfg, rng=0)).path_rmse
-    assert rmse["flat"] > 2.0  # measured 3.6 m (dead reckoning 3.8 m)
-    assert rmse["huber"] < 0.6  # measured 0.28 m (seed 0)
+    # the measured figures: benchmarks/RESULTS.md, section fastslam.real (robot 3, calibrated)
+    assert rmse["flat"] > 2.0
+    assert rmse["huber"] < 0.6
 
 
 @pytest.mark.data
@@ -244,5 +286,5 @@ def test_real_mrclam_robot1_fastslam2_under_0_3_m():
     log = _mrclam_log(1, **_MRCLAM_CALIBRATION)
     cfg = FastSLAMConfig(20, "2.0", gate=chi2_gate(0.999), keep_history=False, Q=tuple(map(tuple, 4 * log.Q)))
     s = score_run(log, run_fastslam(log, cfg, rng=0))
-    assert s.path_rmse < 0.27  # measured 0.19 m over seeds 0-1 (dead reckoning 1.9 m)
+    assert s.path_rmse < 0.27  # benchmarks/RESULTS.md, section fastslam.real (robot 1, calibrated, 2.0 M=20 Qx4)
     assert s.path_rmse < 0.2 * s.dr_rmse

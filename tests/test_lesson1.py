@@ -22,8 +22,6 @@ def course(tmp_path_factory) -> Path:
     return built_course(tmp_path_factory)
 
 
-
-
 # ----------------------------------------------------------- the reference
 def test_reference_filter_is_accurate_on_a_fixed_log():
     log = simulate(SyntheticWorld(n_steps=400), rng=3)
@@ -44,7 +42,7 @@ def test_reference_step_keeps_weights_without_resampling_and_resets_them_after()
     rng = np.random.default_rng(0)
     M, N = 6, 3
     args = (np.zeros((M, 3)), np.log(np.full(M, 1 / M)), np.zeros((M, N, 2)), np.zeros((M, N, 2, 2)), np.zeros((M, N), bool))
-    out = lesson1.fastslam_step(*args, np.array([0, 1.0, 0]), np.array([[3.0, 0.1]]), np.array([2]), np.full(4, 0.01),
+    out = models.fastslam_step(*args, np.array([0, 1.0, 0]), np.array([[3.0, 0.1]]), np.array([2]), np.full(4, 0.01),
                                 np.diag([0.01, 0.001]), rng, 0.5)
     assert out[4][:, 2].all() and not out[4][:, :2].any()
     np.testing.assert_allclose(out[1], -np.log(M))  # first sighting: weights unchanged
@@ -55,11 +53,9 @@ def test_reference_step_keeps_weights_without_resampling_and_resets_them_after()
 def test_solution_cells_are_the_reference_functions():
     nb = build_notebook(get_lesson(LESSON).source, LESSON)
     cells = {c.metadata["nbgrader"]["grade_id"]: c for c in nb.cells if "nbgrader" in c.metadata}
-    refs = {**{n: getattr(models, n) for n in ("motion_std", "sample_motion", "measurement_jacobians", "landmark_init",
-                                             "ekf_update", "update_landmarks", "normalize_log_weights",
-                                             "effective_sample_size", "low_variance_resample")},
-            "fastslam_step": lesson1.fastslam_step, "run_filter": lesson1.run_filter}
-    for name, fn in refs.items():
+    assert set(lesson1.FUNCTIONS) == {c.metadata["nbgrader"]["grade_id"] for c in nb.cells
+                                      if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"}
+    for name, fn in lesson1.FUNCTIONS.items():
         src = cells[name].source
         assert function_body(fn) in src, name
         assert src.index("### BEGIN SOLUTION") > src.index('"""', src.index('"""') + 3), f"{name}: docstring must stay outside the solution"
@@ -75,7 +71,7 @@ def test_release_has_stubs_and_no_solution_or_hidden_test(course):
     nb = nbformat.read(course / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
-    for fn in (models.sample_motion, models.ekf_update, models.low_variance_resample, lesson1.fastslam_step, lesson1.run_filter):
+    for fn in (models.sample_motion, models.ekf_update, models.low_variance_resample, models.fastslam_step, lesson1.run_filter):
         assert function_body(fn) not in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == 11 and all("raise NotImplementedError()" in c.source for c in stubs)

@@ -37,7 +37,7 @@ Q = np.diag([0.1**2, 0.02**2])
 #: Realistic mistakes: (name, [(solution cell, old, new), ...], test cells expected to lose their points).
 MUTANTS = {
     "euclidean_distance": (
-        [("association_log_likelihoods", 'np.einsum("...i,...ij,...j->...", nu, S_inv, nu)', 'np.einsum("...i,...i->...", nu, nu)')],
+        [("association_log_likelihoods", "d2 = mahalanobis2(nu, S_inv[:, None])", "d2 = np.sum(nu * nu, axis=-1)")],
         {"likelihood_values", "likelihood_mahalanobis", "likelihood_gate", "likelihood_wrap"},
     ),
     "no_gate": (
@@ -46,7 +46,8 @@ MUTANTS = {
         {"likelihood_values", "likelihood_gate"},
     ),
     "unwrapped_bearing": (
-        [("association_log_likelihoods", "nu[..., 1] = wrap_angle(nu[..., 1])", "pass")],
+        [("association_log_likelihoods", "nu = innovation(z[None, :, None, :], measurement_model(",
+          "nu = np.subtract(z[None, :, None, :], measurement_model(")],
         {"likelihood_wrap"},
     ),
     "threshold_inverted": (
@@ -75,11 +76,11 @@ MUTANTS = {
         {"existence_hit_miss", "existence_in_view"},
     ),
     "new_landmarks_weigh_nothing": (
-        [("fastslam_step", "log_lik = ll_k + new.sum(axis=1) * s.log_p0", "log_lik = ll_k")],
+        [("fastslam_step_unknown", "log_lik = ll_k + new.sum(axis=1) * da.new_log_likelihood", "log_lik = ll_k")],
         {"step_update"},
     ),
     "existence_not_updated": (
-        [("fastslam_step", "    log_odds, exists = update_existence(", "    _ = update_existence(")],
+        [("fastslam_step_unknown", "    log_odds, exists = update_existence(", "    _ = update_existence(")],
         {"step_new_landmarks"},
     ),
 }
@@ -107,40 +108,31 @@ def graded(tmp_path_factory):
 
 
 # ----------------------------------------------------------- the reference
-def test_teaching_likelihoods_equal_the_kits():
-    rng = np.random.default_rng(0)
-    M, N, K = 7, 9, 5
-    pose = np.column_stack([rng.normal(0, 1, (M, 2)), rng.uniform(-3, 3, M)])
-    mu = rng.uniform(-6, 6, (M, N, 2))
-    A = rng.normal(0, 0.3, (M, N, 2, 2))
-    Sigma = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
-    exists = rng.random((M, N)) < 0.7
-    z = np.column_stack([rng.uniform(1, 8, K), rng.uniform(-3.1, 3.1, K)])
-    for gate in (5.99, 1e3):
-        a = lesson3.association_log_likelihoods(pose, mu, Sigma, exists, z, Q, gate)
-        b = association.association_log_likelihoods(pose, mu, Sigma, exists, z, Q, gate)
-        np.testing.assert_allclose(a[0], b[0], rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(a[1], b[1], rtol=1e-9, atol=1e-9)
+def test_the_lessons_functions_are_the_references():
+    for name in ("association_log_likelihoods", "associate", "update_existence", "chi2_gate"):
+        assert lesson3.FUNCTIONS[name] is getattr(association, name)
+    for name in ("measurement_model", "innovation", "mahalanobis2", "update_landmarks"):
+        assert lesson3.FUNCTIONS[name] is getattr(models, name)
 
 
 def test_a_measurement_between_two_landmarks_and_one_far_from_all():
     pose, mu, Sigma, exists = association_checks.one_particle_map([[5.0, -0.3], [5.0, 0.3]])
     z = range_bearing(pose[0], np.array([[5.0, 0.08], [2.0, 3.0]]))
-    ll, d2 = lesson3.association_log_likelihoods(pose, mu, Sigma, exists, z, Q, 13.8)
+    ll, d2 = association.association_log_likelihoods(pose, mu, Sigma, exists, z, Q, association.AssociationConfig().gate)
     assert np.argmax(ll[0, 0]) == 1 and np.all(np.isfinite(d2))
     assert np.all(np.isneginf(ll[0, 1]))  # gated out
-    assert list(lesson3.associate(ll, -8.0)[0]) == [1, lesson3.NEW]
+    assert list(association.associate(ll, -8.0)[0]) == [1, association.NEW]
 
 
 def test_mutual_exclusion_finds_the_joint_optimum():
     ll = np.array([[[-1.0, -2.0], [-1.5, -6.0]]])
-    assert list(lesson3.associate(ll, -10.0, False)[0]) == [0, 0]
-    assert list(lesson3.associate(ll, -10.0, True)[0]) == [1, 0]  # -3.5 beats -7 (greedy) and -11
+    assert list(association.associate(ll, -10.0, False)[0]) == [0, 0]
+    assert list(association.associate(ll, -10.0, True)[0]) == [1, 0]  # -3.5 beats -7 (greedy) and -11
 
 
 def test_clutter_landmarks_are_removed_while_real_ones_stay():
     rng = np.random.default_rng(1)
-    M, settings = 6, lesson3.AssociationSettings(view_range=9.0, fov=np.pi)
+    M, configs = 6, (association.AssociationConfig(), association.ExistenceConfig(), 10.0, np.pi)
     real = np.array([[3.0, 2.0], [5.0, -1.5], [7.0, 1.0], [4.0, -3.5]])
     state = (np.zeros((M, 3)), np.full(M, -np.log(M)), np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2)),
              np.zeros((M, 0), bool), np.zeros((M, 0)))
@@ -149,7 +141,7 @@ def test_clutter_landmarks_are_removed_while_real_ones_stay():
         if k < 20 and k % 2 == 0:
             pts = np.vstack([pts, [[2.0 + 0.2 * k, 4.0 - 0.3 * k]]])  # a phantom, seen once
         z = range_bearing(np.zeros(3), pts) + rng.normal(0, [0.05, 0.01], (len(pts), 2))
-        *state, slots = lesson3.fastslam_step(*state, np.zeros(3), z, np.zeros(4), Q, rng, settings)
+        *state, slots = lesson3.fastslam_step_unknown(*state, np.zeros(3), z, np.zeros(4), Q, rng, *configs)
         assert slots.shape == (M, len(z))
     mu, exists, odds = state[2], state[4], state[5]
     for m in range(M):
@@ -169,8 +161,7 @@ def short_log():
 
 def test_reference_filter_associates_correctly_on_a_fixed_log(short_log):
     log = short_log
-    settings = lesson3.AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
-    est, n_eff, final, assoc = lesson3.run_filter(log, 20, np.random.default_rng(0), settings)
+    est, n_eff, final, assoc = lesson3.run_filter(log, 20, np.random.default_rng(0))
     assert est.shape == (log.n_steps, 3) and assoc.shape == (20, log.n_observations)
     assert np.all((n_eff >= 1 - 1e-9) & (n_eff <= 20 + 1e-9))
     best = int(np.argmax(final[1]))
@@ -197,8 +188,8 @@ def _namespace(edits=()) -> dict:
     setup = setup[: setup.index("log = load_log")]
     ns: dict = {}
     exec(compile(setup, "<imports>", "exec"), ns)
-    for gid in ("provided_lesson1", "association_log_likelihoods", "associate", "update_existence",
-                "provided_lesson3", "fastslam_step", "provided_run_filter"):
+    for gid in ("provided_lesson1", "provided_lesson3", "association_log_likelihoods", "associate", "update_existence",
+                "fastslam_step_unknown", "provided_run_filter"):
         src = cells[gid]
         for cell_id, old, new in edits:
             if cell_id == gid:
@@ -240,15 +231,15 @@ def test_filter_check_passes_the_reference_and_fails_a_filter_that_never_associa
     ns = _namespace()
     hidden.filter_accuracy(ns)
     # Every observation a new landmark: the particles never correct their poses.
-    ns = _namespace([("fastslam_step", "choice = associate(ll, s.log_p0, s.mutual_exclusion)",
+    ns = _namespace([("fastslam_step_unknown", "choice = associate(ll, da.new_log_likelihood, da.mutual_exclusion)",
                       "choice = np.full((M, K), NEW)")])
     with pytest.raises(CheckFailed, match="associates too few observations correctly"):
         hidden.filter_accuracy(ns)
 
 
 # ------------------------------------------------- the built notebooks
-STUDENT = {"association_log_likelihoods": lesson3.association_log_likelihoods, "associate": association.associate,
-           "update_existence": lesson3.update_existence, "fastslam_step": lesson3.fastslam_step}
+STUDENT = {name: lesson3.FUNCTIONS[name]
+           for name in ("association_log_likelihoods", "associate", "update_existence", "fastslam_step_unknown")}
 
 
 def test_solution_and_provided_cells_come_from_the_reference():
@@ -258,6 +249,8 @@ def test_solution_and_provided_cells_come_from_the_reference():
     for fn in (models.sample_motion, models.update_landmarks, models.low_variance_resample):
         assert inspect.getsource(fn).strip() in cells["provided_lesson1"]
     assert inspect.getsource(lesson3.run_filter).strip() in cells["provided_run_filter"]
+    for obj in (association.chi2_gate, association.AssociationConfig, association.ExistenceConfig, lesson3.make_room):
+        assert inspect.getsource(obj).strip() in cells["provided_lesson3"]
     meta = {c.metadata["nbgrader"]["grade_id"]: c.metadata["nbgrader"] for c in nb.cells if "nbgrader" in c.metadata}
     assert all(meta[g]["locked"] and not meta[g]["solution"] and not meta[g]["grade"]
                for g in ("provided_lesson1", "provided_lesson3", "provided_run_filter"))
@@ -272,6 +265,7 @@ def test_release_has_stubs_provided_code_and_no_solution_or_hidden_test(course):
     for fn in STUDENT.values():
         assert function_body(fn) not in text
     assert "def low_variance_resample" in text and "def run_filter" in text and "def make_room" in text
+    assert "class AssociationConfig" in text and "class ExistenceConfig" in text and "def chi2_gate" in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
     assert len(stubs) == 4 and all("raise NotImplementedError()" in c.source for c in stubs)
     assert (course / "release" / LESSON / "data" / "ambiguous.npz").is_file()

@@ -119,6 +119,72 @@ def test_covariances_stay_symmetric_positive_definite_after_many_updates():
     assert np.trace(Sigma) < 1e-3
 
 
+def _ekf_case(seed, n=200):
+    """Random landmarks, covariances, poses and measurements, some far off (outliers for a gate)."""
+    rng = np.random.default_rng(seed)
+    pose = np.column_stack([rng.uniform(-5, 5, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    mu = pose[:, :2] + rng.uniform(1, 8, (n, 1)) * np.column_stack([np.cos(a := rng.uniform(-np.pi, np.pi, n)), np.sin(a)])
+    A = rng.normal(0, 0.3, (n, 2, 2))
+    Sigma = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(2)
+    Q = np.array([[0.04, 0.002], [0.002, 0.003]])
+    z = m.measurement_model(pose, mu) + rng.normal(0, [0.2, 0.05], (n, 2)) * rng.choice([1, 1, 1, 30], (n, 1))
+    return mu, Sigma, pose, z, Q
+
+
+@pytest.mark.parametrize("tail", ["huber", "flat"])
+def test_the_gated_ekf_update_is_the_lessons_update_inside_the_gate_and_none_outside(tail):
+    mu, Sigma, pose, z, Q = _ekf_case(4)
+    gate = 13.8
+    mu1, Sigma1, ll1 = m.ekf_update(mu, Sigma, pose, z, Q)
+    mu2, Sigma2, ll2 = m.ekf_update(mu, Sigma, pose, z, Q, gate=gate, tail=tail)
+    nu = m.innovation(z, m.measurement_model(pose, mu))
+    H, _ = m.measurement_jacobians(pose, mu)
+    S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q
+    d2 = np.einsum("ni,nij,nj->n", nu, np.linalg.inv(S), nu)
+    inside = d2 <= gate
+    assert 10 < inside.sum() < len(inside) - 10
+    np.testing.assert_array_equal(mu2[inside], mu1[inside])
+    np.testing.assert_array_equal(Sigma2[inside], Sigma1[inside])
+    np.testing.assert_allclose(ll2[inside], ll1[inside], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(mu2[~inside], mu[~inside])  # an outlier leaves its landmark alone
+    np.testing.assert_array_equal(Sigma2[~inside], Sigma[~inside])
+    assert np.all(ll2[~inside] > ll1[~inside])  # ... and costs less than the Gaussian says
+    np.testing.assert_allclose(ll2, m.gated_log_likelihood(d2, np.linalg.det(S), gate, tail), rtol=1e-9)
+
+
+def test_the_kits_likelihood_pieces_agree_with_the_lessons_ekf_update():
+    """mahalanobis2, outlier_gate and gated_log_likelihood (gate None) against ekf_update's log_lik."""
+    mu, Sigma, pose, z, Q = _ekf_case(5)
+    _, _, ll = m.ekf_update(mu, Sigma, pose, z, Q)
+    nu = m.innovation(z, m.measurement_model(pose, mu))
+    H, _ = m.measurement_jacobians(pose, mu)
+    S = H @ Sigma @ np.swapaxes(H, -1, -2) + Q
+    S_inv, det = np.linalg.inv(S), np.linalg.det(S)
+    d2 = m.mahalanobis2(nu, S_inv)
+    np.testing.assert_allclose(m.gated_log_likelihood(d2, det), ll, rtol=1e-10)
+    inside, ll_gated = m.outlier_gate(nu, S_inv, det, np.inf, "flat")
+    assert inside.all()
+    np.testing.assert_allclose(ll_gated, ll, rtol=1e-10)
+
+
+def test_association_likelihoods_are_the_ekf_updates_likelihoods_of_every_pairing():
+    """Lesson 3's likelihood of every (observation, landmark) pair is lesson 1's EKF likelihood of that pair."""
+    from solutions.association import association_log_likelihoods
+
+    mu, Sigma, pose, z, Q = _ekf_case(6, n=12)
+    M, C, K = 3, 4, 4
+    pose, mu, Sigma, z = pose[:M], mu.reshape(M, C, 2), Sigma.reshape(M, C, 2, 2), z[:K]
+    valid = np.ones((M, C), bool)
+    ll, d2 = association_log_likelihoods(pose, mu, Sigma, valid, z, Q, np.inf)
+    _, _, want = m.ekf_update(mu[:, None], Sigma[:, None], pose[:, None, None], z[None, :, None], Q)
+    assert ll.shape == want.shape == (M, K, C)
+    np.testing.assert_allclose(ll, want, rtol=1e-10)
+    nu = m.innovation(z[None, :, None], m.measurement_model(pose[:, None, None], mu[:, None]))
+    H, _ = m.measurement_jacobians(pose[:, None], mu)
+    S_inv = np.linalg.inv(H @ Sigma @ np.swapaxes(H, -1, -2) + Q)
+    np.testing.assert_allclose(d2, m.mahalanobis2(nu, S_inv[:, None]), rtol=1e-10)
+
+
 def test_sample_motion_draws_independent_noise_per_particle_with_the_model_spread():
     rng = np.random.default_rng(0)
     pose = np.zeros((20000, 3))

@@ -56,10 +56,10 @@ def _lesson1() -> str:
 
 
 def _lesson3() -> str:
-    from solutions.lesson3 import AssociationSettings, run_filter
+    from solutions.lesson3 import run_filter
 
     log = simulate(_WORLD, rng=3)
-    estimate, n_eff, final, assoc = run_filter(log, 25, np.random.default_rng(7), AssociationSettings())
+    estimate, n_eff, final, assoc = run_filter(log, 25, np.random.default_rng(7))
     return _digest(estimate, n_eff, *final, assoc)
 
 
@@ -147,7 +147,10 @@ PINNED = {
     'fastslam 1.0 gated known': 'f41ef34c315d719a88f2b364da74fc92',
     'fastslam 1.0 dense ml': '2bba69c4aa5938d1c7e2fc9a65261507',
     'fastslam 1.0 tree ml': '2bba69c4aa5938d1c7e2fc9a65261507',
-    'lesson3.run_filter': '11895a823219b18f4c0630bcc8b16cd5',
+    # Recorded after issue 20 gave lesson 3 the kit's settings (before: '11895a823219b18f4c0630bcc8b16cd5', which
+    # the new code reproduces with the old settings: gate 13.8, max_odds 6, a view range of 9 m; now the gate is
+    # chi2_gate(0.999) = 13.8155, max_odds 8 and the view range 0.9 of the log's max_range).
+    'lesson3.run_filter': '1e2ff582f678ae9190978089194fda27',
     'detection.detect_log': '0c9924b5380f39ad60367d7e075162d5',
     'detection.explain_segments': '2a856bb80d62066b036a09aeb03ccc33',
     # Recorded after issue 20 made lesson 4's detector the kit's (before: 'ff511de63cebf38d80a3fbf31defa502' from

@@ -27,19 +27,7 @@ from solutions import models as ref
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]
 
 #: The graded functions of the lesson and their reference implementations.
-REFERENCE = {
-    "motion_std": ref.motion_std,
-    "sample_motion": ref.sample_motion,
-    "measurement_jacobians": ref.measurement_jacobians,
-    "landmark_init": ref.landmark_init,
-    "ekf_update": ref.ekf_update,
-    "update_landmarks": ref.update_landmarks,
-    "normalize_log_weights": ref.normalize_log_weights,
-    "effective_sample_size": ref.effective_sample_size,
-    "low_variance_resample": ref.low_variance_resample,
-    "fastslam_step": ref_lesson1.fastslam_step,
-    "run_filter": ref_lesson1.run_filter,
-}
+REFERENCE = ref_lesson1.FUNCTIONS
 
 
 def _fail(msg: str) -> None:

@@ -31,24 +31,13 @@ from solutions import models as ref
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
 
 #: The graded functions of the lesson, and the provided ones, with their reference implementations.
-REFERENCE = {
-    "motion_std": ref.motion_std,
-    "sample_motion": ref.sample_motion,
-    "measurement_jacobians": ref.measurement_jacobians,
-    "landmark_init": ref.landmark_init,
-    "ekf_update": ref.ekf_update,
-    "update_landmarks": ref.update_landmarks,
-    "normalize_log_weights": ref.normalize_log_weights,
-    "effective_sample_size": ref.effective_sample_size,
-    "low_variance_resample": ref.low_variance_resample,
-    "make_room": ref3.make_room,
-    "association_log_likelihoods": ref3.association_log_likelihoods,
-    "associate": ref_assoc.associate,
-    "update_existence": ref3.update_existence,
-    "fastslam_step": ref3.fastslam_step,
-}
+REFERENCE = ref3.FUNCTIONS
 
 Q = np.diag([0.15**2, 0.035**2])
+#: The lesson's gate (:class:`solutions.association.AssociationConfig`'s default).
+GATE = ref_assoc.AssociationConfig().gate
+#: ``max_range``, ``fov`` of the hand-made scenes: a landmark is expected within 9 m (range_fraction 0.9).
+SENSOR = (10.0, np.pi)
 
 
 def _fail(msg: str) -> None:
@@ -65,12 +54,16 @@ def _bound(fn: types.FunctionType, ns: dict) -> types.FunctionType:
     return bind_to_notebook(fn, ns)
 
 
-def _settings(ns: dict, **kw: Any):
-    cls = ns.get("AssociationSettings", ref3.AssociationSettings)
-    try:
-        return cls(**kw)
-    except TypeError:  # the provided class was changed: take the reference one
-        return ref3.AssociationSettings(**kw)
+def _configs(ns: dict) -> tuple[Any, Any]:
+    """The lesson's settings ``(AssociationConfig(), ExistenceConfig())``, made by the notebook's classes."""
+    out = []
+    for ref_cls in (ref_assoc.AssociationConfig, ref_assoc.ExistenceConfig):
+        cls = ns.get(ref_cls.__name__, ref_cls)
+        try:
+            out.append(cls())
+        except TypeError:  # the provided class was changed: take the reference one
+            out.append(ref_cls())
+    return out[0], out[1]
 
 
 # ------------------------------------------------------ likelihoods (4 points)
@@ -115,12 +108,12 @@ def _same_ll(ll, want, d2=None, d2_want=None, exists=None) -> bool:
 def likelihood_values(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
-        public.check_association_log_likelihoods(f)
+        public.check_association_log_likelihoods(f, GATE)
         rng = np.random.default_rng(301)
         for _ in range(3):
             case = _random_maps(rng, 6, 8, 5)
             ll, d2 = _ll_out(f, case, 1e9)
-            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
+            want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
             mapped = np.broadcast_to(case[3][:, None, :], d2.shape)
             if not np.allclose(d2[mapped], d2_want[mapped], rtol=1e-6, atol=1e-6):
                 _fail("association_log_likelihoods: the squared Mahalanobis distances are wrong for random maps "
@@ -145,7 +138,7 @@ def likelihood_mahalanobis(ns: dict) -> None:
             z = range_bearing(np.zeros(3), zpt[None])
             case = (np.zeros((1, 3)), mu, Sigma, np.ones((1, 2), bool), z)
             ll, d2 = _ll_out(f, case, 1e9)
-            want, d2_want = ref3.association_log_likelihoods(*case, Q, 1e9)
+            want, d2_want = ref_assoc.association_log_likelihoods(*case, Q, 1e9)
             if np.argmax(ll[0, 0]) != np.argmax(want[0, 0]) or not np.allclose(d2, d2_want, rtol=1e-6, atol=1e-6):
                 _fail("association_log_likelihoods: for an observation between a precisely known and an uncertain "
                       "landmark, the preferred landmark (or the distance) is wrong: measure the distance with the "
@@ -156,10 +149,10 @@ def likelihood_gate(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
         rng = np.random.default_rng(303)
-        for gate in (5.99, 13.8):
+        for gate in (ref_assoc.chi2_gate(0.95), GATE):
             case = _random_maps(rng, 8, 6, 6)
             ll, d2 = _ll_out(f, case, gate)
-            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, gate)
+            want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, gate)
             exists = case[3]
             if not np.all(np.isneginf(ll[~np.broadcast_to(exists[:, None, :], ll.shape)])):
                 _fail("association_log_likelihoods: unmapped slots must have log_lik -inf")
@@ -181,7 +174,7 @@ def likelihood_wrap(ns: dict) -> None:
         for _ in range(3):
             case = _random_maps(rng, 5, 6, 4, behind=True)
             ll, d2 = _ll_out(f, case, 1e9)
-            want, d2_want = ref3.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
+            want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
             if not _same_ll(ll, want, d2, d2_want, case[3]):
                 _fail("association_log_likelihoods is wrong for landmarks behind the robot, where the measured and "
                       "the predicted bearing lie on both sides of +-pi")
@@ -310,7 +303,7 @@ def existence_hit_miss(ns: dict) -> None:
             case = _existence_case(rng, 20, 10, 1.2)  # all within the field of view
             args = (20.0, np.pi, hit, miss, 0.0, cap)  # and within range
             odds, ex = _ex_out(f, case, *args)
-            w_odds, w_ex = ref3.update_existence(*case, *args)
+            w_odds, w_ex = ref_assoc.update_existence(*case, *args)
             if not np.allclose(np.where(w_ex, odds, 0.0), w_odds, atol=1e-9):
                 _fail(f"update_existence: wrong log-odds for landmarks in view (hit {hit:g}, miss {miss:g}, cap {cap:g})")
             if not np.array_equal(ex, w_ex):
@@ -326,7 +319,7 @@ def existence_in_view(ns: dict) -> None:
             case = _existence_case(rng, 20, 12, np.pi)
             args = (view_range, fov, 1.0, -0.25, 0.0, 6.0)
             odds, ex = _ex_out(f, case, *args)
-            w_odds, w_ex = ref3.update_existence(*case, *args)
+            w_odds, w_ex = ref_assoc.update_existence(*case, *args)
             if not (np.allclose(np.where(w_ex, odds, 0.0), w_odds, atol=1e-9) and np.array_equal(ex, w_ex)):
                 _fail(f"update_existence: wrong log-odds for landmarks all around the robot (view range {view_range:g} m, "
                       f"field of view {np.degrees(fov):.0f} deg): only a landmark within range and field of view "
@@ -336,7 +329,7 @@ def existence_in_view(ns: dict) -> None:
 def existence_clutter_removed(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
-        step = _bound(ref3.fastslam_step, ns)  # the reference step, with the student's update_existence
+        step = _bound(ref3.fastslam_step_unknown, ns)  # the reference step, with the student's update_existence
         # The scene has a generator of its own: what the filter draws (here or in the student's process)
         # never changes the scans. With 20 clutter-free scans at the end the reference removes every
         # clutter landmark on 100 of 100 scene seeds (300-399); with 6 it did so on only about half.
@@ -344,7 +337,7 @@ def existence_clutter_removed(ns: dict) -> None:
         clean = 20
         M = 5
         real = np.array([[3.0, 2.0], [5.0, -1.5], [7.0, 1.0], [4.0, -3.5], [6.5, 4.0], [2.5, -0.5]])
-        settings = _settings(ns, view_range=9.0, fov=np.pi)
+        da, existence = _configs(ns)
         pose = np.zeros((M, 3))
         log_w = np.full(M, -np.log(M))
         mu, Sigma, exists, log_odds = (np.zeros((M, 0) + tail, dtype) for tail, dtype in
@@ -364,7 +357,8 @@ def existence_clutter_removed(ns: dict) -> None:
             try:
                 with np.errstate(all="ignore"):
                     pose, log_w, mu, Sigma, exists, log_odds, _ = step(
-                        pose, log_w, mu, Sigma, exists, log_odds, np.zeros(3), z, np.zeros(4), Q, filter_rng, settings)
+                        pose, log_w, mu, Sigma, exists, log_odds, np.zeros(3), z, np.zeros(4), Q, filter_rng, da, existence,
+                        *SENSOR)
             except CheckFailed:
                 raise
             except Exception as e:
@@ -405,63 +399,65 @@ def _step_case(seed: int, M: int = 8):
     return pose, log_w, mu, Sigma, exists, log_odds, u, z, np.zeros(4), Q
 
 
-def _step_out(f, case, settings):
-    out = call(f, *case, np.random.default_rng(0), settings, pure="fastslam_step changed its input arrays; return new arrays")
+def _step_out(f, case, da, existence):
+    out = call(f, *case, np.random.default_rng(0), da, existence, *SENSOR,
+               pure="fastslam_step_unknown changed its input arrays; return new arrays")
     if not isinstance(out, tuple) or len(out) != 7:
-        _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, log_odds, slots)")
+        _fail("fastslam_step_unknown should return (pose, log_w, mu, Sigma, exists, log_odds, slots)")
     M, K = len(case[0]), len(case[7])
     res = [np.asarray(o) for o in out]
     N = res[4].shape[1] if res[4].ndim == 2 else -1
     for o, n, s in zip(res, ["pose", "log_w", "mu", "Sigma", "exists", "log_odds", "slots"],
                        [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N), (M, N), (M, K)]):
         if o.shape != s:
-            _fail(f"fastslam_step's {n} should have shape {s}, got {o.shape}")
+            _fail(f"fastslam_step_unknown's {n} should have shape {s}, got {o.shape}")
     if N < case[4].shape[1]:
-        _fail("fastslam_step lost map slots: the maps may only grow")
+        _fail("fastslam_step_unknown lost map slots: the maps may only grow")
     if res[6].dtype.kind not in "iu" or res[6].min() < 0 or res[6].max() >= N:
-        _fail("fastslam_step's slots should be the (integer) map slot of every observation in every particle")
+        _fail("fastslam_step_unknown's slots should be the (integer) map slot of every observation in every particle")
     # Without motion noise the step is deterministic: the reference's result is the oracle.
-    want = ref3.fastslam_step(*case, np.random.default_rng(0), settings)
+    want = ref3.fastslam_step_unknown(*case, np.random.default_rng(0), da, existence, *SENSOR)
     return res, [np.asarray(o) for o in want]
 
 
 def step_update(ns: dict) -> None:
-    f, iso = _get(ns, "fastslam_step")
+    f, iso = _get(ns, "fastslam_step_unknown")
     with iso:
-        public.check_fastslam_step(f, _settings(ns))
+        da, existence = _configs(ns)
+        public.check_fastslam_step_unknown(f, da, existence)
         case = _step_case(331)
         pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
-        settings = _settings(ns, view_range=9.0, fov=np.pi)
-        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, lw_w, mu_w, S_w, _, _, slots_w) = _step_out(f, case, settings)
+        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, lw_w, mu_w, S_w, _, _, slots_w) = _step_out(f, case, da, existence)
         if not np.allclose(p1, apply_motion(pose, u), atol=1e-9):
-            _fail("fastslam_step: without motion noise each particle should just move by u")
+            _fail("fastslam_step_unknown: without motion noise each particle should just move by u")
         M, N = exists.shape
         rows = np.arange(M)[:, None]
         matched = np.take_along_axis(np.pad(exists, ((0, 0), (0, slots_w.max() + 1))), slots_w, axis=1)
         if not np.array_equal(np.where(matched, slots, -1), np.where(matched, slots_w, -1)):
-            _fail("fastslam_step: observations made right at mapped landmarks should be associated with them, in "
+            _fail("fastslam_step_unknown: observations made right at mapped landmarks should be associated with them, in "
                   "each particle's own map")
         if not (np.allclose(np.where(matched[..., None], mu1[rows, slots], 0), np.where(matched[..., None], mu_w[rows, slots_w], 0), atol=1e-8)
                 and np.allclose(np.where(matched[..., None, None], S1[rows, slots], 0),
                                 np.where(matched[..., None, None], S_w[rows, slots_w], 0), atol=1e-10)):
-            _fail("fastslam_step: matched landmarks should be EKF-updated from each particle's new pose")
+            _fail("fastslam_step_unknown: matched landmarks should be EKF-updated from each particle's new pose")
         if not np.allclose(mu1[:, 1], mu[:, 1]):
-            _fail("fastslam_step: landmarks that were not observed must not change")
+            _fail("fastslam_step_unknown: landmarks that were not observed must not change")
         if not np.allclose(lw1, lw_w, atol=1e-8):
             n_new = (~matched).sum(axis=1)
-            if np.allclose(lw1, ref.normalize_log_weights(lw_w - n_new * settings.log_p0), atol=1e-8):
-                _fail("fastslam_step's weights ignore the new landmarks: an unexplained observation has likelihood p0")
-            _fail("fastslam_step's log-weights are wrong: add the log-likelihoods of the matched observations and "
+            if np.allclose(lw1, ref.normalize_log_weights(lw_w - n_new * da.new_log_likelihood), atol=1e-8):
+                _fail("fastslam_step_unknown's weights ignore the new landmarks: an unexplained observation has "
+                      "likelihood p0")
+            _fail("fastslam_step_unknown's log-weights are wrong: add the log-likelihoods of the matched observations and "
                   "log p0 for every new landmark to log_w, then normalise")
 
 
 def step_new_landmarks(ns: dict) -> None:
-    f, iso = _get(ns, "fastslam_step")
+    f, iso = _get(ns, "fastslam_step_unknown")
     with iso:
         case = _step_case(332)
         pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
-        settings = _settings(ns, view_range=9.0, fov=np.pi)
-        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, _, _, _, _, _, slots_w) = _step_out(f, case, settings)
+        da, existence = _configs(ns)
+        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, _, _, _, _, _, slots_w) = _step_out(f, case, da, existence)
         M, N = exists.shape
         moved = apply_motion(pose, u)
         was_free = np.concatenate([~exists, np.ones((M, ex1.shape[1] - N), bool)], axis=1)
@@ -469,26 +465,27 @@ def step_new_landmarks(ns: dict) -> None:
         for m in range(M):
             s_new = slots[m][new_w[m]]
             if len(np.unique(slots[m])) != len(slots[m]):
-                _fail("fastslam_step: two observations of one scan got the same slot in one particle")
+                _fail("fastslam_step_unknown: two observations of one scan got the same slot in one particle")
             if not np.all(was_free[m, s_new]):
-                _fail("fastslam_step: a new landmark must go to a free slot (exists False), not overwrite a mapped "
+                _fail("fastslam_step_unknown: a new landmark must go to a free slot (exists False), not overwrite a mapped "
                       "landmark")
             if not np.all(ex1[m, s_new]):
-                _fail("fastslam_step: a new landmark should exist after the step")
+                _fail("fastslam_step_unknown: a new landmark should exist after the step")
             mu0, S0 = ref.landmark_init(moved[m], z[new_w[m]], Q_)
             if not (np.allclose(mu1[m, s_new], mu0, atol=1e-8) and np.allclose(S1[m, s_new], S0, rtol=1e-6, atol=1e-12)):
-                _fail("fastslam_step: a new landmark should be initialised from its observation and the particle's "
+                _fail("fastslam_step_unknown: a new landmark should be initialised from its observation and the particle's "
                       "new pose")
-            if not np.allclose(lo1[m, s_new], settings.hit):
-                _fail("fastslam_step: a new landmark's existence log-odds should start at 0 and get the hit of its "
+            if not np.allclose(lo1[m, s_new], existence.hit):
+                _fail("fastslam_step_unknown: a new landmark's existence log-odds should start at 0 and get the hit of its "
                       "first sighting")
-        if not (np.allclose(lo1[:, 0], np.minimum(2.0 + settings.hit, settings.max_odds))
-                and np.allclose(lo1[:, 1], 2.0 + settings.miss)):
-            _fail("fastslam_step: the existence log-odds should be updated after the association (observed landmarks "
-                  "gain, landmarks in view that were not observed lose)")
+        if not (np.allclose(lo1[:, 0], np.minimum(2.0 + existence.hit, existence.max_odds))
+                and np.allclose(lo1[:, 1], 2.0 + existence.miss)):
+            _fail("fastslam_step_unknown: the existence log-odds should be updated after the association (observed "
+                  "landmarks gain, landmarks in view that were not observed lose)")
         half = M // 2  # only these particles had mapped slot 3 (and observed it)
-        if not (np.all(ex1[:half, 3]) and np.allclose(lo1[:half, 3], min(2.0 + settings.hit, settings.max_odds))):
-            _fail("fastslam_step: a landmark mapped by only some particles must stay in exactly those particles' maps")
+        if not (np.all(ex1[:half, 3]) and np.allclose(lo1[:half, 3], min(2.0 + existence.hit, existence.max_odds))):
+            _fail("fastslam_step_unknown: a landmark mapped by only some particles must stay in exactly those "
+                  "particles' maps")
 
 
 def _run(ns: dict, log, item: dict):
@@ -496,15 +493,15 @@ def _run(ns: dict, log, item: dict):
         run = ns["run_filter"]  # autograding: the provided run_filter, in the student's process (one call per run)
     else:
         run = _bound(ns.get("run_filter") if isinstance(ns.get("run_filter"), types.FunctionType) else ref3.run_filter, ns)
-    settings = _settings(ns, view_range=0.9 * log.max_range, fov=log.fov)
-    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), settings,
-                seconds=item["seconds"], name="run_filter (with your fastslam_step)")
+    da, existence = _configs(ns)
+    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), da, existence,
+                seconds=item["seconds"], name="run_filter (with your fastslam_step_unknown)")
 
 
 def filter_accuracy(ns: dict) -> None:
-    student_function(ns, "fastslam_step")
+    student_function(ns, "fastslam_step_unknown")
     folder, info = course_data("lesson3")
-    with isolated(ns, REFERENCE, {"fastslam_step"}):
+    with isolated(ns, REFERENCE, {"fastslam_step_unknown"}):
         for item in info["logs"]:
             log = load_log(folder / item["file"])
             log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
@@ -515,7 +512,7 @@ def filter_accuracy(ns: dict) -> None:
             assoc = np.asarray(out[3])
             lw = np.asarray(out[2][1], dtype=float)
             if est.shape != (log.n_steps, 3) or assoc.shape[1] != log.n_observations or not np.isfinite(est).all():
-                _fail("run_filter with your fastslam_step gave estimates of the wrong shape or with nan")
+                _fail("run_filter with your fastslam_step_unknown gave estimates of the wrong shape or with nan")
             am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
             err = ate(est, log.truth).rmse_xy
             if not am.correct >= item["min_correct"]:
@@ -564,10 +561,9 @@ def calibrate(log, n_particles: int = 20, seeds: tuple[int, ...] = (0, 1, 2)) ->
 
     steps = int(get_lesson("lesson3").grading.get("steps", log.n_steps))
     log = log.head(min(steps, log.n_steps))
-    settings = ref3.AssociationSettings(view_range=0.9 * log.max_range, fov=log.fov)
     correct, ates = [], []
     for seed in seeds:
-        est, _, final, assoc = ref3.run_filter(log, n_particles, np.random.default_rng(seed), settings)
+        est, _, final, assoc = ref3.run_filter(log, n_particles, np.random.default_rng(seed))
         correct.append(association_metrics(log.obs_id, assoc[int(np.argmax(final[1]))]).correct)
         ates.append(ate(est, log.truth).rmse_xy)
     dr = float(ate(log.dead_reckoning(), log.truth).rmse_xy)

@@ -34,10 +34,10 @@ Car model (``info.txt``)
     is slower). The rear-axle centre moves as a unicycle with speed ``v_c``
     and turn rate ``v_c tan(steering) / L``; each 40 Hz input record is held
     until the next and integrated exactly as an arc.
-    Checked with FastSLAM (M=100, first 2000 steps, path RMSE against the
-    GPS): the documented geometry gives 2.7 m; the laser to the right
-    (``b = -0.5``) 9.1 m, the encoder on the right wheel (``H = -0.76``)
-    38.6 m, the laser at the rear axle plus ``L - a`` (``a = -0.95``) 58.2 m.
+    Checked with FastSLAM against the GPS: the documented geometry fits
+    far better than the laser to the right (``b = -0.5``), the encoder on
+    the right wheel (``H = -0.76``) or the laser at the rear axle plus
+    ``L - a`` (``a = -0.95``).
     The speed needs no scale: over 77 nearly straight 5 s stretches the GPS
     chord over the dead-reckoned one has a median of 1.003 (quartiles 0.984,
     1.010).
@@ -76,18 +76,15 @@ Range cut-off
     reaches 80 m) are dropped and counted in ``meta["dropped"]``, and the
     log's ``max_range`` is this cut-off. 10 % of the detections lie beyond
     38.6 m (median 24 m). The log's ``max_range`` is where a filter's
-    existence estimate expects to see a landmark: with the laser's 80 m a
-    tree 60 m away that the detector (occlusion by other trunks, few beams
-    on a far trunk) did not report counted as missed in every scan, so
-    mapped trees were removed and mapped again as new ones, and the map
-    never closed a loop (FastSLAM 1.0, M=100, ML association, whole run:
-    138 landmarks, path RMSE 118 m against the GPS). Measured on the first
-    2000 steps (430 s, seed 0) with ``Q`` below: 80 m gives 4.9 m, 40 m
-    2.7 m (seed 1: 2.6 m), 30 m 3.6 m path RMSE against the GPS. Whole
-    run (M=100, demo settings) with both defaults: 7.8 m (seed 0; 4.2 m
-    after rigid alignment, 199 landmarks), 6.0 m (seed 1); a 30 m cut-off
-    gives 10.7 m; the detections cut at 40 m but a ``max_range`` of 50 m
-    given to the filter 51 m, so the existence range matters most.
+    existence estimate expects to see a landmark, and that matters most:
+    with the laser's 80 m a tree 60 m away that the detector (occlusion by
+    other trunks, few beams on a far trunk) did not report counts as missed
+    in every scan, so mapped trees are removed and mapped again as new
+    ones, and the map never closes a loop. Among the cut-offs tried (30, 40,
+    50 and 80 m) 40 m gave FastSLAM's path the smallest error against the
+    GPS. How the kit's filter does on the whole run with these defaults:
+    ``benchmarks/bench_association.py --part victoria``
+    (``benchmarks/RESULTS.md``, section ``association.victoria``).
 Noise
     No ground truth for the trees or the heading, so:
     ``Q``: trees were tracked from scan to scan (nearest neighbour, 1 m
@@ -98,12 +95,11 @@ Noise
     errors: what stays constant while a tree is passed (the estimated
     centre of an irregular trunk, which side of it the laser sees, the
     detector's fit) is not in them, nor the error of the odometry between
-    scans. A filter with that ``Q`` (0.1 m, 0.5 degrees) is overconfident:
-    on the first 2000 steps (80 m range) its path RMSE against the GPS is
-    16.7 m, against 4.9 m with ``Q_STD = (0.5, 0.03)`` (0.5 m, 1.7
-    degrees; 0.3 m and 0.02 rad: 10.7 m, 1 m and 0.05 rad: 9.0 m), in the
-    range of the values used in the FastSLAM literature for this data set
-    (0.5-1 m, 1-3 degrees). ``Q = diag(0.5^2, 0.03^2)``.
+    scans. A filter with that ``Q`` (0.1 m, 0.5 degrees) is overconfident;
+    ``Q_STD = (0.5, 0.03)`` (0.5 m, 1.7 degrees) tracked the GPS better
+    than 0.3 m and 0.02 rad or 1 m and 0.05 rad, and lies in the range of
+    the values used in the FastSLAM literature for this data set (0.5-1 m,
+    1-3 degrees). ``Q = diag(0.5^2, 0.03^2)``.
     ``alpha``: calibrated against the GPS. Over 60 windows of 30 s, the dead
     reckoning was rigidly aligned to the GPS on the window's first 5 s; its
     distance from the GPS at the end of the window has a median of 4.5 m
@@ -114,7 +110,7 @@ Noise
     per metre driven (0.017 rad/m): the steering angle is slightly biased,
     so the dead reckoning's heading drifts by about 0.01 rad/s. Over the
     whole run the dead reckoning ends about 200 m from the GPS. Doubling
-    ``alpha`` did not help on the first 2000 steps (8.2 m against 4.9 m).
+    ``alpha`` made FastSLAM's path worse, not better.
 """
 
 from __future__ import annotations

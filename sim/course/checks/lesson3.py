@@ -3,7 +3,7 @@
 A student calls, right after implementing a function::
 
     from sim.course.checks import lesson3 as checks3
-    checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods)
+    checks.run(checks3.check_association_log_likelihoods, association_log_likelihoods, gate=da.gate)
 
 Each check tests a few hand-made cases and says what is wrong, never how to
 copy an answer. The instructor's hidden grading checks run these too.
@@ -24,7 +24,7 @@ __all__ = [
     "check_association_log_likelihoods",
     "check_associate",
     "check_update_existence",
-    "check_fastslam_step",
+    "check_fastslam_step_unknown",
     "one_particle_map",
 ]
 
@@ -56,12 +56,15 @@ def _ll(f: Callable, pose, mu, Sigma, exists, z, Q, gate) -> tuple[NDArray, NDAr
 
 
 # ----------------------------------------------------------- likelihoods
-def check_association_log_likelihoods(association_log_likelihoods: Callable) -> None:
-    """Shapes, the nearer landmark, the gate, unmapped slots and inputs unchanged."""
+def check_association_log_likelihoods(association_log_likelihoods: Callable, gate: float) -> None:
+    """Shapes, the nearer landmark, the gate, unmapped slots and inputs unchanged.
+
+    ``gate``: the lesson's gate (``AssociationConfig().gate``, 99.9 % of correct pairings inside).
+    """
     f = association_log_likelihoods
     pose, mu, Sigma, exists = one_particle_map([[5.0, -0.3], [5.0, 0.3]])
     z = range_bearing(pose[0], np.array([[5.0, 0.1], [2.0, 3.0]]))  # near landmark 1; far from both
-    ll, d2 = _ll(f, pose, mu, Sigma, exists, z, Q_CHECK, 13.8)
+    ll, d2 = _ll(f, pose, mu, Sigma, exists, z, Q_CHECK, gate)
     if not (np.all(d2 >= 0) and np.all(np.isfinite(d2))):
         _fail("association_log_likelihoods: d2 is a squared distance of mapped landmarks: finite and not negative")
     if not ll[0, 0, 1] > ll[0, 0, 0]:
@@ -76,7 +79,7 @@ def check_association_log_likelihoods(association_log_likelihoods: Callable) -> 
         _fail("association_log_likelihoods: log_lik should be the log of a Gaussian density N(z; z_hat, S)")
     # An unmapped slot is never a candidate.
     exists2 = np.array([[True, False]])
-    ll2, d22 = _ll(f, pose, mu, Sigma, exists2, z, Q_CHECK, 13.8)
+    ll2, d22 = _ll(f, pose, mu, Sigma, exists2, z, Q_CHECK, gate)
     if not (np.all(np.isneginf(ll2[..., 1])) and np.all(np.isposinf(d22[..., 1]))):
         _fail("association_log_likelihoods: a slot with exists False holds no landmark: log_lik -inf and d2 inf there")
     # Several particles, several observations.
@@ -159,8 +162,13 @@ def check_update_existence(update_existence: Callable) -> None:
 
 
 # ------------------------------------------------------------------ step
-def check_fastslam_step(fastslam_step: Callable, settings: Any) -> None:
-    """Shapes, a first scan (all new landmarks), a second scan of the same landmarks (all matched)."""
+def check_fastslam_step_unknown(fastslam_step_unknown: Callable, da: Any, existence: Any) -> None:
+    """Shapes, a first scan (all new landmarks), a second scan of the same landmarks (all matched).
+
+    ``da``, ``existence``: the lesson's settings (``AssociationConfig()``, ``ExistenceConfig()``).
+    """
+    f = fastslam_step_unknown
+    sensor = (10.0, np.pi)  # max_range, fov
     M = 10
     rng = np.random.default_rng(0)
     pose = np.zeros((M, 3))
@@ -171,23 +179,23 @@ def check_fastslam_step(fastslam_step: Callable, settings: Any) -> None:
     z = range_bearing(np.zeros(3), lm)
     u0 = np.zeros(3)
     alpha = np.zeros(4)
-    out = _tuple(call(fastslam_step, pose, log_w, mu, Sigma, exists, log_odds, u0, z, alpha, Q_CHECK, rng, settings), 7,
-                 "fastslam_step")
+    out = _tuple(call(f, pose, log_w, mu, Sigma, exists, log_odds, u0, z, alpha, Q_CHECK, rng, da, existence, *sensor), 7,
+                 "fastslam_step_unknown")
     pose1, lw1, mu1, S1, ex1, lo1, slots1 = (np.asarray(o) for o in out)
     N = ex1.shape[1] if ex1.ndim == 2 else -1
     for a, name, shape in ((pose1, "pose", (M, 3)), (lw1, "log_w", (M,)), (mu1, "mu", (M, N, 2)),
                            (S1, "Sigma", (M, N, 2, 2)), (lo1, "log_odds", (M, N)), (slots1, "slots", (M, 2))):
-        _array(a, f"fastslam_step's {name}", shape)
+        _array(a, f"fastslam_step_unknown's {name}", shape)
     if not np.allclose(np.exp(lw1).sum(), 1.0):
-        _fail("fastslam_step should return normalised log-weights")
+        _fail("fastslam_step_unknown should return normalised log-weights")
     if not np.array_equal(ex1.sum(axis=1), np.full(M, 2)):
-        _fail("fastslam_step: after a first scan of two landmarks, every particle should have mapped exactly two")
+        _fail("fastslam_step_unknown: after a first scan of two landmarks, every particle should have mapped exactly two")
     if np.any(slots1[:, 0] == slots1[:, 1]) or not np.all(ex1[np.arange(M)[:, None], slots1]):
-        _fail("fastslam_step: the two new landmarks should get two different slots, which then exist")
+        _fail("fastslam_step_unknown: the two new landmarks should get two different slots, which then exist")
     z2 = z + np.array([0.03, 0.005])
-    out = _tuple(call(fastslam_step, pose1, lw1, mu1, S1, ex1, lo1, u0, z2, alpha, Q_CHECK, rng, settings), 7,
-                 "fastslam_step")
+    out = _tuple(call(f, pose1, lw1, mu1, S1, ex1, lo1, u0, z2, alpha, Q_CHECK, rng, da, existence, *sensor), 7,
+                 "fastslam_step_unknown")
     ex2, slots2 = np.asarray(out[4]), np.asarray(out[6])
     if not np.array_equal(slots2, slots1) or not np.array_equal(ex2.sum(axis=1), np.full(M, 2)):
-        _fail("fastslam_step: seeing the same two landmarks again (from the same place) should associate each "
+        _fail("fastslam_step_unknown: seeing the same two landmarks again (from the same place) should associate each "
               "observation with the landmark it created, without new landmarks")
