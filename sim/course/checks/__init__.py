@@ -6,30 +6,7 @@ The machinery's public names are importable from ``sim.course.checks``.
 
 from __future__ import annotations
 
-from sim.course.checks.base import (
-    advance_past,
-    CheckFailed,
-    NotImplementedYet,
-    TimeLimitExceeded,
-    call,
-    run,
-    quiet,
-    time_limit,
-    hung_function,
-    numerical_jacobian,
-    not_implemented,
-)
+from sim.course.checks import base as _base
+from sim.course.checks.base import *  # noqa: F403  (the machinery's public names)
 
-__all__ = [
-    "advance_past",
-    "CheckFailed",
-    "NotImplementedYet",
-    "TimeLimitExceeded",
-    "call",
-    "run",
-    "quiet",
-    "time_limit",
-    "hung_function",
-    "numerical_jacobian",
-    "not_implemented",
-]
+__all__ = list(_base.__all__)
