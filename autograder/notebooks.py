@@ -175,6 +175,7 @@ def build_notebook(source: Path, lesson: str) -> NotebookNode:
             new = nbformat.v4.new_raw_cell(text, metadata=meta)
         new.id = grade_id if grade_id else f"cell-{i:03d}"
         cells.append(new)
+    _check_hidden_tests(source, lesson, [c.id for c in cells if c.metadata.get("nbgrader", {}).get("grade") and c.cell_type == "code"])
     out = nbformat.v4.new_notebook(cells=cells)
     out.metadata = {
         "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
@@ -182,3 +183,25 @@ def build_notebook(source: Path, lesson: str) -> NotebookNode:
     }
     nbformat.validate(out)
     return out
+
+
+def _check_hidden_tests(source: Path, lesson: str, test_ids: list[str]) -> None:
+    """Refuse a lesson whose test cells and hidden tests (``autograder.checks.<lesson>.GRADERS``) differ."""
+    if not test_ids:
+        return
+    try:
+        graders = importlib.import_module(f"autograder.checks.{lesson}").GRADERS
+    except ModuleNotFoundError:
+        raise BuildError(f"{source.name}: test cells, but no hidden tests autograder/checks/{lesson}.py") from None
+    missing = [t for t in test_ids if t not in graders]
+    unused = [g for g in graders if g not in test_ids]
+    if missing or unused:
+        raise BuildError(
+            f"{source.name}: the test cells and the hidden tests of autograder/checks/{lesson}.py differ: "
+            + "; ".join(
+                part for part in (
+                    f"no hidden test for {', '.join(missing)}" if missing else "",
+                    f"no test cell for {', '.join(unused)}" if unused else "",
+                ) if part
+            )
+        )

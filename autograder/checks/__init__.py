@@ -29,7 +29,7 @@ from typing import Any
 
 from sim.course.checks import CheckFailed
 
-__all__ = ["CheckFailed", "isolated", "student_function", "bind_to_notebook", "course_data", "COURSE_ROOT_ENV", "make_grader"]
+__all__ = ["CheckFailed", "HiddenTests", "isolated", "student_function", "bind_to_notebook", "course_data", "COURSE_ROOT_ENV", "make_grader"]
 
 #: Environment variable naming the built course tree (set by ``fastslam-course autograde``).
 COURSE_ROOT_ENV = "FASTSLAM_COURSE_ROOT"
@@ -153,6 +153,42 @@ def course_data(lesson: str) -> tuple[Path, dict[str, Any]]:
     if not path.is_file():
         raise CheckFailed(f"grading data not found at {path}: rebuild the course with `fastslam-course build`")
     return folder, json.loads(path.read_text())
+
+
+class HiddenTests:
+    """A lesson's hidden tests, each declared once, where it is defined.
+
+    ::
+
+        tests = HiddenTests()
+
+        @tests.of("sample_motion")
+        def sample_motion_distribution(ns): ...
+
+    registers the check under its own name, which is the ``grade_id`` of the
+    lesson's test cell that runs it, as one of the test cells of the task
+    ``sample_motion``. :attr:`graders` (grade id -> check) and :attr:`tasks`
+    (task -> its grade ids) follow the order of definition; the course build
+    refuses a lesson whose test cells and hidden tests differ
+    (:func:`autograder.notebooks.build_notebook`).
+    """
+
+    def __init__(self) -> None:
+        self.graders: dict[str, Callable[[dict[str, Any]], None]] = {}
+        self.tasks: dict[str, list[str]] = {}
+
+    def of(self, task: str) -> Callable[[Callable[[dict[str, Any]], None]], Callable[[dict[str, Any]], None]]:
+        """Register the decorated check as a hidden test of ``task``."""
+
+        def register(check: Callable[[dict[str, Any]], None]) -> Callable[[dict[str, Any]], None]:
+            name = check.__name__
+            if name in self.graders:
+                raise ValueError(f"hidden test {name!r} declared twice")
+            self.graders[name] = check
+            self.tasks.setdefault(task, []).append(name)
+            return check
+
+        return register
 
 
 def make_grader(graders: Mapping[str, Callable[[dict[str, Any]], None]]) -> Callable[[str, dict[str, Any]], None]:

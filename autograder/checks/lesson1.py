@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import course_data, isolated, make_grader, student_function
+from autograder.checks import HiddenTests, course_data, isolated, make_grader, student_function
 from autograder.wire import Recorder
 from sim.course.checks import lesson1 as public
 from sim.course.checks import CheckFailed, call
@@ -25,6 +25,10 @@ from solutions import lesson1 as ref_lesson1
 from solutions import models as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]
+
+#: The lesson's hidden tests (see :class:`autograder.checks.HiddenTests`).
+tests = HiddenTests()
+
 
 #: The graded functions of the lesson and their reference implementations.
 REFERENCE = ref_lesson1.FUNCTIONS
@@ -64,6 +68,7 @@ def _random_cov(rng: np.random.Generator, n: int, scale: float = 0.3) -> np.ndar
 
 
 # ------------------------------------------------------------ motion (3 points)
+@tests.of("sample_motion")
 def motion_std_values(ns: dict) -> None:
     f, iso = _get(ns, "motion_std")
     with iso:
@@ -76,6 +81,7 @@ def motion_std_values(ns: dict) -> None:
             _fail("motion_std does not match the odometry noise model on random increments: check each alpha's term")
 
 
+@tests.of("sample_motion")
 def sample_motion_distribution(ns: dict) -> None:
     f, iso = _get(ns, "sample_motion")
     with iso:
@@ -95,6 +101,7 @@ def sample_motion_distribution(ns: dict) -> None:
                       "(add noise of standard deviation motion_std(u, alpha) to each increment, then move)")
 
 
+@tests.of("sample_motion")
 def sample_motion_independent(ns: dict) -> None:
     f, iso = _get(ns, "sample_motion")
     with iso:
@@ -130,6 +137,7 @@ def sample_motion_independent(ns: dict) -> None:
 
 
 # ----------------------------------------------------- jacobians (2 points)
+@tests.of("measurement_jacobians")
 def jacobians_landmark(ns: dict) -> None:
     f, iso = _get(ns, "measurement_jacobians")
     with iso:
@@ -142,6 +150,7 @@ def jacobians_landmark(ns: dict) -> None:
                 _fail("H_m does not match the numerical derivative of h(x, mu) with respect to mu at random points")
 
 
+@tests.of("measurement_jacobians")
 def jacobians_pose(ns: dict) -> None:
     f, iso = _get(ns, "measurement_jacobians")
     with iso:
@@ -160,6 +169,7 @@ def jacobians_pose(ns: dict) -> None:
 
 
 # ------------------------------------------------- landmark init (2 points)
+@tests.of("landmark_init")
 def landmark_init_mean(ns: dict) -> None:
     f, iso = _get(ns, "landmark_init")
     with iso:
@@ -174,6 +184,7 @@ def landmark_init_mean(ns: dict) -> None:
             _fail("landmark_init: the new landmark is not where the measurement puts it (for random poses and bearings)")
 
 
+@tests.of("landmark_init")
 def landmark_init_cov(ns: dict) -> None:
     f, iso = _get(ns, "landmark_init")
     with iso:
@@ -214,6 +225,7 @@ def _ekf_out(f, case):
     return _arr(out[0], (n, 2), "ekf_update's mu"), _arr(out[1], (n, 2, 2), "ekf_update's Sigma"), _arr(out[2], (n,), "ekf_update's log_lik")
 
 
+@tests.of("ekf_update")
 def ekf_update_mean(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
@@ -225,6 +237,7 @@ def ekf_update_mean(ns: dict) -> None:
                   "mu + K (z - z_hat))")
 
 
+@tests.of("ekf_update")
 def ekf_update_cov(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
@@ -238,6 +251,7 @@ def ekf_update_cov(ns: dict) -> None:
             _fail("ekf_update's updated covariance is wrong for random landmarks ((I - K H) Sigma)")
 
 
+@tests.of("ekf_update")
 def ekf_update_likelihood(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
@@ -251,6 +265,7 @@ def ekf_update_likelihood(ns: dict) -> None:
                   "-log(2 pi) - log(det S) / 2)")
 
 
+@tests.of("ekf_update")
 def ekf_update_wrap(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
@@ -285,6 +300,7 @@ def _ul_out(f, case):
     return _arr(out[0], (M, K, 2), "update_landmarks' mu"), _arr(out[1], (M, K, 2, 2), "update_landmarks' Sigma"), _arr(out[2], (M,), "update_landmarks' log_lik")
 
 
+@tests.of("update_landmarks")
 def update_landmarks_new(ns: dict) -> None:
     f, iso = _get(ns, "update_landmarks")
     with iso:
@@ -299,6 +315,7 @@ def update_landmarks_new(ns: dict) -> None:
                   "landmark_init from that particle's pose")
 
 
+@tests.of("update_landmarks")
 def update_landmarks_mapped(ns: dict) -> None:
     f, iso = _get(ns, "update_landmarks")
     with iso:
@@ -310,6 +327,7 @@ def update_landmarks_mapped(ns: dict) -> None:
             _fail("update_landmarks: mapped landmarks (exists True) should be EKF-updated with each particle's own pose")
 
 
+@tests.of("update_landmarks")
 def update_landmarks_weights(ns: dict) -> None:
     f, iso = _get(ns, "update_landmarks")
     with iso:
@@ -325,6 +343,7 @@ def update_landmarks_weights(ns: dict) -> None:
 
 
 # -------------------------------------------------------- weights (2 points)
+@tests.of("weights")
 def normalize_weights(ns: dict) -> None:
     f, iso = _get(ns, "normalize_log_weights")
     with iso:
@@ -344,6 +363,7 @@ def normalize_weights(ns: dict) -> None:
             _fail("normalize_log_weights fails when a particle has weight zero (log-weight -inf)")
 
 
+@tests.of("weights")
 def effective_sample_size_values(ns: dict) -> None:
     f, iso = _get(ns, "effective_sample_size")
     with iso:
@@ -369,6 +389,7 @@ def _indices(f, lw, rng):
     return idx
 
 
+@tests.of("resampling")
 def resample_basic(ns: dict) -> None:
     f, iso = _get(ns, "low_variance_resample")
     with iso:
@@ -380,6 +401,7 @@ def resample_basic(ns: dict) -> None:
                 _fail(f"low_variance_resample with {M} equal weights should keep every particle exactly once")
 
 
+@tests.of("resampling")
 def resample_follows_weights(ns: dict) -> None:
     f, iso = _get(ns, "low_variance_resample")
     with iso:
@@ -395,6 +417,7 @@ def resample_follows_weights(ns: dict) -> None:
                   f"(weights {np.round(w, 3).tolist()}, picked {np.round(freq, 3).tolist()})")
 
 
+@tests.of("resampling")
 def resample_low_variance(ns: dict) -> None:
     f, iso = _get(ns, "low_variance_resample")
     with iso:
@@ -440,6 +463,7 @@ def _step_out(f, case, rng, threshold):
     return res, float(np.asarray(out[5]))
 
 
+@tests.of("filter")
 def step_weights(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step")
     with iso:
@@ -463,6 +487,7 @@ def step_weights(ns: dict) -> None:
             _fail("fastslam_step: the observed landmarks should exist afterwards, the others stay as they were")
 
 
+@tests.of("filter")
 def step_resampling(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step")
     with iso:
@@ -495,6 +520,7 @@ def step_resampling(ns: dict) -> None:
                   "N_eff < resample_threshold * M")
 
 
+@tests.of("filter")
 def filter_accuracy(ns: dict) -> None:
     step = student_function(ns, "fastslam_step")  # noqa: F841 (must exist: run_filter uses it)
     f = student_function(ns, "run_filter")
@@ -528,43 +554,10 @@ def filter_accuracy(ns: dict) -> None:
                       f"(needs at most {item['max_map_error']:.2f} m)")
 
 
-#: Grading check of every test cell (grade id -> check).
-GRADERS = {
-    "motion_std_values": motion_std_values,
-    "sample_motion_distribution": sample_motion_distribution,
-    "sample_motion_independent": sample_motion_independent,
-    "jacobians_landmark": jacobians_landmark,
-    "jacobians_pose": jacobians_pose,
-    "landmark_init_mean": landmark_init_mean,
-    "landmark_init_cov": landmark_init_cov,
-    "ekf_update_mean": ekf_update_mean,
-    "ekf_update_cov": ekf_update_cov,
-    "ekf_update_likelihood": ekf_update_likelihood,
-    "ekf_update_wrap": ekf_update_wrap,
-    "update_landmarks_new": update_landmarks_new,
-    "update_landmarks_mapped": update_landmarks_mapped,
-    "update_landmarks_weights": update_landmarks_weights,
-    "normalize_weights": normalize_weights,
-    "effective_sample_size_values": effective_sample_size_values,
-    "resample_basic": resample_basic,
-    "resample_follows_weights": resample_follows_weights,
-    "resample_low_variance": resample_low_variance,
-    "step_weights": step_weights,
-    "step_resampling": step_resampling,
-    "filter_accuracy": filter_accuracy,
-}
 
-#: The lesson's tasks and their test cells (for reports and the mutation tests).
-TASKS = {
-    "sample_motion": ["motion_std_values", "sample_motion_distribution", "sample_motion_independent"],
-    "measurement_jacobians": ["jacobians_landmark", "jacobians_pose"],
-    "landmark_init": ["landmark_init_mean", "landmark_init_cov"],
-    "ekf_update": ["ekf_update_mean", "ekf_update_cov", "ekf_update_likelihood", "ekf_update_wrap"],
-    "update_landmarks": ["update_landmarks_new", "update_landmarks_mapped", "update_landmarks_weights"],
-    "weights": ["normalize_weights", "effective_sample_size_values"],
-    "resampling": ["resample_basic", "resample_follows_weights", "resample_low_variance"],
-    "filter": ["step_weights", "step_resampling", "filter_accuracy"],
-}
+
+#: Grading check of every test cell (grade id -> check), and each task's test cells.
+GRADERS, TASKS = tests.graders, tests.tasks
 
 grade = make_grader(GRADERS)
 

@@ -16,13 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import isolated, make_grader, student_function
+from autograder.checks import HiddenTests, isolated, make_grader, student_function
 from sim.course.checks import lesson2 as public
 from sim.course.checks import CheckFailed, call
 from sim.treemaps import NodeStore, slot_leaves
 from solutions import tree as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE"]
+
+#: The lesson's hidden tests (see :class:`autograder.checks.HiddenTests`).
+tests = HiddenTests()
+
 
 #: The graded functions of the lesson and their reference implementations.
 REFERENCE = {
@@ -129,6 +133,7 @@ def _update_out(out: Any, M: int, name: str, n_old: int, n: int = 2) -> tuple[np
 
 
 # ------------------------------------------------------------ lookup (2 points)
+@tests.of("tree_lookup")
 def lookup_values(ns: dict) -> None:
     f, iso = _get(ns, "tree_lookup")
     with iso:
@@ -146,6 +151,7 @@ def lookup_values(ns: dict) -> None:
                           f"binary {int(bad[1]):0{depth}b}: the first bit is the root's direction)")
 
 
+@tests.of("tree_lookup")
 def lookup_broadcast(ns: dict) -> None:
     f, iso = _get(ns, "tree_lookup")
     with iso:
@@ -168,6 +174,7 @@ def lookup_broadcast(ns: dict) -> None:
 
 
 # ------------------------------------------------------- path copy (3 points)
+@tests.of("path_copy")
 def path_copy_update(ns: dict) -> None:
     f, iso = _get(ns, "path_copy")
     with iso:
@@ -190,6 +197,7 @@ def path_copy_update(ns: dict) -> None:
                 h.roots, h.dense = roots, want
 
 
+@tests.of("path_copy")
 def path_copy_persistent(ns: dict) -> None:
     f, iso = _get(ns, "path_copy")
     with iso:
@@ -206,6 +214,7 @@ def path_copy_persistent(ns: dict) -> None:
                           "it held: the old trees must stay valid (persistence)")
 
 
+@tests.of("path_copy")
 def path_copy_sharing(ns: dict) -> None:
     f, iso = _get(ns, "path_copy")
     with iso:
@@ -234,6 +243,7 @@ def path_copy_sharing(ns: dict) -> None:
 
 
 # ---------------------------------------------------------- insert (2 points)
+@tests.of("tree_insert")
 def insert_new(ns: dict) -> None:
     f, iso = _get(ns, "tree_insert")
     with iso:
@@ -257,6 +267,7 @@ def insert_new(ns: dict) -> None:
                     _fail("after tree_insert, an earlier version of the maps changed (persistence)")
 
 
+@tests.of("tree_insert")
 def insert_occupied(ns: dict) -> None:
     f, iso = _get(ns, "tree_insert")
     with iso:
@@ -285,6 +296,7 @@ def insert_occupied(ns: dict) -> None:
 
 
 # -------------------------------------------------------- resample (1 point)
+@tests.of("resample_roots")
 def resample(ns: dict) -> None:
     f, iso = _get(ns, "resample_roots")
     with iso:
@@ -325,6 +337,7 @@ def _compact_out(f, h, mu, Sigma, roots):
     return c.astype(np.int64), m, S, r.astype(np.int64)
 
 
+@tests.of("compact")
 def compact_maps(ns: dict) -> None:
     f, iso = _get(ns, "compact")
     with iso:
@@ -344,6 +357,7 @@ def compact_maps(ns: dict) -> None:
                     _fail("after compact, some particle's map holds other landmark estimates (mu, Sigma) than before")
 
 
+@tests.of("compact")
 def compact_reclaims(ns: dict) -> None:
     f, iso = _get(ns, "compact")
     with iso:
@@ -367,27 +381,9 @@ def compact_reclaims(ns: dict) -> None:
                 _fail("compact with only empty maps (all roots 0) should keep just node 0 and leaf 0")
 
 
-#: Grading check of every test cell (grade id -> check).
-GRADERS = {
-    "lookup_values": lookup_values,
-    "lookup_broadcast": lookup_broadcast,
-    "path_copy_update": path_copy_update,
-    "path_copy_persistent": path_copy_persistent,
-    "path_copy_sharing": path_copy_sharing,
-    "insert_new": insert_new,
-    "insert_occupied": insert_occupied,
-    "resample": resample,
-    "compact_maps": compact_maps,
-    "compact_reclaims": compact_reclaims,
-}
 
-#: The lesson's tasks and their test cells (for reports and the mutation tests).
-TASKS = {
-    "tree_lookup": ["lookup_values", "lookup_broadcast"],
-    "path_copy": ["path_copy_update", "path_copy_persistent", "path_copy_sharing"],
-    "tree_insert": ["insert_new", "insert_occupied"],
-    "resample_roots": ["resample"],
-    "compact": ["compact_maps", "compact_reclaims"],
-}
+
+#: Grading check of every test cell (grade id -> check), and each task's test cells.
+GRADERS, TASKS = tests.graders, tests.tasks
 
 grade = make_grader(GRADERS)

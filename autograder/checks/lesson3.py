@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import bind_to_notebook, course_data, isolated, make_grader, student_function
+from autograder.checks import HiddenTests, bind_to_notebook, course_data, isolated, make_grader, student_function
 from sim.course.checks import lesson3 as public
 from sim.course.checks import CheckFailed, call
 from sim.geometry import apply_motion, range_bearing
@@ -29,6 +29,10 @@ from solutions import lesson3 as ref3
 from solutions import models as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
+
+#: The lesson's hidden tests (see :class:`autograder.checks.HiddenTests`).
+tests = HiddenTests()
+
 
 #: The graded functions of the lesson, and the provided ones, with their reference implementations.
 REFERENCE = ref3.FUNCTIONS
@@ -105,6 +109,7 @@ def _same_ll(ll, want, d2=None, d2_want=None, exists=None) -> bool:
     return True
 
 
+@tests.of("likelihood")
 def likelihood_values(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
@@ -123,6 +128,7 @@ def likelihood_values(ns: dict) -> None:
                       "density of the innovation with covariance S, in logs)")
 
 
+@tests.of("likelihood")
 def likelihood_mahalanobis(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
@@ -145,6 +151,7 @@ def likelihood_mahalanobis(ns: dict) -> None:
                       "innovation covariance S of each landmark, not in metres and radians")
 
 
+@tests.of("likelihood")
 def likelihood_gate(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
@@ -167,6 +174,7 @@ def likelihood_gate(ns: dict) -> None:
                       "log-likelihood")
 
 
+@tests.of("likelihood")
 def likelihood_wrap(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
@@ -191,6 +199,7 @@ def _choice(f, ll, lp0, me):
     return public._choice(f, ll, lp0, me)
 
 
+@tests.of("associate")
 def associate_threshold(ns: dict) -> None:
     f, iso = _get(ns, "associate")
     with iso:
@@ -226,6 +235,7 @@ def _check_exclusive(out: np.ndarray, ll: np.ndarray, lp0: float) -> None:
                       "landmark (log p0)")
 
 
+@tests.of("associate")
 def associate_exclusion(ns: dict) -> None:
     f, iso = _get(ns, "associate")
     with iso:
@@ -255,6 +265,7 @@ def _best_total(ll: np.ndarray, lp0: float) -> float:
     return best
 
 
+@tests.of("associate")
 def associate_joint(ns: dict) -> None:
     f, iso = _get(ns, "associate")
     with iso:
@@ -294,6 +305,7 @@ def _ex_out(f, case, *args):
     return odds, ex.astype(bool)
 
 
+@tests.of("existence")
 def existence_hit_miss(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
@@ -311,6 +323,7 @@ def existence_hit_miss(ns: dict) -> None:
                       "remove_below)")
 
 
+@tests.of("existence")
 def existence_in_view(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
@@ -326,6 +339,7 @@ def existence_in_view(ns: dict) -> None:
                       "(from each particle's own pose and heading) can be missed")
 
 
+@tests.of("existence")
 def existence_clutter_removed(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
@@ -420,6 +434,7 @@ def _step_out(f, case, da, existence):
     return res, [np.asarray(o) for o in want]
 
 
+@tests.of("filter")
 def step_update(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step_unknown")
     with iso:
@@ -451,6 +466,7 @@ def step_update(ns: dict) -> None:
                   "log p0 for every new landmark to log_w, then normalise")
 
 
+@tests.of("filter")
 def step_new_landmarks(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step_unknown")
     with iso:
@@ -498,6 +514,7 @@ def _run(ns: dict, log, item: dict):
                 seconds=item["seconds"], name="run_filter (with your fastslam_step_unknown)")
 
 
+@tests.of("filter")
 def filter_accuracy(ns: dict) -> None:
     student_function(ns, "fastslam_step_unknown")
     folder, info = course_data("lesson3")
@@ -523,30 +540,10 @@ def filter_accuracy(ns: dict) -> None:
                       f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
 
 
-#: Grading check of every test cell (grade id -> check).
-GRADERS = {
-    "likelihood_values": likelihood_values,
-    "likelihood_mahalanobis": likelihood_mahalanobis,
-    "likelihood_gate": likelihood_gate,
-    "likelihood_wrap": likelihood_wrap,
-    "associate_threshold": associate_threshold,
-    "associate_exclusion": associate_exclusion,
-    "associate_joint": associate_joint,
-    "existence_hit_miss": existence_hit_miss,
-    "existence_in_view": existence_in_view,
-    "existence_clutter_removed": existence_clutter_removed,
-    "step_update": step_update,
-    "step_new_landmarks": step_new_landmarks,
-    "filter_accuracy": filter_accuracy,
-}
 
-#: The lesson's tasks and their test cells (for reports and the mutation tests).
-TASKS = {
-    "likelihood": ["likelihood_values", "likelihood_mahalanobis", "likelihood_gate", "likelihood_wrap"],
-    "associate": ["associate_threshold", "associate_exclusion", "associate_joint"],
-    "existence": ["existence_hit_miss", "existence_in_view", "existence_clutter_removed"],
-    "filter": ["step_update", "step_new_landmarks", "filter_accuracy"],
-}
+
+#: Grading check of every test cell (grade id -> check), and each task's test cells.
+GRADERS, TASKS = tests.graders, tests.tasks
 
 grade = make_grader(GRADERS)
 

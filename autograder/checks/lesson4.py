@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import course_data, isolated, make_grader, student_function
+from autograder.checks import HiddenTests, course_data, isolated, make_grader, student_function
 from sim.course.checks import lesson4 as public
 from sim.course.checks import CheckFailed, call
 from sim.log import load_log
@@ -25,6 +25,10 @@ from sim.metrics import log_detection_metrics
 from solutions import detection as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
+
+#: The lesson's hidden tests (see :class:`autograder.checks.HiddenTests`).
+tests = HiddenTests()
+
 
 #: The graded functions of the lesson, and the provided ones, with their reference implementations.
 REFERENCE = {
@@ -86,6 +90,7 @@ def _random_scan(rng: np.random.Generator, n_posts: int = 6):
 
 
 # ------------------------------------------------------ segmentation (2 points)
+@tests.of("segmentation")
 def segments_breaks(ns: dict) -> None:
     f, iso = _get(ns, "find_breaks")
     config = _config(ns)
@@ -106,6 +111,7 @@ def segments_breaks(ns: dict) -> None:
                 _fail("find_breaks should also work on a stack of scans (S, B), one row per scan")
 
 
+@tests.of("segmentation")
 def segments_ring(ns: dict) -> None:
     f, iso = _get(ns, "segment_scan")
     config = _config(ns)
@@ -137,6 +143,7 @@ def _random_arcs(rng: np.random.Generator, n_arcs: int, n_points: int, span=(0.3
     return arcs, centres, radii
 
 
+@tests.of("algebraic_fit")
 def kasa_exact(ns: dict) -> None:
     f, iso = _get(ns, "fit_circle_kasa")
     with iso:
@@ -153,6 +160,7 @@ def kasa_exact(ns: dict) -> None:
             _fail("fit_circle_kasa: a stack of stacks of arcs (4, 5, n, 2) should give (4, 5) circles")
 
 
+@tests.of("algebraic_fit")
 def kasa_noisy(ns: dict) -> None:
     f, iso = _get(ns, "fit_circle_kasa")
     with iso:
@@ -171,6 +179,7 @@ def kasa_noisy(ns: dict) -> None:
 
 
 # ------------------------------------------------------ the geometric fit (2 points)
+@tests.of("geometric_fit")
 def refine_exact(ns: dict) -> None:
     f, iso = _get(ns, "refine_circle")
     with iso:
@@ -194,6 +203,7 @@ def refine_exact(ns: dict) -> None:
                       "geometric cost (and report its rss)")
 
 
+@tests.of("geometric_fit")
 def refine_prior(ns: dict) -> None:
     f, iso = _get(ns, "refine_circle")
     with iso:
@@ -254,6 +264,7 @@ def _accepted(v: list[str]) -> int:
     return sum(1 for x in v if x == "")
 
 
+@tests.of("rejection")
 def reject_walls(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
@@ -271,6 +282,7 @@ def reject_walls(ns: dict) -> None:
         _same_rule(got, want, ("straight",), "pieces of straight walls, short and long")
 
 
+@tests.of("rejection")
 def reject_corners(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
@@ -289,6 +301,7 @@ def reject_corners(ns: dict) -> None:
         _same_rule(got, want, ("corner",), "box corners")
 
 
+@tests.of("rejection")
 def accept_posts(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
@@ -325,6 +338,7 @@ def _random_centres(rng: np.random.Generator, K: int):
     return c, A @ np.swapaxes(A, -1, -2) + 1e-5 * np.eye(2)
 
 
+@tests.of("measurement")
 def measurement_values(ns: dict) -> None:
     f, iso = _get(ns, "circle_measurement")
     with iso:
@@ -337,6 +351,7 @@ def measurement_values(ns: dict) -> None:
             _fail("circle_measurement: range and bearing are wrong for random centres around the robot")
 
 
+@tests.of("measurement")
 def measurement_cov(ns: dict) -> None:
     f, iso = _get(ns, "circle_measurement")
     with iso:
@@ -361,6 +376,7 @@ def _match(z_got: np.ndarray, z_want: np.ndarray, tol: float = 0.01) -> bool:
     return all(np.min(np.hypot(*(a - q).T)) < tol for q in b)
 
 
+@tests.of("detector")
 def detect_synthetic(ns: dict) -> None:
     f, iso = _get(ns, "detect")
     config = _config(ns)
@@ -381,6 +397,7 @@ def detect_synthetic(ns: dict) -> None:
                 _fail("detect: the radii of the detections are not their fitted circles' radii")
 
 
+@tests.of("detector")
 def detect_heldout(ns: dict) -> None:
     student_function(ns, "detect")
     folder, info = course_data("lesson4")
@@ -402,32 +419,10 @@ def detect_heldout(ns: dict) -> None:
                       f"(needs at most {100 * item['max_median_error']:.1f} cm)")
 
 
-#: Grading check of every test cell (grade id -> check).
-GRADERS = {
-    "segments_breaks": segments_breaks,
-    "segments_ring": segments_ring,
-    "kasa_exact": kasa_exact,
-    "kasa_noisy": kasa_noisy,
-    "refine_exact": refine_exact,
-    "refine_prior": refine_prior,
-    "reject_walls": reject_walls,
-    "reject_corners": reject_corners,
-    "accept_posts": accept_posts,
-    "measurement_values": measurement_values,
-    "measurement_cov": measurement_cov,
-    "detect_synthetic": detect_synthetic,
-    "detect_heldout": detect_heldout,
-}
 
-#: The lesson's tasks and their test cells (for reports and the mutation tests).
-TASKS = {
-    "segmentation": ["segments_breaks", "segments_ring"],
-    "algebraic_fit": ["kasa_exact", "kasa_noisy"],
-    "geometric_fit": ["refine_exact", "refine_prior"],
-    "rejection": ["reject_walls", "reject_corners", "accept_posts"],
-    "measurement": ["measurement_values", "measurement_cov"],
-    "detector": ["detect_synthetic", "detect_heldout"],
-}
+
+#: Grading check of every test cell (grade id -> check), and each task's test cells.
+GRADERS, TASKS = tests.graders, tests.tasks
 
 grade = make_grader(GRADERS)
 
