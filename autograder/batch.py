@@ -12,23 +12,30 @@ any point:
 3. the staging folder replaces ``autograded/<student>/<lesson>/`` by renames.
 
 ``grading.json`` (written last, moved in last) marks a student as done and
-records the digest of the graded file: a later run skips students whose
-submission is unchanged, so an interrupted batch resumes where it stopped,
-and regrading one student touches only that student's rows and folder. The
-submitted files are only ever read.
+records the digest of the graded file and of the grading inputs
+(:func:`grading_inputs`: the hidden checks and the kit code they import, the
+release, the held-out data, the limits). A later run skips students whose
+submission and inputs are both unchanged, so an interrupted batch resumes
+where it stopped; when the inputs changed since a student's last grading, it
+regrades and says which inputs changed. Regrading one student touches only
+that student's rows and folder. The submitted files are only ever read.
 """
 
 from __future__ import annotations
 
+import ast
 import concurrent.futures as cf
 import fcntl
+import functools
 import hashlib
+import importlib.util
 import json
 import multiprocessing
 import os
 import shutil
 import tempfile
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -38,10 +45,11 @@ import nbformat
 from autograder.confine import die_with_parent
 from autograder.sandbox import Limits
 
-__all__ = ["GradeResult", "grade_batch", "DONE_FILE"]
+__all__ = ["GradeResult", "grade_batch", "grading_inputs", "DONE_FILE", "INPUTS"]
 
 DONE_FILE = "grading.json"
-FORMAT = 1
+#: Version of ``grading.json``: 2 records the grading inputs (a record of version 1 is graded again).
+FORMAT = 2
 
 
 @dataclass
@@ -60,6 +68,163 @@ def _digest(path: Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+# ------------------------------------------------------- the grading inputs
+#: The grading inputs besides the submission, as ``grading.json`` names them and as the batch reports them.
+INPUTS = {"checks": "the hidden checks", "release": "the release", "heldout": "the held-out data", "limits": "the limits"}
+#: The kit's packages: the modules of these that the hidden checks import are grading inputs.
+_KIT_PACKAGES = ("autograder", "solutions", "sim")
+
+
+def grading_inputs(root: Path, lesson: Any, limits: Limits, student_timeout: float) -> dict[str, dict[str, Any]]:
+    """What grading a submission of ``lesson`` depends on besides the submission, item by item.
+
+    Returns ``{part: {item: digest or value}}`` with the parts of :data:`INPUTS`:
+
+    - ``checks``: the source (SHA-256) of ``autograder.checks.<lesson>`` and of
+      every module of the kit's packages (``autograder``, ``solutions``,
+      ``sim``) that it imports, directly or through others, found by reading
+      the sources (nothing is imported); keyed by module name;
+    - ``release``: the released notebook's cells (type, id, source, nbgrader
+      metadata), the hidden test code of the instructor notebook, and the
+      public data the student's code runs on; keyed by path in the course tree;
+    - ``heldout``: every file of ``autograder_data/<lesson>/`` (held-out logs, bounds);
+    - ``limits``: the sandbox's limits and the time limit of a whole notebook [s].
+
+    Outputs and other metadata of the notebooks do not count: running the
+    instructor notebook in Jupyter changes no input. Files and folders whose
+    names start with ``.`` (``.ipynb_checkpoints``) are left out.
+    """
+    root = Path(root)
+    name = lesson.name
+    release = {f"release/{name}/{lesson.notebook}.ipynb": _notebook_digest(root / "release" / name / f"{lesson.notebook}.ipynb", _release_cell),
+               f"source/{name}/{lesson.notebook}.ipynb": _notebook_digest(root / "source" / name / f"{lesson.notebook}.ipynb", _hidden_test)}
+    release |= _files(root, root / "release" / name / "data")
+    return {
+        "checks": {m: _digest(p) for m, p in sorted(_check_modules(f"autograder.checks.{name}").items())},
+        "release": release,
+        "heldout": _files(root, root / "autograder_data" / name),
+        "limits": {**asdict(limits), "student_seconds": student_timeout},
+    }
+
+
+def _files(root: Path, folder: Path) -> dict[str, str]:
+    """``{path relative to root: digest}`` of the files below ``folder`` (none if it does not exist)."""
+    if not folder.is_dir():
+        return {}
+    return {p.relative_to(root).as_posix(): _digest(p) for p in sorted(folder.rglob("*"))
+            if p.is_file() and not any(part.startswith(".") for part in p.relative_to(folder).parts)}
+
+
+def _release_cell(cell: dict) -> dict:
+    return {"cell_type": cell.get("cell_type"), "id": cell.get("id"), "source": cell.get("source"),
+            "nbgrader": (cell.get("metadata") or {}).get("nbgrader")}
+
+
+def _hidden_test(cell: dict) -> dict | None:
+    """A test cell of the instructor notebook (the engine runs its code, hidden tests included, in place of the release's)."""
+    nbg = (cell.get("metadata") or {}).get("nbgrader") or {}
+    if cell.get("cell_type") == "code" and nbg.get("grade") and not nbg.get("solution"):
+        return {"grade_id": nbg.get("grade_id"), "source": cell.get("source")}
+    return None
+
+
+def _notebook_digest(path: Path, keep: Callable[[dict], dict | None]) -> str:
+    """The digest of what ``keep`` takes of each cell of the notebook at ``path`` (of its bytes if it is no notebook)."""
+    data = path.read_bytes()
+    try:
+        cells = [keep(c) for c in json.loads(data)["cells"]]
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return hashlib.sha256(data).hexdigest()
+    return hashlib.sha256(json.dumps([c for c in cells if c is not None], sort_keys=True).encode()).hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def _package_folder(top: str) -> Path | None:
+    spec = importlib.util.find_spec(top)  # a top-level package is found, not imported
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+def _module_file(module: str) -> Path | None:
+    """The source file of the kit's module ``module`` (a package's ``__init__.py``), or None (not the kit's, not a module)."""
+    top, *rest = module.split(".")
+    folder = _package_folder(top) if top in _KIT_PACKAGES else None
+    if folder is None:
+        return None
+    base = folder.joinpath(*rest)
+    for p in (base / "__init__.py", base.parent / (base.name + ".py")):
+        if p.is_file():
+            return p
+    return None
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """The modules that ``module`` (at ``path``) may import, anywhere in its code, with their packages.
+
+    ``from a import b`` counts ``a`` and ``a.b`` (``b`` may be a module); relative imports are resolved.
+    A module that does not parse imports nothing here (its own digest still counts; grading reports the error).
+    """
+    try:
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+    except (SyntaxError, ValueError):
+        return set()
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = module.split(".")[: None if path.name == "__init__.py" else -1]
+                parts = parts[: len(parts) - node.level + 1]
+                base = ".".join([*parts, *([node.module] if node.module else [])])
+            names.add(base)
+            names.update(f"{base}.{a.name}" for a in node.names)
+    return {".".join(n.split(".")[:i]) for n in names if n for i in range(1, n.count(".") + 2)}
+
+
+def _check_modules(start: str) -> dict[str, Path]:
+    """``start`` and every module of the kit it imports, directly or through others: ``{module: source file}``."""
+    found: dict[str, Path] = {}
+    todo = [".".join(start.split(".")[:i]) for i in range(1, start.count(".") + 2)]
+    while todo:
+        module = todo.pop()
+        if module in found:
+            continue
+        path = _module_file(module)
+        if path is None:
+            continue
+        found[module] = path
+        todo.extend(_imports(module, path) - found.keys())
+    return found
+
+
+def _changed(before: dict, now: dict) -> dict[str, list[str]]:
+    """``{part: [items that differ]}`` between two records of :func:`grading_inputs` (only the parts that changed)."""
+    out = {}
+    for part in INPUTS:
+        a, b = before.get(part), now[part]
+        if a == b:
+            continue
+        if not isinstance(a, dict):
+            out[part] = []
+        elif part == "limits":
+            out[part] = [f"{k} {a.get(k)} -> {b.get(k)}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        else:
+            out[part] = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    return out
+
+
+def _reason(changed: dict[str, list[str]]) -> str:
+    """Which inputs changed, in words: ``the hidden checks (autograder.checks.lesson1)``."""
+    said = []
+    for part, items in changed.items():
+        shown = ", ".join(items[:3]) + (f" and {len(items) - 3} more" if len(items) > 3 else "")
+        said.append(f"{INPUTS[part]} ({shown})" if shown else INPUTS[part])
+    return said[0] if len(said) == 1 else ", ".join(said[:-1]) + " and " + said[-1]
 
 
 # ------------------------------------------------------ the grading processes
@@ -174,8 +339,10 @@ def grade_batch(
     staging = root / "reports" / "autograde" / ".staging"  # not in autograded/, where nbgrader expects only students
     _recover(root, staging)
     _reclaim_stale_workdirs()
+    inputs = grading_inputs(root, lesson, limits, student_timeout)
     results: dict[str, GradeResult] = {}
     todo: list[tuple[str, Path, str]] = []
+    why: Counter[str] = Counter()  # why students graded before are graded again: how many
     for s in students:
         path = root / "submitted" / s / lesson.name / f"{lesson.notebook}.ipynb"
         if not path.is_file():
@@ -188,12 +355,22 @@ def grade_batch(
                 info = json.loads(done.read_text())
             except ValueError:
                 info = {}
-            if info.get("digest") == digest and info.get("format") == FORMAT:
+            if not isinstance(info, dict):
+                info = {}
+            if info.get("digest") != digest:
+                why["the submitted file changed since its last grading"] += 1
+            elif info.get("format") != FORMAT or not isinstance(info.get("inputs"), dict):
+                why["graded by an earlier version of the kit, which did not record the grading inputs"] += 1
+            elif changed := _changed(info["inputs"], inputs):
+                why[f"{_reason(changed)} changed since the last grading"] += 1
+            else:
                 score = _score(root, lesson.name, s)
                 results[s] = GradeResult(s, True, 0.0, *score, "already graded (use --force to regrade)")
                 progress(_line(results[s]))
                 continue
         todo.append((s, path, digest))
+    for reason, n in why.items():
+        progress(f"{reason}: regrading {n} submission{'s' if n != 1 else ''}")
 
     if todo:
         if confine:
@@ -222,7 +399,7 @@ def grade_batch(
                         (logs / f"{s}.log").write_text(f"not graded: {res['failed']}\n{res['traceback']}")
                     else:
                         try:
-                            results[s] = _commit(root, lesson, s, p, d, res, staging, logs)
+                            results[s] = _commit(root, lesson, s, p, d, inputs, res, staging, logs)
                         except (OSError, ValueError, TypeError, KeyError) as e:  # its result cannot be stored: the others go on
                             results[s] = GradeResult(s, False, 0.0, None, None,
                                                      f"not graded: its result could not be stored ({type(e).__name__}: {e})")
@@ -326,8 +503,12 @@ def _recover(root: Path, staging: Path) -> None:
         shutil.rmtree(staging)
 
 
-def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, res: dict, staging: Path, logs: Path) -> GradeResult:
-    """Store one student's result: staging folder, gradebook transaction, then the folder into place."""
+def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, inputs: dict, res: dict, staging: Path,
+            logs: Path) -> GradeResult:
+    """Store one student's result: staging folder, gradebook transaction, then the folder into place.
+
+    ``digest`` is the graded file's, ``inputs`` the :func:`grading_inputs` it was graded with.
+    """
     stage = staging / f"{student}.{lesson.name}"
     if stage.exists():
         shutil.rmtree(stage)
@@ -339,7 +520,7 @@ def _commit(root: Path, lesson: Any, student: str, path: Path, digest: str, res:
         shutil.copy2(stamp, stage / "timestamp.txt")
     _log(logs / f"{student}.log", res)
     _gradebook(root, lesson, student, nbformat.reads(res["notebook"], as_version=4), stamp if stamp.is_file() else None)
-    info = {"format": FORMAT, "digest": digest, "tests": res["tests"], "problems": res["problems"], "limits": res["limits"],
+    info = {"format": FORMAT, "digest": digest, "inputs": inputs, "tests": res["tests"], "problems": res["problems"], "limits": res["limits"],
             "seconds": round(res["seconds"], 3), "confined": res["confined"], "graded": time.strftime("%Y-%m-%dT%H:%M:%S")}
     tmp = stage / (DONE_FILE + ".tmp")
     tmp.write_text(json.dumps(info, indent=1))

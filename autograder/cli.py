@@ -102,7 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--cpu-seconds", type=_number(int, 7 * MAX_TIMEOUT, " s"), default=Limits.cpu_seconds,
                    help=f"CPU time of one submission's process [s] (default {Limits.cpu_seconds})")
     a.add_argument("--jobs", type=_number(int, MAX_JOBS), default=1, help="submissions graded in parallel (default 1; at most one per core pays off)")
-    a.add_argument("--force", action="store_true", help="regrade students graded before (even if their file did not change)")
+    a.add_argument("--force", action="store_true",
+                   help="regrade students graded before (without it, only those whose file or grading inputs changed)")
     a.add_argument("--no-sandbox", action="store_true",
                    help="grade on a system without Landlock: student code then runs unconfined (it could read your files)")
 
@@ -111,10 +112,10 @@ def _parser() -> argparse.ArgumentParser:
     course_arg(f)
     f.add_argument("--force", action="store_true", help="regenerate existing feedback")
 
-    e = sub.add_parser("export", help="write the grades CSV (and a per-task CSV next to it)")
+    e = sub.add_parser("export", help="write the grades CSV of the released lessons (and a per-task CSV next to it)")
     course_arg(e)
     e.add_argument("--out", type=Path, default=None, help="CSV file (default: <course>/reports/grades.csv)")
-    e.add_argument("--lesson", action="append", help="lesson(s) (default: all built)")
+    e.add_argument("--lesson", action="append", help="lesson(s) (default: those released or with submissions)")
     e.add_argument("--force", action="store_true", help="overwrite existing CSV files")
     return p
 
@@ -215,9 +216,22 @@ def _run(args) -> int:
         print(f"{len(pages)} feedback page(s) in {args.course / 'feedback'}")
     elif args.command == "export":
         out = args.out or (args.course / "reports" / "grades.csv")
-        a, b = course.export(args.course, out, args.lesson, force=args.force)
-        print(f"grades: {a}\nper task: {b}")
+        res = course.export(args.course, out, args.lesson, force=args.force)
+        print(f"grades: {res.grades} ({', '.join(res.lessons)})\nper task: {res.by_task}")
+        if res.left_out:
+            print(f"left out {', '.join(res.left_out)}: never released (`fastslam-course release`) and no submissions "
+                  "(--lesson NAME exports one anyway)")
+        for lesson, students in res.blank.items():
+            line = f"{lesson}: blank scores, not 0, for {len(students)} student(s) without a graded submission: {_some(students)}"
+            if waiting := res.ungraded.get(lesson):
+                line += f"; collected but not graded: {_some(waiting)} (`fastslam-course autograde {lesson}`, or see its log)"
+            print(line)
     return EXIT_OK
+
+
+def _some(names: list[str], n: int = 5) -> str:
+    """The first ``n`` of ``names``, and how many more."""
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ course directory that is build output and never committed::
       course.json              manifest: lessons, log source, per-cell time limit (written last)
       nbgrader_config.py       per-cell time limit, feedback without hidden tests, sanitising, the LMS collector
       gradebook.db             nbgrader's database (created by the build)
+      released.json            the lessons handed out with `fastslam-course release`, and when
       source/<lesson>/         instructor notebooks (with solutions) + data/
       release/<lesson>/        student notebooks (stubs, public checks) + data/
       autograder_data/<lesson>/held-out logs and accuracy bounds (never released)
@@ -18,7 +19,8 @@ course directory that is build output and never committed::
       downloaded/<lesson>/     collect's staging folder while it runs
 
 nbgrader runs in a subprocess with the course tree as working directory for
-``generate_assignment`` (build), ``generate_feedback`` and ``export``.
+``generate_assignment`` (build) and ``generate_feedback``; the grade CSVs are
+written from its gradebook, with nbgrader's columns (:func:`export`).
 Autograding does not run nbgrader: :mod:`autograder.batch` grades ``jobs``
 submissions at once, each student's code in its own sandboxed process
 (:mod:`autograder.engine`, :mod:`autograder.sandbox`), and writes the scores
@@ -69,6 +71,7 @@ __all__ = [
     "autograde",
     "feedback",
     "export",
+    "Exported",
     "csv_cell",
     "bundle_zip",
     "DEFAULT_TIMEOUT",
@@ -248,10 +251,12 @@ def _check_positive(value, what: str, hi: float) -> float:
     return value
 
 
+#: nbgrader's exporter of the feedback pages (an import path: nbconvert is loaded only by nbgrader).
+FEEDBACK_EXPORTER = "autograder.feedback.FeedbackExporter"
+
 CONFIG = '''\
 # nbgrader configuration of the FastSLAM course tree (written by `fastslam-course build`).
 from nbgrader.preprocessors import ClearHiddenTests, GetGrades
-from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
 from autograder.sanitise import SanitiseFeedback
 
 c = get_config()  # noqa: F821
@@ -264,7 +269,12 @@ c.Execute.interrupt_on_timeout = True
 c.OverwriteCells.add_missing_cells = False
 # Feedback shows results and messages, never the hidden test code, and no active content of the student's
 # (the autograded notebook is sanitised already; SanitiseFeedback repeats it for notebooks graded before).
-c.GenerateFeedback.preprocessors = [GetGrades, ClearHiddenTests, SanitiseFeedback, CSSHTMLHeaderPreprocessor]
+# The page is the kit's (autograder/feedback.py): a summary per task, the tests by name, the student's figures,
+# equations typeset offline; formgrader's "generate feedback" makes the same page.
+c.GenerateFeedback.preprocessors = [GetGrades, ClearHiddenTests, SanitiseFeedback]
+c.GenerateFeedback.exporter_class = "{exporter}"
+# Feedback folders hold the page only: the grading record (grading.json) stays with the instructor.
+c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", "feedback", "grading.json"]
 # LMS downloads: the kit's collector understands "<student>_..._<notebook>.ipynb" and "<student>/<notebook>.ipynb".
 c.ZipCollectApp.collector_plugin = "autograder.collect.SubmissionCollector"
 c.SubmissionCollector.notebooks = {notebooks!r}
@@ -273,7 +283,7 @@ c.SubmissionCollector.notebooks = {notebooks!r}
 
 def _write_config(root: Path, timeout: int) -> None:
     notebooks = sorted(l.notebook for l in LESSONS.values())
-    (root / "nbgrader_config.py").write_text(CONFIG.format(timeout=int(timeout), notebooks=notebooks))
+    (root / "nbgrader_config.py").write_text(CONFIG.format(timeout=int(timeout), notebooks=notebooks, exporter=FEEDBACK_EXPORTER))
 
 
 # -------------------------------------------------------------------- build
@@ -549,6 +559,8 @@ def release_bundle(
             raise CourseError(f"{zip_path} exists and is not the zip of a student bundle; --force replaces only those: "
                               "move it away or choose another --out")
     _writable(out, "--out")
+    _writable(root / RELEASED, "the course tree's record of releases")
+    _released(root)  # refuse a damaged record before the bundle is made
     import sim
 
     top = Path(os.path.abspath(out)).parent
@@ -579,6 +591,7 @@ def release_bundle(
             os.replace(out, stage / "previous")
         os.replace(new, out)
         os.replace(new_zip, zip_path)
+        _record_release(root, [l.name for l in lessons_])
     except OSError as e:
         raise _os_error(e, "writing the student bundle") from None
     finally:
@@ -587,6 +600,38 @@ def release_bundle(
         if made and not out.exists():
             shutil.rmtree(top, ignore_errors=True)
     return out
+
+
+#: File of the course tree that records the lessons handed out with ``fastslam-course release``.
+RELEASED = "released.json"
+
+
+def _released(root: Path) -> dict[str, dict]:
+    """The lessons released from the course tree ``root``: ``{lesson: {"first": time, "last": time}}`` (ISO 8601)."""
+    path = Path(root) / RELEASED
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise CourseError(f"{path} (the record of released lessons) cannot be read ({e}); move it away and release "
+                          "the lessons handed out again (`fastslam-course release --lesson L`)") from None
+    lessons = data.get("lessons") if isinstance(data, dict) else None
+    if not isinstance(lessons, dict):
+        raise CourseError(f"{path} is not a record of released lessons; move it away and release the lessons handed out again")
+    return lessons
+
+
+def _record_release(root: Path, names: list[str]) -> None:
+    """Add ``names`` to the course tree's record of released lessons (:data:`RELEASED`), atomically."""
+    now = _dt.datetime.now().isoformat(timespec="seconds")
+    lessons = _released(root)
+    for name in names:
+        before = lessons.get(name)
+        lessons[name] = {"first": before.get("first", now) if isinstance(before, dict) else now, "last": now}
+    tmp = Path(root) / f".{RELEASED}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps({"kit": _KIT, "lessons": lessons}, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, Path(root) / RELEASED)
 
 
 # ------------------------------------------------------------------ collect
@@ -926,12 +971,15 @@ def cell_scores(root: Path, lesson: str) -> dict[str, dict[str, dict]]:
 def feedback(root: Path, lesson: str, *, force: bool = False) -> list[Path]:
     """Generate the feedback pages ``feedback/<student>/<lesson>/<notebook>.html`` (no hidden test code).
 
-    nbgrader renders them from the autograded notebooks, which the engine has
-    sanitised (:mod:`autograder.sanitise`); the course's ``nbgrader_config.py``
-    sanitises them once more on the way, and every page written is then
-    audited with an HTML parser (:func:`autograder.sanitise.page_problems`).
-    A page whose body still holds a script, an event handler, a frame, a form
-    or an unsafe URL is deleted, and the step fails naming it.
+    ``nbgrader generate_feedback`` reads the autograded notebooks, which the
+    engine has sanitised (:mod:`autograder.sanitise`); the course's
+    ``nbgrader_config.py`` sanitises them once more on the way, and the kit's
+    exporter writes the page (:mod:`autograder.feedback`; named on the command
+    line too, so a tree built by an older kit gets the same page). Every page
+    written is then audited with an HTML parser
+    (:func:`autograder.sanitise.page_problems`): a page that holds a script, an
+    event handler, a frame, a form, an unsafe URL or SVG other than the kit's
+    equations and images is deleted, and the step fails naming it.
     """
     from autograder.sanitise import page_problems
 
@@ -944,15 +992,12 @@ def feedback(root: Path, lesson: str, *, force: bool = False) -> list[Path]:
     existing = [s for s in graded if (root / "feedback" / s / lesson_.name).exists()]
     if existing and not force:
         raise CourseError(f"feedback exists for {len(existing)} student(s) ({', '.join(existing[:5])}...); pass --force to regenerate it")
-    proc = _nbgrader(root, "generate_feedback", lesson_.name, "--force")
+    proc = _nbgrader(root, "generate_feedback", lesson_.name, "--force", f"--GenerateFeedback.exporter_class={FEEDBACK_EXPORTER}")
     _check_run(proc, "nbgrader generate_feedback")
     pages = sorted((root / "feedback").glob(f"*/{lesson_.name}/*.html"))
     unsafe = []
     for page in pages:
-        text = page.read_text(encoding="utf-8")
-        # Student content is only in the body; the head holds the template's own scripts (MathJax).
-        body = text.find("<body")
-        problems = page_problems(text[body:] if body >= 0 else text)
+        problems = page_problems(page.read_text(encoding="utf-8"), inert_svg=True)  # the whole page: it has no script of its own
         if problems:
             page.unlink()
             unsafe.append(f"{page.relative_to(root)}: {', '.join(problems[:5])}")
@@ -992,19 +1037,120 @@ def _is_export(path: Path) -> bool:
     return head.startswith(_EXPORT_HEADERS)
 
 
-def export(root: Path, out: Path, lessons: list[str] | None = None, *, force: bool = False) -> tuple[Path, Path]:
-    """Write the grades: nbgrader's CSV (one row per student and lesson) and a per-task CSV.
+#: Columns of the grades CSV, nbgrader's (``nbgrader export``): one row per student and lesson.
+GRADE_COLUMNS = ("assignment", "duedate", "timestamp", "student_id", "last_name", "first_name", "email",
+                 "raw_score", "late_submission_penalty", "score", "max_score")
 
-    Returns the two paths: ``out`` and ``out`` with ``_by_task`` appended.
-    Every text cell is escaped for spreadsheets (:func:`csv_cell`). Both
-    files are written under temporary names next to ``out`` and renamed at
-    the end. ``force`` replaces only grade CSVs that this command wrote (they
-    are recognised by their header); inside the course tree ``out`` must be
-    in ``reports/``.
+
+@dataclass
+class Exported:
+    """What :func:`export` wrote.
+
+    Attributes
+    ----------
+    grades, by_task : Path
+        The grades CSV (:data:`GRADE_COLUMNS`) and the per-task CSV.
+    lessons : list of str
+        The lessons exported.
+    left_out : list of str
+        Lessons of the course tree left out: never released and without any submission.
+    blank : dict of str to list of str
+        Per exported lesson, the students without a graded submission of it: their score cells are blank.
+    ungraded : dict of str to list of str
+        Per exported lesson, those of ``blank`` whose submission is collected but not (yet) graded.
+    """
+
+    grades: Path
+    by_task: Path
+    lessons: list[str]
+    left_out: list[str] = field(default_factory=list)
+    blank: dict[str, list[str]] = field(default_factory=dict)
+    ungraded: dict[str, list[str]] = field(default_factory=dict)
+
+
+def _graded_lessons(root: Path) -> set[str]:
+    """The lessons with at least one submission in the gradebook."""
+    from nbgrader.api import Gradebook
+
+    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
+        return {a.name for a in gb.assignments if a.num_submissions}
+
+
+def _export_lessons(root: Path, built: dict, names: list[str] | None) -> tuple[list[Lesson], list[str]]:
+    """The lessons to export and those left out: ``names`` if given, else those released or with a submission."""
+    if names:
+        return _lessons(names, built), []
+    every = _lessons(list(built["lessons"]), built)
+    out = set(_released(root)) | _graded_lessons(root) | {l.name for l in every if any(_students(root, l.name))}
+    chosen = [l for l in every if l.name in out]
+    if not chosen:
+        raise CourseError("no lesson of this course was released (`fastslam-course release`) or has submissions yet: "
+                          "nothing to export (--lesson NAME exports a lesson anyway, with blank scores)")
+    return chosen, [l.name for l in every if l.name not in out]
+
+
+def _grade_rows(root: Path, lessons: list[Lesson]) -> tuple[list[dict], dict[str, list[str]], dict[str, list[str]]]:
+    """The rows of the grades CSV, and per lesson the students without a graded submission (and those collected).
+
+    Every student of the gradebook or with a collected submission of an
+    exported lesson gets a row per lesson; the score cells of a lesson the
+    student has no graded submission of are blank. Scores follow ``nbgrader
+    export``: ``score`` is the raw score less the late penalty, at least 0.
+    """
+    from nbgrader.api import Gradebook, MissingEntry
+
+    collected = {l.name: set(_students(root, l.name)[0]) for l in lessons}
+    rows, blank, ungraded = [], {}, {}
+    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
+        people = {s.id: s for s in gb.students}
+        ids = sorted(set(people).union(*collected.values()))
+        for lesson in lessons:
+            try:
+                assignment = gb.find_assignment(lesson.name)
+            except MissingEntry:
+                raise CourseError(f"{lesson.name} is not in {root / 'gradebook.db'}; rebuild the course "
+                                  f"(`fastslam-course build --out {root} --force`)") from None
+            subs = {sub.student.id: sub for sub in assignment.submissions}
+            for sid in ids:
+                person = people.get(sid)
+                row = {"assignment": lesson.name, "duedate": assignment.duedate, "student_id": sid,
+                       "last_name": getattr(person, "last_name", None), "first_name": getattr(person, "first_name", None),
+                       "email": getattr(person, "email", None), "max_score": assignment.max_score}
+                sub = subs.get(sid)
+                if sub is None:
+                    blank.setdefault(lesson.name, []).append(sid)
+                    if sid in collected[lesson.name]:
+                        ungraded.setdefault(lesson.name, []).append(sid)
+                else:
+                    penalty = sub.late_submission_penalty
+                    row.update(timestamp=sub.timestamp, raw_score=sub.score, late_submission_penalty=penalty,
+                               score=max(0.0, sub.score - penalty))
+                rows.append({k: "" if row.get(k) is None else str(row[k]) for k in GRADE_COLUMNS})
+    return rows, blank, ungraded
+
+
+def export(root: Path, out: Path, lessons: list[str] | None = None, *, force: bool = False) -> Exported:
+    """Write the grades: one row per student and lesson (nbgrader's columns), and a per-task CSV.
+
+    The lessons exported are ``lessons`` if given, else every lesson of the
+    course tree that was released (``fastslam-course release``) or has a
+    submission: a lesson never handed out has no column of zeros. A student
+    without a graded submission of an exported lesson gets blank score cells,
+    not 0: the kit cannot tell a missed deadline from a late, excused or not
+    yet collected submission, and an LMS keeps a blank as "not graded" (its
+    own missing-submission rule may then give the 0).
+
+    The per-task CSV (``out`` with ``_by_task`` appended) has a row per graded
+    submission. Every text cell is escaped for spreadsheets (:func:`csv_cell`).
+    Both files are written under temporary names next to ``out`` and renamed
+    at the end. ``force`` replaces only grade CSVs that this command wrote
+    (they are recognised by their header); inside the course tree ``out``
+    must be in ``reports/``.
     """
     root, out = Path(root), Path(out)
     built = _course(root)
-    lessons_ = _lessons(lessons or list(built["lessons"]), built)
+    if lessons:
+        _lessons(lessons, built)  # an unknown or unbuilt lesson is refused before anything else
     if out.name in ("", ".", ".."):
         raise CourseError(f"--out {out} names no file; give a CSV file such as grades.csv")
     by_task = out.with_name(out.stem + "_by_task" + out.suffix)
@@ -1023,33 +1169,33 @@ def export(root: Path, out: Path, lessons: list[str] | None = None, *, force: bo
                 raise CourseError(f"{p} exists and is not a grades CSV written by `fastslam-course export`; --force replaces only those: "
                                   "move it away or choose another --out")
     _writable(out, "--out")
+    lessons_, left_out = _export_lessons(root, built, lessons)
+    grade_rows, blank, ungraded = _grade_rows(root, lessons_)
+    rows = []
+    for lesson in lessons_:
+        tasks = getattr(_checks(lesson), "TASKS", {})
+        for student, cells in sorted(cell_scores(root, lesson.name).items()):
+            row = {"student_id": student, "lesson": lesson.name}
+            for task, ids in tasks.items():
+                row[f"task:{task}"] = sum(cells[i]["score"] for i in ids if i in cells)
+                row[f"max:{task}"] = sum(cells[i]["max_score"] for i in ids if i in cells)
+            manual = {k: v for k, v in cells.items() if not any(k in ids for ids in tasks.values())}
+            row["manual"] = sum(v["score"] for v in manual.values())
+            row["max:manual"] = sum(v["max_score"] for v in manual.values())
+            row["needs_manual_grade"] = sum(v["needs_manual_grade"] for v in cells.values())
+            row["total"] = sum(v["score"] for v in cells.values())
+            row["max_total"] = sum(v["max_score"] for v in cells.values())
+            rows.append(row)
+    fields = list(dict.fromkeys(k for r in rows for k in r)) or ["student_id", "lesson"]
     made = [d for d in [out.parent, *out.parent.parents] if not d.exists()]
     tmp_a = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     tmp_b = by_task.with_name(f".{by_task.name}.{os.getpid()}.tmp")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        proc = _nbgrader(root, "export", f"--to={tmp_a.resolve()}")
-        _check_run(proc, "nbgrader export")
-        with open(tmp_a, encoding="utf-8", newline="") as f:
-            table = list(csv.reader(f))
         with open(tmp_a, "w", encoding="utf-8", newline="") as f:
-            csv.writer(f, lineterminator="\n").writerows([[csv_cell(v) for v in row] for row in table])
-        rows = []
-        for lesson in lessons_:
-            tasks = getattr(_checks(lesson), "TASKS", {})
-            for student, cells in sorted(cell_scores(root, lesson.name).items()):
-                row = {"student_id": student, "lesson": lesson.name}
-                for task, ids in tasks.items():
-                    row[f"task:{task}"] = sum(cells[i]["score"] for i in ids if i in cells)
-                    row[f"max:{task}"] = sum(cells[i]["max_score"] for i in ids if i in cells)
-                manual = {k: v for k, v in cells.items() if not any(k in ids for ids in tasks.values())}
-                row["manual"] = sum(v["score"] for v in manual.values())
-                row["max:manual"] = sum(v["max_score"] for v in manual.values())
-                row["needs_manual_grade"] = sum(v["needs_manual_grade"] for v in cells.values())
-                row["total"] = sum(v["score"] for v in cells.values())
-                row["max_total"] = sum(v["max_score"] for v in cells.values())
-                rows.append(row)
-        fields = list(dict.fromkeys(k for r in rows for k in r)) or ["student_id", "lesson"]
+            w = csv.DictWriter(f, fieldnames=GRADE_COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows([{k: csv_cell(v) for k, v in r.items()} for r in grade_rows])
         with open(tmp_b, "w", encoding="utf-8", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
@@ -1064,4 +1210,4 @@ def export(root: Path, out: Path, lessons: list[str] | None = None, *, force: bo
         for d in made:
             with contextlib.suppress(OSError):
                 d.rmdir()
-    return out, by_task
+    return Exported(out, by_task, [l.name for l in lessons_], left_out, blank, ungraded)

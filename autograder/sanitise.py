@@ -75,6 +75,7 @@ __all__ = [
     "sanitise_outcome",
     "SanitiseFeedback",
     "page_problems",
+    "release_of",
     "RASTER_TYPES",
 ]
 
@@ -204,11 +205,14 @@ def _markdown() -> tuple[type, type, list]:
     from nbconvert.filters.markdown_mistune import IPythonRenderer, MarkdownWithMath, import_plugin
 
     class Renderer(IPythonRenderer):
-        """nbconvert's markdown renderer that inlines only raster attachments.
+        """nbconvert's markdown renderer that inlines only raster attachments and shows no remote image.
 
         An ``attachment:`` image becomes a data URL only for a type of
         :data:`RASTER_TYPES` present in ``attachments``; otherwise only its alt
         text is left (nbconvert's own renderer would raise for a missing one).
+        An image at any other URL than a data URL (which the cleaner checks)
+        is its alt text too: the cleaner would leave an ``<img>`` without
+        ``src``, a broken image.
         """
 
         def image(self, text: str, url: str, title: str | None = None) -> str:
@@ -218,6 +222,8 @@ def _markdown() -> tuple[type, type, list]:
                     data = bundle.get(mime)
                     if isinstance(data, str):
                         return f'<img src="data:{mime};base64,{html.escape(data.strip())}" alt="{html.escape(text)}">'
+                return html.escape(text)
+            if not _URL_JUNK.sub("", url).lower().startswith("data:"):
                 return html.escape(text)
             return super().image(text, url, title)
 
@@ -374,7 +380,7 @@ def sanitise_outcome(outcome: Any, release: Any) -> Any:
     return dataclasses.replace(outcome, notebook=nb, problems=problems)
 
 
-def _release_of(resources: dict) -> Any | None:
+def release_of(resources: dict) -> Any | None:
     """The release notebook of the one nbgrader is converting (relative to the course root), if there is one."""
     info = resources.get("nbgrader", {})
     if info.get("assignment") and info.get("notebook"):
@@ -401,7 +407,7 @@ def _feedback_preprocessor() -> type:
         enabled = Bool(True, help="Whether to sanitise the notebook before it is exported").tag(config=True)
 
         def preprocess(self, nb: Any, resources: dict) -> tuple[Any, dict]:
-            return sanitise_notebook(nb, _release_of(resources)), resources
+            return sanitise_notebook(nb, release_of(resources)), resources
 
     SanitiseFeedback.__module__ = __name__
     SanitiseFeedback.__qualname__ = "SanitiseFeedback"
@@ -420,15 +426,37 @@ _URL_ATTRS = {"href", "src", "xlink:href", "action", "formaction", "data", "post
 _ACTIVE = {"iframe", "object", "embed", "base", "meta", "form", "frame", "frameset", "applet", "svg", "math"}
 
 
+#: The attributes of an equation typeset by :func:`sim.course.mathsvg.latex_to_svg`, and of its two children.
+_MATH_SVG = {"svg": {"class", "viewbox", "style", "role", "aria-label"}, "title": set(), "path": {"fill", "d"}}
+_MATH_STYLE = re.compile(r"(?:(?:width|height|vertical-align):-?[0-9.]+em;?)+")
+_PATH_DATA = re.compile(r"[MLQCZmlqcz0-9 .\-]*")
+_SVG_IMAGE = "data:image/svg+xml;base64,"
+
+
 class _Audit(HTMLParser):
-    def __init__(self, allowed_scripts: Iterable[str]):
+    def __init__(self, allowed_scripts: Iterable[str], inert_svg: bool = False):
         super().__init__(convert_charrefs=True)
         self.allowed = set(allowed_scripts)
+        self.inert_svg = inert_svg
         self.problems: list[str] = []
         self._script: dict | None = None
+        self._math = 0  # depth inside an equation's <svg>
+
+    def _math_svg(self, tag: str, a: dict[str, str | None]) -> bool:
+        """Whether ``tag`` is (part of) an equation exactly as the kit typesets it: paths in one colour, no links."""
+        if not self.inert_svg or tag not in _MATH_SVG or (tag == "svg") == bool(self._math) or not set(a) <= _MATH_SVG[tag]:
+            return False
+        if tag == "svg":
+            return a.get("class") in ("math", "math display") and bool(_MATH_STYLE.fullmatch(a.get("style") or ""))
+        return tag == "title" or (a.get("fill") == "currentColor" and bool(_PATH_DATA.fullmatch(a.get("d") or "")))
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         a = dict(attrs)
+        if self._math_svg(tag, a):
+            self._math += tag == "svg"
+            return
+        if self._math:
+            self.problems.append(f"<{tag}> element in an equation")
         if tag == "script":
             self._script = {"src": a.get("src"), "type": a.get("type"), "text": ""}
         elif tag in _ACTIVE and not (tag == "meta" and set(a) <= {"charset", "name", "content"}):
@@ -440,7 +468,10 @@ class _Audit(HTMLParser):
                 self.problems.append(f"style={value[:60]!r} on <{tag}>")
             if name in _URL_ATTRS and value is not None:
                 bare = _URL_JUNK.sub("", html.unescape(value)).lower()
-                if bare.startswith(("javascript:", "vbscript:", "data:text", "data:application", "data:image/svg")):
+                svg_image = self.inert_svg and tag == "img" and name == "src" and bare.startswith(_SVG_IMAGE)
+                if svg_image and not _BASE64.fullmatch(value.split(",", 1)[1]):
+                    self.problems.append(f"src={value[:60]!r} on <img>: not base64")
+                elif not svg_image and bare.startswith(("javascript:", "vbscript:", "data:text", "data:application", "data:image/svg")):
                     self.problems.append(f"{name}={value[:60]!r} on <{tag}>")
 
     handle_startendtag = handle_starttag
@@ -450,6 +481,8 @@ class _Audit(HTMLParser):
             self._script["text"] += data
 
     def handle_endtag(self, tag: str) -> None:
+        if tag == "svg" and self._math:
+            self._math -= 1
         if tag == "script" and self._script is not None:
             s, self._script = self._script, None
             key = s["src"] or s["text"].strip()
@@ -463,7 +496,7 @@ class _Audit(HTMLParser):
             self._script = None
 
 
-def page_problems(page: str, allowed_scripts: Iterable[str] = ()) -> list[str]:
+def page_problems(page: str, allowed_scripts: Iterable[str] = (), *, inert_svg: bool = False) -> list[str]:
     """What in a whole HTML page could run code: scripts, handlers, frames, forms, unsafe URLs.
 
     Parameters
@@ -473,13 +506,19 @@ def page_problems(page: str, allowed_scripts: Iterable[str] = ()) -> list[str]:
     allowed_scripts : iterable of str
         The template's own scripts: a ``src`` URL or the exact (stripped) text
         of an inline script that may appear.
+    inert_svg : bool
+        Allow SVG in the two forms the feedback page uses, which can neither
+        run a script nor load anything: an equation exactly as
+        :func:`sim.course.mathsvg.latex_to_svg` writes it (an ``<svg>`` with
+        a ``<title>`` and one ``<path>`` in ``currentColor``, nothing else), and
+        an ``<img>`` whose ``src`` is a base64 ``data:image/svg+xml`` URL.
 
     Returns
     -------
     list of str
         One description per problem found; empty for a clean page.
     """
-    audit = _Audit(allowed_scripts)
+    audit = _Audit(allowed_scripts, inert_svg)
     audit.feed(page)
     audit.close()
     return audit.problems

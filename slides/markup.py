@@ -29,7 +29,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from slides.mathsvg import latex_to_svg
+from sim.course.mathsvg import latex_to_svg
 
 __all__ = ["Deck", "Slide", "Image", "parse_deck", "render_slide", "DeckError"]
 

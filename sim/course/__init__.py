@@ -4,6 +4,7 @@
 - :mod:`sim.course.notebook`: notebook plumbing (demo cells, the grading switch).
 - :mod:`sim.course.lesson_code`: loading a student's functions from an earlier lesson's notebook.
 - :mod:`sim.course.association_plots`, :mod:`sim.course.tree_plots`: lesson-specific pictures.
+- :mod:`sim.course.mathsvg`: LaTeX equations to inline SVG, offline (slides, feedback pages).
 
 It imports :mod:`sim`; nothing else in :mod:`sim` imports it.
 """

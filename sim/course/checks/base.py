@@ -275,20 +275,19 @@ def _call_here(fn: Callable[..., Any], name: str, seconds: float | None, args: t
                 changed.append(key)
 
 
-def run(check: Callable[..., None], *functions: Callable[..., Any], **kwargs: Any) -> bool:
+def run(check: Callable[..., None], *functions: Callable[..., Any], **kwargs: Any) -> None:
     """Run a public self-check in a notebook; print one line on success or for a stub.
 
-    Returns ``True`` when the check passed, ``False`` when a function is not
-    implemented yet; raises :class:`CheckFailed` when it is implemented but wrong.
+    Raises :class:`CheckFailed` when the function is implemented but wrong.
+    Returns nothing, so that a notebook cell that ends with it echoes nothing.
     """
     label = ", ".join(getattr(f, "__name__", "?") for f in functions)
     try:
         check(*functions, **kwargs)
     except NotImplementedYet as e:
         print(f"[not yet] {e}.")
-        return False
+        return
     print(f"[ok] {label}: all self-checks passed.")
-    return True
 
 
 # --------------------------------------------------------------- assertions
