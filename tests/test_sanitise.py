@@ -129,9 +129,22 @@ def problems(fragment: str) -> list[str]:
 
 
 def notebook_part(page: str) -> str:
-    """The notebook's HTML in a whole page (formgrader's and nbgrader's templates put their own scripts in the head)."""
-    start = page.index('id="notebook-container"')
+    """The notebook's HTML in a whole page (formgrader's template puts its own scripts in the head; the feedback
+    page's notebook is its section "notebook")."""
+    start = page.index('id="notebook-container"') if 'id="notebook-container"' in page else page.index('<section id="notebook">')
     return page[start:]
+
+
+def kit_math_as_tex(part: str) -> str:
+    """The feedback page's equations, each checked to be exactly what the kit typesets from its TeX, back as ``$TeX$``."""
+    from sim.course.mathsvg import latex_to_svg
+
+    def tex(m: re.Match) -> str:
+        source, display = html.unescape(m.group(2)), m.group(1) == "math display"
+        assert m.group(0) == latex_to_svg(source, display=display), f"not an equation of the kit: {m.group(0)[:300]}"
+        return html.escape(f"$${source}$$" if display else f"${source}$")
+
+    return re.sub(r'<svg class="(math(?: display)?)" [^>]*? aria-label="([^"]*)">.*?</svg>', tex, part, flags=re.S)
 
 
 # ------------------------------------------------------------------ unit tests
@@ -393,7 +406,7 @@ def test_formgrader_and_feedback_pages_hold_no_active_content(hostile, student):
              "feedback": (root / "feedback" / student / LESSON / f"{NOTEBOOK}.html").read_text()}
     for where, page in pages.items():
         part = notebook_part(page)
-        o = oracle(part)
+        o = oracle(kit_math_as_tex(part) if where == "feedback" else part)
         assert o.problems == [], f"{where}: {o.problems[:10]}"
         text = "".join(o.text)
         if student == "xss-cells":
