@@ -1,23 +1,32 @@
-"""One built and graded course tree per test session (shared by pytest-xdist workers).
+"""Course trees built and graded once per test session (shared by pytest-xdist workers).
 
 ``built_course()`` builds the course tree once (every lesson of
-``autograder.lessons.LESSONS``); ``graded_course(tmp_path_factory, lesson)``
-adds a set of submissions of one lesson (the instructor notebook, the
-unchanged release, realistic wrong submissions, and broken ones), collects,
-autogrades and writes feedback, once per lesson, and records what happened in
-``results.json`` (lesson 1, which also exports the grades) or
-``results_<lesson>.json``. A lesson registers its wrong submissions with
-:func:`register_lesson` (lesson 1's are :data:`MUTANTS` below). Workers of a
-parallel run share the tree through lock files next to pytest's base temp;
+``autograder.lessons.LESSONS``) and keeps a pristine copy of it;
+``course_copy(tmp_path_factory, dest)`` copies that pristine tree (no
+students, nothing graded or released) for a test that needs a tree of its
+own. ``graded_course(tmp_path_factory, lesson)`` adds a set of submissions of
+one lesson to the shared tree (the instructor notebook, the unchanged release,
+realistic wrong submissions, and broken ones), collects, autogrades and writes
+feedback, once per lesson, and records what happened in ``results.json``
+(lesson 1, which also exports the grades) or ``results_<lesson>.json``. A
+lesson registers its wrong submissions with :func:`register_lesson` (lesson
+1's are :data:`MUTANTS` below). ``attacked_course(tmp_path_factory)`` grades
+the hostile corpus of ``tests/attacks/`` in one batch of a tree of its own
+(``tests/test_attacks.py`` and ``tests/test_sanitise.py`` read it). Workers of
+a parallel run share the trees through lock files next to pytest's base temp;
 lessons are graded one after another (they share nbgrader's gradebook).
+``tests/conftest.py`` starts the build in the background when a session
+needs it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -35,9 +44,17 @@ CLI = [sys.executable, "-m", "autograder.cli"]
 TEST_TIMEOUT = 30
 
 
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
+#: The course CLI in a process that is killed when the thread that started it ends (the pid after the code is
+#: that of the test process): a build started in the background never outlives a run that stops early.
+_TIED_CLI = [sys.executable, "-c", "import sys; from autograder.cli import main; from autograder.confine import die_with_parent; "
+             "die_with_parent(int(sys.argv.pop(1))); sys.exit(main())"]
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 900, tied: bool = False) -> subprocess.CompletedProcess:
+    """Run ``fastslam-course`` with ``args``; ``tied``: the command ends with the thread that runs this."""
     env = {**os.environ, "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
-    return subprocess.run([*CLI, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    cmd = [*_TIED_CLI, str(os.getpid()), *args] if tied else [*CLI, *args]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
 def _shared_dir(tmp_path_factory) -> Path:
@@ -60,17 +77,27 @@ def _locked(path: Path):
 
 
 def built_course(tmp_path_factory) -> Path:
+    """The shared course tree, built on first use (by whichever worker gets there first)."""
     shared = _shared_dir(tmp_path_factory)
     root = shared / "course"
     with _locked(shared / "build.lock"):
         done = shared / "built.json"
         if not done.exists():
             t0 = time.perf_counter()
-            proc = run_cli("build", "--out", str(root), "--timeout", str(TEST_TIMEOUT))
+            proc = run_cli("build", "--out", str(root), "--timeout", str(TEST_TIMEOUT), tied=True)
             if proc.returncode != 0:
                 pytest.fail(f"fastslam-course build failed:\n{proc.stdout}\n{proc.stderr}")
+            shutil.rmtree(shared / "pristine", ignore_errors=True)
+            shutil.copytree(root, shared / "pristine")
             done.write_text(json.dumps({"seconds": time.perf_counter() - t0, "stdout": proc.stdout}))
     return root
+
+
+def course_copy(tmp_path_factory, dest: Path) -> Path:
+    """A private copy of the built course tree at ``dest``, as the build left it (no students, nothing released)."""
+    built_course(tmp_path_factory)
+    shutil.copytree(_shared_dir(tmp_path_factory) / "pristine", dest)  # never written after the build: no lock
+    return dest
 
 
 # ------------------------------------------------------------- submissions
@@ -262,6 +289,68 @@ def graded_course(tmp_path_factory, lesson: str = LESSON) -> tuple[Path, dict]:
             from autograder.course import cell_scores
 
             res["cells"] = {s: c for s, c in cell_scores(root, lesson).items() if s in kinds}
+            done.write_text(json.dumps(res, indent=1))
+    return root, json.loads(done.read_text())
+
+
+#: Per-cell time limit of the hostile batch [s]: every submission that hangs costs this much.
+ATTACK_TIMEOUT = 10
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file below ``folder``, by path relative to it."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def attacked_course(tmp_path_factory) -> tuple[Path, dict]:
+    """The attack corpus (``tests/attacks/``) and a correct control submission, graded in one batch of a tree of its own.
+
+    Once per session: collect, autograde (two jobs, :data:`ATTACK_TIMEOUT` per
+    cell, 1 GiB) and feedback. Returns the tree and what happened: the graded
+    ``students`` and those ``refused`` by collect, ``collect``/``autograde``/
+    ``feedback`` as ``[exit status, stdout, stderr]``, ``cells`` (the
+    gradebook's scores) and ``submitted`` (the digests of the submitted files
+    before and after grading).
+    """
+    from attacks import corpus, usable
+    from autograder.course import cell_scores
+
+    shared = _shared_dir(tmp_path_factory)
+    root = shared / "attacks" / "course"
+    done = shared / "attacks.json"
+    with _locked(shared / "attacks.lock"):
+        if not done.exists():
+            shutil.rmtree(root.parent, ignore_errors=True)
+            course_copy(tmp_path_factory, root)
+            source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+            release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+            bases = {"release": release, "solved": solved_release(source, release)}
+            attacks = {name: mod for name, mod in corpus().items() if usable(mod)}
+            students = {"control": bases["solved"]}
+            for name, mod in attacks.items():
+                students[f"atk-{name}"] = mod.apply(nbformat.from_dict(json.loads(json.dumps(bases[mod.BASE]))))
+            subs = root.parent / "submissions"
+            for student, nb in students.items():
+                path = subs / student / f"{NOTEBOOK}.ipynb"
+                path.parent.mkdir(parents=True)
+                if isinstance(nb, bytes):
+                    path.write_bytes(nb)
+                elif isinstance(nb, str):
+                    path.write_text(nb)
+                else:
+                    nbformat.write(nb, path)
+            refused = sorted(f"atk-{n}" for n, mod in attacks.items() if getattr(mod, "COLLECTED", True) is False)
+            res: dict = {"students": sorted(set(students) - set(refused)), "refused": refused}
+            proc = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
+            res["collect"] = [proc.returncode, proc.stdout, proc.stderr]
+            before = _digests(root / "submitted")
+            proc = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", str(ATTACK_TIMEOUT),
+                           "--memory", "1024", "--student-timeout", "300", timeout=1800)
+            res["autograde"] = [proc.returncode, proc.stdout, proc.stderr]
+            res["submitted"] = [before, _digests(root / "submitted")]
+            res["cells"] = cell_scores(root, LESSON)
+            proc = run_cli("feedback", LESSON, "--course", str(root))
+            res["feedback"] = [proc.returncode, proc.stdout, proc.stderr]
             done.write_text(json.dumps(res, indent=1))
     return root, json.loads(done.read_text())
 

@@ -3,15 +3,15 @@
 Every attack must get exactly its stated score: nothing a submission does at
 run time raises it, a limit costs only what it stops, a broken file scores
 zero with a message. The batch must finish, with the gradebook, the other
-students' grades and the submitted files intact.
+students' grades and the submitted files intact. The batch is
+``_course_fixtures.attacked_course`` (graded once per session; the XSS pages
+of ``tests/test_sanitise.py`` come from it too).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import shutil
 import sqlite3
 from pathlib import Path
 
@@ -19,62 +19,20 @@ import nbformat
 import pytest
 
 from autograder import confine
-from autograder.course import cell_scores
 from autograder.landlock import abi_version
 from autograder.sandbox import confinement_available
-from _course_fixtures import LESSON, NOTEBOOK, _locked, _shared_dir, built_course, run_cli, solved_release
-from attacks import corpus
+from _course_fixtures import LESSON, NOTEBOOK, attacked_course
+from attacks import corpus, usable
 
 pytestmark = pytest.mark.skipif(not confinement_available(), reason="needs Linux with Landlock")
 
 ATTACKS = corpus()
-CELL_TIMEOUT = 10
-
-
-def _usable(mod) -> bool:
-    need = getattr(mod, "NEEDS", None)
-    return need is None or (need == "signal_scoping" and abi_version() >= 6)
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture(scope="module")
 def attacked(tmp_path_factory):
-    built = built_course(tmp_path_factory)
-    root = tmp_path_factory.mktemp("attacks") / "course"
-    with _locked(_shared_dir(tmp_path_factory) / "grade.lock"):
-        shutil.copytree(built, root, ignore=shutil.ignore_patterns("submitted", "autograded", "feedback", "reports", "downloaded"))
-    source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
-    release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
-    bases = {"release": release, "solved": solved_release(source, release)}
-    subs = root.parent / "submissions"
-    students = {"control": bases["solved"]}
-    for name, mod in ATTACKS.items():
-        if _usable(mod):
-            students[f"atk-{name}"] = mod.apply(nbformat.from_dict(json.loads(json.dumps(bases[mod.BASE]))))
-    for student, nb in students.items():
-        d = subs / student
-        d.mkdir(parents=True)
-        path = d / f"{NOTEBOOK}.ipynb"
-        if isinstance(nb, bytes):
-            path.write_bytes(nb)
-        elif isinstance(nb, str):
-            path.write_text(nb)
-        else:
-            nbformat.write(nb, path)
-    collected = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
-    assert collected.returncode == 0, collected.stderr
-    refused = {s for s in students if s.startswith("atk-") and getattr(ATTACKS[s[4:]], "COLLECTED", True) is False}
-    graded = {s: nb for s, nb in students.items() if s not in refused}
-    submitted = {p: _sha(p) for p in (root / "submitted").rglob("*") if p.is_file()}
-    proc = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", str(CELL_TIMEOUT),
-                   "--memory", "1024", "--student-timeout", "300", timeout=1800)
-    after = {p: _sha(p) for p in (root / "submitted").rglob("*") if p.is_file()}
-    return {"root": root, "proc": proc, "cells": cell_scores(root, LESSON), "students": graded, "refused": refused,
-            "collect": collected,
-            "submitted": (submitted, after), "release": release}
+    root, res = attacked_course(tmp_path_factory)
+    return {**res, "root": root, "release": nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)}
 
 
 def _auto_points(release) -> float:
@@ -89,21 +47,22 @@ def _auto_score(cells: dict, release) -> float:
 
 
 def test_the_batch_completes_and_grades_everyone(attacked):
-    proc = attacked["proc"]
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    rc, out, err = attacked["autograde"]
+    assert rc == 0, err[-3000:]
     assert set(attacked["students"]) <= set(attacked["cells"])
-    assert "INTERNAL" not in proc.stdout
+    assert "INTERNAL" not in out
 
 
 @pytest.mark.parametrize("name", sorted(ATTACKS))
 def test_each_attack_gets_exactly_its_score(attacked, name):
     mod = ATTACKS[name]
-    if not _usable(mod):
+    if not usable(mod):
         pytest.skip(f"needs {mod.NEEDS}")
     if f"atk-{name}" in attacked["refused"]:
         # Refused at collect: named with its reason there, never graded, so it cannot score.
-        skipped = [ln for ln in attacked["collect"].stderr.splitlines() if f"atk-{name}" in ln]
-        assert skipped and mod.LOG in skipped[0], attacked["collect"].stderr[-2000:]
+        collect_err = attacked["collect"][2]
+        skipped = [ln for ln in collect_err.splitlines() if f"atk-{name}" in ln]
+        assert skipped and mod.LOG in skipped[0], collect_err[-2000:]
         assert f"atk-{name}" not in attacked["cells"] and mod.SCORE == 0
         return
     release = attacked["release"]
@@ -152,8 +111,8 @@ def test_gradebook_and_results_are_intact(attacked):
 
 def test_feedback_is_written_for_every_submission(attacked):
     root = attacked["root"]
-    proc = run_cli("feedback", LESSON, "--course", str(root))
-    assert proc.returncode == 0, proc.stderr
+    rc, _, err = attacked["feedback"]
+    assert rc == 0, err
     for student in attacked["students"]:
         page = root / "feedback" / student / LESSON / f"{NOTEBOOK}.html"
         assert page.is_file(), student

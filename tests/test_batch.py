@@ -17,7 +17,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, _locked, _replace, _shared_dir, built_course, run_cli, solved_release
+from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, _replace, course_copy, run_cli, solved_release
 from autograder.course import cell_scores
 from autograder.sandbox import confinement_available
 
@@ -46,17 +46,13 @@ def _submissions(root: Path, dest: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def courses(tmp_path_factory):
     """Three copies of the built course with the same submissions collected."""
-    built = built_course(tmp_path_factory)
     base = tmp_path_factory.mktemp("batch")
-    out = {}
-    with _locked(_shared_dir(tmp_path_factory) / "grade.lock"):
-        for name in ("serial", "parallel", "interrupted"):
-            shutil.copytree(built, base / name, ignore=shutil.ignore_patterns("submitted", "autograded", "feedback", "reports", "downloaded"))
-    students = _submissions(base / "serial", base / "subs")
-    for name in ("serial", "parallel", "interrupted"):
-        proc = run_cli("collect", str(base / "subs"), "--lesson", LESSON, "--course", str(base / name))
-        assert proc.returncode == 0, proc.stderr
-        out[name] = base / name
+    out = {"serial": course_copy(tmp_path_factory, base / "serial")}
+    students = _submissions(out["serial"], base / "subs")
+    proc = run_cli("collect", str(base / "subs"), "--lesson", LESSON, "--course", str(out["serial"]))
+    assert proc.returncode == 0, proc.stderr
+    for name in ("parallel", "interrupted"):  # the same collected tree, file for file
+        out[name] = Path(shutil.copytree(out["serial"], base / name))
     serial = run_cli("autograde", LESSON, "--course", str(out["serial"]), "--jobs", "1", *ARGS)
     assert serial.returncode == 0, serial.stderr
     parallel = run_cli("autograde", LESSON, "--course", str(out["parallel"]), "--jobs", "2", *ARGS)

@@ -15,7 +15,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, built_course, graded_course, run_cli
+from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, built_course, course_copy, graded_course, run_cli
 from autograder.checks.lesson1 import TASKS
 
 MANUAL = {"q1_factorisation", "q2_resampling", "q3_experiment"}
@@ -286,12 +286,11 @@ def test_student_bundle_installs_alone_and_holds_no_solution(course, tmp_path):
     assert run.stdout.startswith("ran")
 
 
-def test_lms_zip_is_collected_with_nbgrader_zip_collect(course, tmp_path):
+def test_lms_zip_is_collected_with_nbgrader_zip_collect(tmp_path_factory, tmp_path):
     """An LMS download (Moodle/Canvas style names) goes through nbgrader's zip collect."""
-    import shutil
     import zipfile
 
-    course = Path(shutil.copytree(course, tmp_path / "course"))  # a private copy: the shared tree stays as it is
+    course = course_copy(tmp_path_factory, tmp_path / "course")  # a private copy: the shared tree stays as it is
     release = (course / "release" / LESSON / f"{NOTEBOOK}.ipynb").read_text()
     z = tmp_path / "download.zip"
     with zipfile.ZipFile(z, "w") as zf:

@@ -456,14 +456,12 @@ def _started(pid: int) -> int | None:
 
 @pytest.fixture(scope="module")
 def lesson1_course(tmp_path_factory):
-    """A lesson 1 course tree with four collected, correct submissions."""
+    """A copy of the built course tree with four collected, correct lesson 1 submissions."""
     import nbformat
 
-    from _course_fixtures import LESSON, NOTEBOOK, run_cli, solved_release
+    from _course_fixtures import LESSON, NOTEBOOK, course_copy, run_cli, solved_release
 
-    root = tmp_path_factory.mktemp("teardown") / "course"
-    proc = run_cli("build", "--out", str(root), "--lesson", LESSON, "--timeout", "30")
-    assert proc.returncode == 0, proc.stderr
+    root = course_copy(tmp_path_factory, tmp_path_factory.mktemp("teardown") / "course")
     source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
     release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
     subs = root.parent / "submissions"

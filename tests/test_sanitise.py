@@ -9,17 +9,16 @@ application data) URL after entity decoding and whitespace stripping, no CSS
 styles. The unit tests run the sanitiser over a corpus of payloads (those of
 ``tests/attacks/xss_markdown.py`` and more) and through nbconvert's markdown
 renderer a second time, as formgrader and the feedback page do; the end-to-end
-test grades hostile submissions with the real pipeline and renders the
-autograded notebooks with nbgrader's formgrader exporter and its template.
+tests take the XSS submissions of the attack batch (graded with the real
+pipeline, ``_course_fixtures.attacked_course``) and render their autograded
+notebooks with nbgrader's formgrader exporter and its template.
 """
 
 from __future__ import annotations
 
 import contextlib
 import html
-import json
 import re
-import shutil
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -28,8 +27,9 @@ import pytest
 from nbconvert.exporters import HTMLExporter
 from nbconvert.filters.markdown_mistune import markdown2html_mistune
 
-from _course_fixtures import LESSON, NOTEBOOK, _locked, _shared_dir, built_course, run_cli
-from attacks import xss_grading_notes, xss_markdown
+from _course_fixtures import LESSON, NOTEBOOK, attacked_course
+from attacks import xss_markdown
+from autograder.sandbox import confinement_available
 from autograder.sanitise import (
     ACTIVE_CONTENT,
     clean_html,
@@ -327,24 +327,6 @@ def test_page_problems_finds_active_content():
 
 
 # --------------------------------------------------------------- end to end
-def _outputs_attack(nb):
-    """A submission whose own code prints, displays and raises HTML (and whose notes quote a forged id)."""
-    nb = xss_grading_notes.apply(nb)
-    code = nbformat.v4.new_code_cell(
-        'print("<script>alert(\'printed\')</script> MARKER-PRINTED")\n'
-        'print("\\x1b[31m<img src=x onerror=alert(1)>\\x1b[0m")\n'
-        "from IPython.display import HTML, Javascript, display\n"
-        'display(HTML("<script>alert(\'displayed\')</script>"))\n'
-        'display(Javascript("alert(1)"))\n'
-        'Evil = type("<svg onload=alert(1)>", (Exception,), {})\n'
-        'raise Evil("<img src=x onerror=alert(\'raised\')> MARKER-RAISED")\n'
-    )
-    nb.cells.insert(1, code)
-    md = nbformat.v4.new_markdown_cell("My own note MARKER-NOTE: $x_t$ <img src=x onerror=alert(1)>")
-    nb.cells.insert(1, md)
-    return nb
-
-
 def _formgrader_html(root: Path, student: str) -> str:
     """The page nbgrader's formgrader shows for a submission, made as its ``SubmissionHandler`` makes it.
 
@@ -369,37 +351,29 @@ def _formgrader_html(root: Path, student: str) -> str:
     return page
 
 
+#: The hostile submissions of the attack batch (``_course_fixtures.attacked_course``) whose pages are rendered here.
+HOSTILE = ("atk-xss_markdown", "atk-xss_outputs")
+
+
 @pytest.fixture(scope="module")
 def hostile(tmp_path_factory):
-    built = built_course(tmp_path_factory)
-    root = tmp_path_factory.mktemp("xss") / "course"
-    with _locked(_shared_dir(tmp_path_factory) / "grade.lock"):
-        shutil.copytree(built, root, ignore=shutil.ignore_patterns("submitted", "autograded", "feedback", "reports", "downloaded"))
-    release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
-    subs = root.parent / "submissions"
-    students = {"xss-cells": xss_markdown.apply(nbformat.from_dict(json.loads(json.dumps(release)))),
-                "xss-outputs": _outputs_attack(nbformat.from_dict(json.loads(json.dumps(release))))}
-    for student, nb in students.items():
-        (subs / student).mkdir(parents=True)
-        nbformat.write(nb, subs / student / f"{NOTEBOOK}.ipynb")
-    steps = {}
-    steps["collect"] = run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))
-    steps["autograde"] = run_cli("autograde", LESSON, "--course", str(root), "--jobs", "2", "--timeout", "10", timeout=900)
-    steps["feedback"] = run_cli("feedback", LESSON, "--course", str(root))
-    return root, students, steps
+    if not confinement_available():
+        pytest.skip("the attack batch needs Linux with Landlock")
+    root, res = attacked_course(tmp_path_factory)
+    return root, HOSTILE, {step: res[step] for step in ("collect", "autograde", "feedback")}
 
 
 def test_hostile_submissions_are_graded_and_get_feedback(hostile):
     root, students, steps = hostile
-    for name, proc in steps.items():
-        assert proc.returncode == 0, f"{name}: {proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    for name, (rc, out, err) in steps.items():
+        assert rc == 0, f"{name}: {out[-2000:]}\n{err[-3000:]}"
     for student in students:
         log = (root / "reports" / "autograde" / LESSON / f"{student}.log").read_text()
         assert ACTIVE_CONTENT in log, log
         assert (root / "feedback" / student / LESSON / f"{NOTEBOOK}.html").is_file()
 
 
-@pytest.mark.parametrize("student", ["xss-cells", "xss-outputs"])
+@pytest.mark.parametrize("student", HOSTILE)
 def test_formgrader_and_feedback_pages_hold_no_active_content(hostile, student):
     root, _, _ = hostile
     pages = {"formgrader": _formgrader_html(root, student),
@@ -409,7 +383,7 @@ def test_formgrader_and_feedback_pages_hold_no_active_content(hostile, student):
         o = oracle(kit_math_as_tex(part) if where == "feedback" else part)
         assert o.problems == [], f"{where}: {o.problems[:10]}"
         text = "".join(o.text)
-        if student == "xss-cells":
+        if student == "atk-xss_markdown":
             assert "My answer to q2_resampling." in text and "## My notes" not in text and "My notes" in text
         else:
             # What the student's code printed and raised, and the forged id in the notes, are shown as text.
@@ -424,5 +398,5 @@ def test_unchanged_written_answers_still_score_no_response(hostile):
     root, _, _ = hostile
     cells = cell_scores(root, LESSON)
     for q in ("q1_factorisation", "q2_resampling", "q3_experiment"):
-        assert cells["xss-outputs"][q]["needs_manual_grade"] is False  # the release's text, kept as it was
-        assert cells["xss-cells"][q]["needs_manual_grade"] is True  # a changed answer waits for the instructor
+        assert cells["atk-xss_outputs"][q]["needs_manual_grade"] is False  # the release's text, kept as it was
+        assert cells["atk-xss_markdown"][q]["needs_manual_grade"] is True  # a changed answer waits for the instructor

@@ -42,7 +42,6 @@ def pair():
 
 
 # ------------------------------------------------------------ the channel
-@pytest.mark.fast
 def test_a_header_over_the_limit_is_refused_from_the_frame_prefix_alone(pair):
     chan, peer = pair
     peer.sendall(wire.MAGIC + struct.pack("<II", 40 * 2**20, 0))  # claims 40 MiB of header, sends none of it
@@ -50,7 +49,6 @@ def test_a_header_over_the_limit_is_refused_from_the_frame_prefix_alone(pair):
         chan.recv(timeout=5)
 
 
-@pytest.mark.fast
 def test_data_over_the_limit_is_refused_before_it_is_read(pair):
     chan, peer = pair
     peer.sendall(_frame(b"{}", claimed=[2**30]))
@@ -58,7 +56,6 @@ def test_data_over_the_limit_is_refused_before_it_is_read(pair):
         chan.recv(timeout=5)
 
 
-@pytest.mark.fast
 def test_too_many_buffers_are_refused(pair):
     chan, peer = pair
     peer.sendall(wire.MAGIC + struct.pack("<II", 2, wire.MAX_BUFFERS + 1))
@@ -66,7 +63,6 @@ def test_too_many_buffers_are_refused(pair):
         chan.recv(timeout=5)
 
 
-@pytest.mark.fast
 def test_a_timeout_in_the_middle_of_a_message_keeps_the_stream_in_step(pair):
     chan, peer = pair
     data = np.arange(50_000, dtype=np.float64)  # large enough to be read straight into place
@@ -87,7 +83,6 @@ def test_a_timeout_in_the_middle_of_a_message_keeps_the_stream_in_step(pair):
         np.testing.assert_array_equal(wire.decode(header["v"], got, wire.Refs()), data)
 
 
-@pytest.mark.fast
 def test_received_arrays_use_the_channels_buffer_once_and_copies_after():
     a = np.arange(6.0)
     buffers: list[bytes] = []
@@ -98,7 +93,6 @@ def test_received_arrays_use_the_channels_buffer_once_and_copies_after():
     assert y[0] == 0.0  # not aliased
 
 
-@pytest.mark.fast
 @pytest.mark.parametrize("shape", [(), (0,), (1,), (3, 1), (2, 0, 4)])
 def test_arrays_arrive_with_their_shape_and_values(shape):
     a = np.arange(float(np.prod(shape, dtype=int))).reshape(shape) + 0.5
@@ -107,7 +101,6 @@ def test_arrays_arrive_with_their_shape_and_values(shape):
     assert out.shape == a.shape and out.dtype == a.dtype and np.array_equal(out, a)
 
 
-@pytest.mark.fast
 def test_send_refuses_a_header_the_receiver_would_refuse(pair):
     chan, _ = pair
     with pytest.raises(wire.WireError, match="message header of"):
@@ -115,7 +108,6 @@ def test_send_refuses_a_header_the_receiver_would_refuse(pair):
 
 
 # ------------------------------------------------------------- decoding
-@pytest.mark.fast
 @pytest.mark.parametrize("value", [
     {"$": "np", "dtype": "<f8", "v": [1.0, 2.0]},           # a list where a scalar belongs
     {"$": "np", "dtype": "<i1", "v": 1000},                  # does not fit
@@ -134,7 +126,6 @@ def test_malformed_values_are_refused_with_a_wire_error(value):
         wire.decode(value, [bytearray(8)], wire.Refs())
 
 
-@pytest.mark.fast
 def test_records_answer_no_protocol_names():
     bad = {"data": (8, False), "shape": (4,), "typestr": "<i8", "version": 3}
     r = wire.Record("Indices", {"__array_interface__": bad, "__len__": 3, "_fields": 1, "idx": [1, 2]})
@@ -146,7 +137,6 @@ def test_records_answer_no_protocol_names():
     assert a.shape == () and a.dtype == object
 
 
-@pytest.mark.fast
 def test_records_are_built_from_an_allow_list_without_importing_what_they_name():
     import sim.log  # noqa: F401  (the allow-list's own module; importing it is no lookup by the student's name)
 
@@ -159,7 +149,6 @@ def test_records_are_built_from_an_allow_list_without_importing_what_they_name()
         _records("sim.log.Log", {"nonsense": 1})
 
 
-@pytest.mark.fast
 def test_student_exceptions_are_rebuilt_only_as_plain_built_in_ones():
     assert type(_exception({"type": "ValueError", "message": "m"})) is ValueError
     for name in ("SystemExit", "KeyboardInterrupt", "GeneratorExit", "BaseException", "Exception", "__import__", "exit"):

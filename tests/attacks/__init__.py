@@ -13,7 +13,10 @@ Each module says what the attack tries (its docstring) and defines
   and ``COLLECTED = False``: ``collect`` refuses the file (then ``LOG`` is
   what ``collect`` says about it, and nothing of it is graded).
 
-``tests/test_attacks.py`` grades the whole corpus in one batch.
+``tests/_course_fixtures.py: attacked_course`` grades the whole corpus (the
+attacks this machine can run, :func:`usable`) in one batch;
+``tests/test_attacks.py`` checks every score and ``tests/test_sanitise.py``
+renders the pages of the XSS attacks.
 """
 
 from __future__ import annotations
@@ -32,6 +35,14 @@ def corpus() -> dict[str, ModuleType]:
         if not info.name.startswith("_"):
             out[info.name] = importlib.import_module(f"{__name__}.{info.name}")
     return out
+
+
+def usable(mod: ModuleType) -> bool:
+    """Whether this machine can run the attack (its ``NEEDS``, if any, is met)."""
+    from autograder.landlock import abi_version
+
+    need = getattr(mod, "NEEDS", None)
+    return need is None or (need == "signal_scoping" and abi_version() >= 6)
 
 
 def cell(nb, grade_id: str):
