@@ -19,7 +19,6 @@ import json
 import os
 import re
 import shutil
-import sqlite3
 import subprocess
 import time
 from html.parser import HTMLParser
@@ -29,7 +28,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from _course_fixtures import built_course, run_cli
+from _course_fixtures import course_copy, run_cli
 from autograder.feedback import Grade, feedback_page, math_html, submitted_figures
 from autograder.sanitise import page_problems
 from sim.course.mathsvg import latex_to_svg
@@ -336,14 +335,6 @@ def test_every_equation_of_the_lessons_is_typeset():
 
 
 # ------------------------------------------------------------------ graded
-def _copy_tree(built: Path, root: Path) -> None:
-    """A private copy of the built course tree (its gradebook copied consistently while others may write it)."""
-    shutil.copytree(built, root, ignore=shutil.ignore_patterns("submitted", "autograded", "feedback", "reports", "downloaded",
-                                                               "gradebook.db*"))
-    with sqlite3.connect(built / "gradebook.db") as src, sqlite3.connect(root / "gradebook.db") as dst:
-        src.backup(dst)
-
-
 def _submissions(root: Path, dest: Path) -> dict[str, str]:
     """Two students: every solution filled in, and the first task left undone; both hand in figures."""
     source = nbformat.read(root / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
@@ -373,8 +364,7 @@ def _submissions(root: Path, dest: Path) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def graded(tmp_path_factory):
-    root = tmp_path_factory.mktemp("feedback") / "course"
-    _copy_tree(built_course(tmp_path_factory), root)
+    root = course_copy(tmp_path_factory, tmp_path_factory.mktemp("feedback") / "course")
     subs = root.parent / "submissions"
     made = _submissions(root, subs)
     steps = {"collect": run_cli("collect", str(subs), "--lesson", LESSON, "--course", str(root))}

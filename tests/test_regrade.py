@@ -7,12 +7,11 @@ import csv
 import hashlib
 import json
 import shutil
-import sqlite3
 from pathlib import Path
 
 import pytest
 
-from _course_fixtures import built_course, run_cli
+from _course_fixtures import course_copy, run_cli
 from autograder.batch import DONE_FILE, grading_inputs
 from autograder.lessons import get_lesson
 from autograder.sandbox import Limits, confinement_available
@@ -27,18 +26,8 @@ GRADED = ["instructor", "release"]  # "late" is collected, never graded
 @pytest.fixture(scope="module")
 def course(tmp_path_factory):
     """A private copy of the built course (no students, nothing released); 3 submissions collected, 2 graded."""
-    built = built_course(tmp_path_factory)
     base = tmp_path_factory.mktemp("regrade")
-    root = base / "course"
-    skip = ("submitted", "autograded", "feedback", "reports", "downloaded", "released.json", "gradebook.db*")
-    shutil.copytree(built, root, ignore=shutil.ignore_patterns(*skip))
-    with sqlite3.connect(f"file:{built / 'gradebook.db'}?mode=ro", uri=True) as src, sqlite3.connect(root / "gradebook.db") as dst:
-        src.backup(dst)  # a consistent copy, even while another test writes the shared gradebook
-    from nbgrader.api import Gradebook
-
-    with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:  # students graded in the shared tree by other tests
-        for s in list(gb.students):
-            gb.remove_student(s.id)
+    root = course_copy(tmp_path_factory, base / "course")
     for student, folder in (("instructor", "source"), ("release", "release"), ("late", "release")):
         (base / "subs" / student).mkdir(parents=True)
         shutil.copy(root / folder / LESSON / f"{NOTEBOOK}.ipynb", base / "subs" / student)
