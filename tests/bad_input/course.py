@@ -66,6 +66,22 @@ def _collected(ctx: Context, *students: str, slow: bool = False) -> None:
         _student(ctx, f"{s}/lesson1", base="course/submitted", text=text)
 
 
+def _export_stalls(ctx: Context) -> None:
+    """Lesson 1 released and its grades exported once; then the record of releases is a named pipe nobody writes.
+
+    The export reads the record early, so it waits there (as it would on a
+    stalled network file system) when the interrupt comes, however fast the
+    machine; the previous CSV files must come out of it unchanged.
+    """
+    from autograder.course import RELEASED, _record_release, export
+
+    root = ctx.course()
+    _record_release(root, ["lesson1"])
+    export(root, root / "reports" / "grades.csv")
+    (root / RELEASED).unlink()
+    os.mkfifo(root / RELEASED)
+
+
 def _read_only(path: Path) -> None:
     """Make the folder ``path`` read-only for this process's children (undone when the test run ends)."""
     if os.geteuid() == 0:  # root writes through file modes: make the folder immutable instead
@@ -586,8 +602,8 @@ EXPORT: list[Case] = [
     Case("course-export-into-submitted", (CLI, "export", *COURSE, "--out", "course/submitted/grades.csv"), 1,
          r"is inside the course tree course, outside its reports/ folder", setup=_copy()),
     Case("course-export-out-names-no-file", (CLI, "export", *COURSE, "--out", ".."), 1, r"--out \.\. names no file", setup=_copy()),
-    Case("course-export-interrupted", (CLI, "export", *COURSE), 130, r"export: interrupted; the previous CSV files are kept",
-         setup=_copy(), signal=(2.5, signal.SIGINT)),
+    Case("course-export-interrupted", (CLI, "export", *COURSE, "--force"), 130, r"export: interrupted; the previous CSV files are kept",
+         setup=_copy(_export_stalls), signal=(2.5, signal.SIGINT)),
 ]
 
 def _extra_only(setup):
