@@ -381,7 +381,7 @@ def _build_lesson(out: Path, lesson: Lesson, source: str, progress) -> None:
     import nbformat
 
     from autograder.logs import record_log
-    from autograder.notebooks import build_notebook
+    from autograder.notebooks import BuildError, build_notebook
     from sim.log import save_log
 
     t0 = time.perf_counter()
@@ -389,7 +389,10 @@ def _build_lesson(out: Path, lesson: Lesson, source: str, progress) -> None:
     if src_dir.exists():
         shutil.rmtree(src_dir)
     (src_dir / "data").mkdir(parents=True)
-    nb = build_notebook(lesson.source, lesson.name)
+    try:
+        nb = build_notebook(lesson.source, lesson.name)
+    except BuildError as e:
+        raise CourseError(f"the lesson source of {lesson.name} cannot be built: {e}") from None
     nbformat.write(nb, src_dir / f"{lesson.notebook}.ipynb")
     try:
         for fname, scenario, seed, *duration in lesson.public_logs:

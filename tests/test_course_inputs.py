@@ -132,3 +132,15 @@ def test_a_build_that_fails_leaves_nothing(tmp_path, monkeypatch):
     assert (existing / "submitted" / "ann" / "lesson1").is_dir()
     with pytest.raises(course.CourseError, match="half-built"):
         course.autograde(existing, "lesson1", confine=False)
+
+
+def test_a_lesson_source_that_cannot_be_built_is_refused_by_name_and_leaves_nothing(tmp_path, monkeypatch):
+    from autograder import notebooks
+
+    def broken(source, lesson):
+        raise notebooks.BuildError(f"{Path(source).name}: the test cells and the hidden tests differ")
+
+    monkeypatch.setattr(notebooks, "build_notebook", broken)
+    with pytest.raises(course.CourseError, match=r"the lesson source of lesson1 cannot be built: .*hidden tests differ"):
+        course.build(tmp_path / "tree", ["lesson1"], log_source="synthetic")
+    assert list(tmp_path.iterdir()) == []

@@ -66,6 +66,18 @@ def _collected(ctx: Context, *students: str, slow: bool = False) -> None:
         _student(ctx, f"{s}/lesson1", base="course/submitted", text=text)
 
 
+def _collect_stalls(ctx: Context) -> None:
+    """Two students; the second one's notebook is a named pipe nobody writes.
+
+    The collect reads the first submission and then waits in reading the
+    second (as it would on a stalled network file system) when the interrupt
+    comes, however fast the machine; nothing may be left half-collected.
+    """
+    _student(ctx, "ann")
+    (ctx.tmp / "subs" / "zoe").mkdir()
+    os.mkfifo(ctx.tmp / "subs" / "zoe" / f"{NB}.ipynb")
+
+
 def _export_stalls(ctx: Context) -> None:
     """Lesson 1 released and its grades exported once; then the record of releases is a named pipe nobody writes.
 
@@ -558,7 +570,7 @@ COLLECT: list[Case] = [
          setup=_copy(lambda ctx: _collected(ctx, "bob"), lambda ctx: _student(ctx, "bob") and _student(ctx, "newbie") and None),
          creates=COLLECTED),
     Case("course-collect-interrupted", _COLLECT_DIR, 130, r"collect: interrupted",
-         setup=_copy(lambda ctx: _student(ctx, "bob") and None), signal=(0.5, signal.SIGINT)),
+         setup=_copy(_collect_stalls), signal=(1.0, signal.SIGINT)),
 ]
 
 
