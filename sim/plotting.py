@@ -26,7 +26,6 @@ from matplotlib.collections import EllipseCollection, LineCollection, PolyCollec
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from sim.geometry import point_from_range_bearing, to_world
 from sim.log import HIT_STRUCTURE, Log
@@ -124,11 +123,13 @@ def _style(style: Mapping[str, Any], cls: type[Artist], **defaults: Any) -> dict
 def confidence_to_n_sigma(confidence: float, n_dof: int = 2) -> float:
     """The Mahalanobis radius that holds probability ``confidence`` of a Gaussian.
 
-    ``sqrt(chi2.ppf(confidence, n_dof))``: 0.95 in 2D gives 2.45 sigma.
+    The square root of the chi-square quantile: 0.95 in 2D gives 2.45 sigma.
     """
+    from sim.metrics.consistency import chi2_quantile
+
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    return float(np.sqrt(chi2.ppf(confidence, n_dof)))
+    return float(np.sqrt(chi2_quantile(confidence, n_dof)))
 
 
 def covariance_ellipse(

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
-from scipy.stats import chi2
+from scipy.special import gammaincinv, logsumexp
 
 from sim.geometry import circular_mean, wrap_angle
 
@@ -112,8 +111,18 @@ def nees_bounds(n_dof: int, n_samples: int, p: float = 0.95) -> tuple[float, flo
     if not 0.0 < p < 1.0:
         raise ValueError(f"p must be in (0, 1), got {p}")
     df = int(n_dof) * int(n_samples)
-    lo, hi = chi2.ppf([(1.0 - p) / 2.0, (1.0 + p) / 2.0], df) / int(n_samples)
+    lo, hi = chi2_quantile(np.array([(1.0 - p) / 2.0, (1.0 + p) / 2.0]), df) / int(n_samples)
     return float(lo), float(hi)
+
+
+def chi2_quantile(p: ArrayLike, n_dof: float) -> NDArray[np.float64]:
+    """The ``p`` quantile of the chi-square distribution with ``n_dof`` degrees of freedom.
+
+    The inverse of the regularised lower incomplete gamma function, the same
+    values as ``scipy.stats.chi2.ppf`` without importing ``scipy.stats``
+    (which takes most of a second).
+    """
+    return 2.0 * gammaincinv(0.5 * n_dof, np.asarray(p, dtype=float))
 
 
 def particle_mean_cov(pose: ArrayLike, log_w: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
