@@ -88,7 +88,7 @@ LESSONS: dict[str, Lesson] = {
         notebook="lesson4_landmark_detection",
         title="Landmark detection (from raw lidar scans to landmarks, and SLAM from raw data)",
         public_logs=(("lidar.npz", "lidar", 1, 60.0),),  # one minute of the lidar world: 600 scans
-        # Graded on the detector's precision, recall and centre error over the first 300 scans of a held-out drive.
+        # Graded on the precision and recall of the provided detector with the student's classify_segment over the first 300 scans of a held-out drive.
         heldout_logs=(("lidar", 104),),
         grading={"n_particles": 0, "seeds": [0], "seconds": 60.0, "steps": 300},
     ),

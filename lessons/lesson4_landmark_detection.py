@@ -13,22 +13,31 @@
 # %% [markdown]
 # # Lesson 4: Landmark detection (from raw lidar scans to landmarks, and SLAM from raw data)
 #
+# **Time:** about 90 minutes for the graded part (four functions, about 50 lines of code in all); the
+# "Going further" part at the end is optional.
+#
 # Until now the landmarks arrived as clean range-bearing measurements from an idealised sensor. A real
 # robot sees a **lidar scan**: 360 ranges, one per degree, of whatever the beams hit: walls, boxes,
 # posts, with noise. This lesson closes the loop. You write a **detector** that turns every scan into
 # landmark observations with a noise estimate, and then run FastSLAM with unknown data association
 # (lesson 3) on your own detections.
 #
-# The detector is a chain of small functions:
-# 1. **segmentation**: cut the scan where the range jumps (`find_breaks`, `segment_scan`);
-# 2. **circle fitting**: an algebraic fit (`fit_circle_kasa`), refined geometrically (`refine_circle`);
-# 3. **rejection**: walls, box corners, pieces that are too small or too large are no posts (`classify_segment`);
-# 4. **the measurement**: the centre as range and bearing, with its covariance (`circle_measurement`);
-# 5. **the detector** over a whole scan (`detect`).
+# The detector is a chain of small functions. You write the four that carry its ideas (**Tasks 1 to
+# 4**); the rest is provided in locked cells, with a note on what to read in it:
+# 1. **segmentation**: where does the scan break? (`find_breaks`, Task 1); the segments themselves
+#    (`segment_scan`, provided);
+# 2. **circle fitting**: an algebraic fit (`fit_circle_kasa`, Task 2), refined geometrically by
+#    Gauss-Newton (`refine_circle`, provided);
+# 3. **post or not**: walls, box corners, poor fits and implausible circles are no posts
+#    (`classify_segment`, Task 3); pieces too small, too large or hidden are screened out before any
+#    fit (`screen_segments`, provided);
+# 4. **the measurement**: the centre as range and bearing, with its covariance (`circle_measurement`, Task 4);
+# 5. **the detector** over a whole scan (`detect`, provided): it chains your functions.
 #
 # These are the functions of the kit's own detector: it calls the same ones on many segments of many
 # scans at once (a padded batch, with a `mask` of the real points), and in this notebook you call them
-# on one segment at a time (`mask=None`).
+# on one segment at a time (`mask=None`). A plain loop (over beams, arcs or centres) is a correct
+# answer wherever the reference uses array operations.
 #
 # Then you measure it (precision and recall against the ground truth, as a function of range) and
 # drive SLAM with it.
@@ -124,13 +133,10 @@ print(config)
 # behind the robot is hit by the last and the first beams: its segment runs **across the seam**,
 # written $[s, e)$ with $e > B$ (beams $s, \dots, e-1$ modulo $B$).
 #
-# **Task 1a.** Implement `find_breaks`: a bool array whose element $i$ says whether beams $i$ and
+# **Task 1.** Implement `find_breaks`: a bool array whose element $i$ says whether beams $i$ and
 # $i+1$ (modulo $B$) are in different segments. For a scan that is not a ring the last element is
-# always `True`. It should work for one scan `(B,)` and a stack `(S, B)` (use `axis=-1`).
-#
-# **Task 1b.** Implement `segment_scan`: the segments `[start, stop)` of one scan, sorted by start,
-# `0 <= start < B`, no segment for a beam without a return. Hint: walk the ring starting right after
-# a break, then every segment ends at a break; `np.flatnonzero` finds them.
+# always `True`. It should work for one scan `(B,)` and a stack `(S, B)` (work along `axis=-1`, or loop
+# over the beams with `[..., i]`).
 
 # %% kind="solution" grade_id="find_breaks" source="solutions.detection.segments.find_breaks"
 # filled in at build time
@@ -138,18 +144,21 @@ print(config)
 # %% kind="selfcheck"
 checks.run(checks4.check_find_breaks, find_breaks, config=config)
 
-# %% kind="solution" grade_id="segment_scan" source="solutions.detection.segments.segment_scan"
-# filled in at build time
+# %% [markdown]
+# **The segments (provided).** `segment_scan` turns your breaks into segments `[start, stop)`, sorted by
+# start, `0 <= start < B`, no segment for a beam without a return. Read how it handles the ring: it walks
+# the beams starting right after the last break, so every segment ends at a break and the one across the
+# seam gets `stop > B`.
 
-# %% kind="selfcheck"
-checks.run(checks4.check_segment_scan, segment_scan, config=config)
+# %% kind="provided" grade_id="provided_segments" source="solutions.detection.segments.segment_scan"
+# Cutting a scan into segments at your breaks (provided).
 
 # %% [markdown]
 # **Your segments.** The scan from above in the robot frame, every segment in its own colour; grey
 # crosses are beams in segments of fewer than 3 points.
 
 # %%
-with demo("segment_scan", segment_scan, find_breaks):
+with demo("find_breaks", segment_scan, find_breaks):
     pts = scan_points(scans.angles, scans.ranges[k])
     segs = segment_scan(scans.ranges[k], config, circular=True)
     fig, ax = new_figure(figsize=(7, 6))
@@ -167,10 +176,10 @@ with demo("segment_scan", segment_scan, find_breaks):
     plt.show()
 
 # %% kind="tests" grade_id="segments_breaks" points=1
-# Graded: breaks at jumps that grow with range and at missing returns, on random scans (1 point).
+# Graded: breaks at range jumps, with the threshold growing with range, on random scans and stacks of them (1 point).
 
 # %% kind="tests" grade_id="segments_ring" points=1
-# Graded: segments of full turns, posts across the seam, and of scans that are not a ring (1 point).
+# Graded: missing returns, and the seam of a full turn or the end of a scan that is not a ring (1 point).
 
 # %% [markdown]
 # ## Step 2: Fitting a circle
@@ -195,7 +204,8 @@ with demo("segment_scan", segment_scan, find_breaks):
 # **start** for the geometric fit.
 #
 # **Task 2.** Implement `fit_circle_kasa` for one arc `(n, 2)` or a stack of arcs `(..., n, 2)`.
-# `np.linalg.pinv(A) @ rhs[..., None]` solves stacked least squares problems. The kit's detector calls
+# `np.linalg.pinv(A) @ rhs[..., None]` solves stacked least squares problems (or loop over the arcs of a
+# stack and solve each with `np.linalg.lstsq`). The kit's detector calls
 # it on a padded stack of arcs with a `mask` of the real points: give each point the weight
 # $w_i$ (1 for a real point, 0 for padding; all 1 without a mask) in the centroid and in the rows of
 # the system, and the padding drops out. Here you only call it without a mask.
@@ -213,46 +223,41 @@ checks.run(checks4.check_fit_circle_kasa, fit_circle_kasa)
 # Graded: noisy arcs: the centre within a bound of the truth (1 point).
 
 # %% [markdown]
-# **Task 3: the geometric refinement.** Gauss-Newton on $\theta = (c_x, c_y, R)$. The residuals
-# $d_i = \lVert p_i - c\rVert - R$ have the Jacobian rows $J_i = [-(p_i - c)^T/\lVert p_i - c\rVert,\ -1]$;
-# each step solves $A\,\delta = -g$ with
+# **The geometric refinement (provided).** `refine_circle` (in the next provided cell) is Gauss-Newton
+# on $\theta = (c_x, c_y, R)$. The residuals $d_i = \lVert p_i - c\rVert - R$ have the Jacobian rows
+# $J_i = [-(p_i - c)^T/\lVert p_i - c\rVert,\ -1]$; each step solves $A\,\delta = -g$ with
 #
 # $$ A = \frac{J^T J}{\sigma^2} + P, \qquad g = \frac{J^T d}{\sigma^2} + P\,(\theta - \theta_0) , $$
 #
 # where the **prior** $P$ on the radius has the single entry $1/s_R^2$ for $R$ (mean $R_0$): a post
 # hit by three beams barely shows its curvature, and without the prior its radius, and with it the
-# centre, can be anything. Return $A$ at the solution (the information of $\theta$: $A^{-1}$ is its
+# centre, can be anything. It returns $A$ at the solution (the information of $\theta$: $A^{-1}$ is its
 # covariance) and the sum of the squared residuals (without the prior). As in Task 2, `mask` weights
 # the points of a padded batch (multiply the residuals and the Jacobian rows by $w_i$), and `...`
 # indexing makes one function serve one arc and a stack. A prior with $s_R = 0$ means the radius is
-# known: then only the centre is fitted ($\theta = c$, $A$ is $2 \times 2$).
-
-# %% kind="solution" grade_id="refine_circle" source="solutions.detection.fits.refine_circle"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks4.check_refine_circle, refine_circle)
-
-# %% [markdown]
+# known: then only the centre is fitted ($\theta = c$, $A$ is $2 \times 2$). Read in it how the
+# Jacobian rows and the prior make up $A$ and $g$.
+#
 # **The fits chained (provided).** `fit_circle` fits the circle of a segment: an algebraic fit,
-# refined by your `refine_circle` with the radius prior; if the algebraic circle is implausible (an arc
+# refined by `refine_circle` with the radius prior; if the algebraic circle is implausible (an arc
 # too short to show its curvature) the refinement starts from the prior's radius behind the points
-# instead. It returns a `CircleFit` (centre, radius, the centre's covariance `cov` from your $A$, rss).
+# instead. It returns a `CircleFit` (centre, radius, the centre's covariance `cov` from $A$, rss).
 # The algebraic start is Taubin's fit (`fit_circle_taubin`, provided; it is not biased towards small
 # circles) unless you ask for yours with `algebraic="kasa"`. `fit_segment` is `fit_circle` with the
 # detector's settings. The cell also holds two helpers of step 3: `fit_line` (the total least squares
 # line and its residual sum of squares) and `fit_corner` (two lines meeting at a corner).
 
-# %% kind="provided" grade_id="provided_shapes" source="solutions.detection.fits._weights solutions.detection.fits._gram solutions.detection.fits._centred solutions.detection.fits._scatter solutions.detection.fits._line_rss solutions.detection.fits.fit_line solutions.detection.fits.fit_corner solutions.detection.fits._corner_pieces solutions.detection.fits.fit_circle_taubin solutions.detection.fits.CircleFit solutions.detection.fits.fit_circle solutions.detection.fits._range_noise_information solutions.detection.detector.fit_segment"
-# Line, corner and circle fits, and the circle of a segment as the detector fits it (provided).
+# %% kind="provided" grade_id="provided_shapes" source="solutions.detection.fits._weights solutions.detection.fits._gram solutions.detection.fits._centred solutions.detection.fits._scatter solutions.detection.fits._line_rss solutions.detection.fits.fit_line solutions.detection.fits.fit_corner solutions.detection.fits._corner_pieces solutions.detection.fits.fit_circle_taubin solutions.detection.fits.refine_circle solutions.detection.fits.CircleFit solutions.detection.fits.fit_circle solutions.detection.fits._range_noise_information solutions.detection.detector.fit_segment"
+# Line, corner and circle fits, the geometric refinement, and the circle of a segment as the detector fits it (provided).
 
 # %% [markdown]
 # **Kasa against the geometric fit.** 300 noisy scans of a post of radius 0.2 m at 4 m, hit by 5 beams
-# (2 cm range noise): the algebraic fit's radius is biased low and its centre scatters more; the
-# geometric fit with the prior is centred on the truth.
+# (2 cm range noise): the algebraic fit's radius is biased low, and its centre scatters more along the
+# beam and is pulled towards the sensor (towards the points); the geometric fit with the prior is
+# centred on the truth.
 
 # %%
-with demo("fit_circle_kasa and refine_circle", fit_circle_kasa, refine_circle):
+with demo("fit_circle_kasa", fit_circle_kasa):
     rng = np.random.default_rng(3)
     true_c, true_R = np.array([4.0, 0.0]), 0.2
     r_exact, _ = checks4.cast_scan([(*true_c, true_R)])
@@ -279,12 +284,6 @@ with demo("fit_circle_kasa and refine_circle", fit_circle_kasa, refine_circle):
     axes[1].legend(fontsize="small")
     plt.show()
     print(f"median radius: Kasa {np.median(fits[:, 2]):.3f} m, geometric {np.median(fits[:, 5]):.3f} m (true {true_R} m)")
-
-# %% kind="tests" grade_id="refine_exact" points=1
-# Graded: converges onto exact circles from poor starts; lower geometric cost on noisy arcs (1 point).
-
-# %% kind="tests" grade_id="refine_prior" points=1
-# Graded: the radius prior and the centre's covariance (1 point).
 
 # %% [markdown]
 # ## Step 3: Rejecting walls and box corners
@@ -314,11 +313,11 @@ with demo("fit_circle_kasa and refine_circle", fit_circle_kasa, refine_circle):
 # The rules that need no circle (provided).
 
 # %% [markdown]
-# **Task 4.** Implement `classify_segment`: `""` for a post, otherwise the name of the first rule
+# **Task 3.** Implement `classify_segment`: `""` for a post, otherwise the name of the first rule
 # (in the order above) that rejects the segment: `"straight"`, `"corner"`, `"poor_fit"`, `"radius"`,
 # `"in_front"`, `"too_far"`. For one segment return a `str`. (`np.select` picks, element by element,
 # the first condition that holds: with a `mask` the same code classifies a padded batch, as the kit's
-# detector does.)
+# detector does. For one segment a chain of `if` statements, one per rule, is just as right.)
 
 # %% kind="solution" grade_id="classify_segment" source="solutions.detection.rules.classify_segment"
 # filled in at build time
@@ -336,6 +335,9 @@ checks.run(checks4.check_classify_segment, classify_segment, config=config,
 # %% kind="tests" grade_id="accept_posts" points=1
 # Graded: posts of every radius, near and far, also partly occluded, are accepted (1 point).
 
+# %% kind="tests" grade_id="detect_heldout" points=2
+# Graded: the detector (provided, below) with your classify_segment on a held-out recording of the lidar world: precision and recall (2 points).
+
 # %% [markdown]
 # ## Step 4: The measurement and its noise
 #
@@ -344,8 +346,8 @@ checks.run(checks4.check_classify_segment, classify_segment, config=config,
 #
 # $$ G = \frac{\partial (r, b)}{\partial (x, y)} = \begin{pmatrix} x/r & y/r \\ -y/r^2 & x/r^2 \end{pmatrix} . $$
 #
-# **Task 5.** Implement `circle_measurement` for stacks of centres `(..., 2)` and covariances
-# `(..., 2, 2)`; wrap the bearing with `wrap_angle`.
+# **Task 4.** Implement `circle_measurement` for stacks of centres `(..., 2)` and covariances
+# `(..., 2, 2)`; wrap the bearing with `wrap_angle` (array operations, or a loop over the centres).
 
 # %% kind="solution" grade_id="circle_measurement" source="solutions.detection.fits.circle_measurement"
 # filled in at build time
@@ -360,17 +362,18 @@ checks.run(checks4.check_circle_measurement, circle_measurement)
 # Graded: the covariance propagated with the Jacobian (1 point).
 
 # %% [markdown]
-# ## Step 5: The detector
+# ## Step 5: The detector (provided)
 #
-# **Task 6.** Implement `detect`: segment the scan (`segment_scan`, `is_full_turn` for `circular`),
-# screen the segments (`screen_segments`: no need to fit a wall), take every other segment's points
-# (`scan_points`; a segment across the seam takes beams modulo $B$), fit its circle with
-# `fit_segment`, `classify_segment` it, and turn every post into a measurement. Return
-# `z (K, 2)`, `Q (K, 2, 2)`, `radius (K,)`, `segments (K, 2)` (empty arrays of these shapes if there
-# is no post).
+# `detect` chains your functions over one scan: it segments the scan (`segment_scan` with your
+# `find_breaks`, `is_full_turn` for `circular`), screens the segments (`screen_segments`: no need to fit
+# a wall), takes every other segment's points (`scan_points`; a segment across the seam takes beams
+# modulo $B$), fits its circle with `fit_segment`, asks your `classify_segment`, and turns every post into
+# a measurement with your `circle_measurement`. It returns `z (K, 2)`, `Q (K, 2, 2)`, `radius (K,)`,
+# `segments (K, 2)`. Read it: it is the whole detector in 18 lines. The self-check below runs it, and
+# so all your functions together, on a noise-free scan.
 
-# %% kind="solution" grade_id="detect" source="solutions.detection.detector.detect"
-# filled in at build time
+# %% kind="provided" grade_id="provided_detect" source="solutions.detection.detector.detect"
+# The detector over one scan, with your functions (provided).
 
 # %% kind="selfcheck"
 checks.run(checks4.check_detect, detect, config=config)
@@ -394,9 +397,6 @@ with demo("detect", detect):
     ax.set_ylim(pose_k[1] - 7, pose_k[1] + 7)
     ax.legend(loc="upper right", fontsize="small", markerscale=1.5)
     plt.show()
-
-# %% kind="tests" grade_id="detect_synthetic" points=1
-# Graded: posts among walls and boxes, across the seam and partly occluded, in synthetic scans (1 point).
 
 # %% [markdown]
 # ## How good is your detector?
@@ -436,7 +436,7 @@ if not grading():  # skipped while grading: your detector is scored on other rec
 
 # %% [markdown]
 # **Estimating the noise.** Is $Q$ right? One post at 4 m, scanned 500 times with fresh range noise:
-# the spread of your detections against the $Q$ your detector reported. $A^{-1}$ from your
+# the spread of your detections against the $Q$ your detector reported. $A^{-1}$ from
 # `refine_circle` assumes every point is off the circle by the full range noise; near the post's edges
 # the beams graze it, and there a range error moves the point mostly *along* the circle. `fit_circle`
 # accounts for that (its `range_noise`): with an honest $Q$ the mean NEES is about 2.
@@ -459,9 +459,6 @@ if detected is not None:
     print(f"bearing std: measured {np.degrees(np.sqrt(emp[1, 1])):.3f} deg, reported {np.degrees(np.sqrt(np.mean(Qs[:, 1, 1]))):.3f} deg")
     nu = zs - range_bearing(np.zeros(3), np.array([4.0, 1.0]))
     print(f"mean NEES against the true centre: {np.mean(np.einsum('ni,nij,nj->n', nu, np.linalg.inv(Qs), nu)):.2f} (2 if Q is exact)")
-
-# %% kind="tests" grade_id="detect_heldout" points=2
-# Graded: your detector on a held-out recording of the lidar world: precision, recall and centre error (2 points).
 
 # %% [markdown]
 # ## SLAM from raw sensor data
@@ -509,9 +506,12 @@ if detected is not None and not grading():
 # The circle equation is linear in $(2a, 2b, R^2 - a^2 - b^2)$, so the fit is one linear least squares
 # problem: no start and no iterations, and exact for points on a circle. But it minimises the algebraic
 # residual, about $2R$ times the geometric distance, which favours small circles: on short, noisy arcs
-# (far posts hit by few beams) the radius is biased low and the centre pulled towards the points, and
-# for nearly straight segments it is ill-conditioned (huge radius). It is a cheap, good start for the
-# geometric Gauss-Newton fit, which then needs only a few iterations.
+# (far posts hit by few beams) the radius is biased low and the centre pulled towards the points. On a
+# straight segment the system is singular (no circle fits a line), and with noise the radius is whatever
+# the noise suggests (on a 0.6 m piece of wall with 2 cm of noise anything from 0.2 to 0.8 m), so the
+# fit alone cannot tell a wall from a post: the line test does. It is a cheap, good start for the
+# geometric Gauss-Newton fit, which then needs only a few iterations (after 4 it is within a millimetre
+# of the converged centre in 95% of the demo's fits).
 
 # %% [markdown]
 # **Q2.** Why does the segmentation threshold grow with range, and what goes wrong with a fixed
@@ -520,18 +520,34 @@ if detected is not None and not grading():
 # %% [markdown] kind="answer" grade_id="q2_threshold" points=1
 # Neighbouring beams are one degree apart, so their end points are farther apart far away: the range
 # step between neighbouring beams on a slanted wall or across a post grows with range. A fixed small
-# threshold cuts far walls and posts into pieces (which then look like small posts or are lost as too
-# small); a fixed large one merges a post with the wall or post behind it, so it is rejected as a
-# corner or too large, or fitted badly.
+# threshold (0.1 m) cuts far walls and posts into many more pieces: pieces of wall pass for small posts
+# and far posts are cut up or lost, so precision and recall both fall, most beyond 4 m. A fixed large one
+# (1.5 m) merges a post with the wall or post behind it; the merged segment is no arc of a post and is
+# rejected, so posts are missed (recall falls) while precision stays high.
 
 # %% [markdown]
 # **Q3.** Compare SLAM on your detections with SLAM on the idealised sensor: trajectory, map, and the
 # number of landmarks. What does the detector do better, and what worse?
 
 # %% [markdown] kind="answer" grade_id="q3_raw_data" points=1
-# The detections are far more precise (centres within 2 to 3 cm, against 10 cm and 1 degree for the
-# idealised sensor), so the trajectory and the map are about as good or better. But the detector sees
-# fewer posts: only within its 10 m range, only when a post is hit by enough beams and not hidden, so
-# small far posts are missing from the map; and it makes a few false detections (box pieces) that the
-# association and the existence estimate must absorb. Its noise is not the same for every detection,
-# while the filter uses one Q.
+# The detections are far more precise (a median centre error of 2 to 3 cm, against 10 cm and 1 degree
+# of noise for the idealised sensor), so the trajectory and the map are better: here about half the
+# error. But the detector sees fewer posts: only when a post is hit by enough beams and not hidden, and
+# less often far away, so it makes fewer observations and its map has fewer landmarks; and a few of its
+# detections (about 2%) are pieces of walls or boxes that the association and the existence estimate
+# must absorb. Its noise is not the same for every detection (the range standard deviation varies by a
+# factor of 5 between the 10% most and least precise), while the filter uses one Q, the median.
+
+# %% [markdown]
+# ## Going further (optional, not graded)
+#
+# * **Vectorise.** The kit's `detect_scans` runs your four functions on a padded batch of all segments of
+#   many scans at once: every function takes a `mask` of the real points. Make your `classify_segment`
+#   and `fit_circle_kasa` work on a batch `(K, L, 2)` with a mask (weights 0 for padding), compare them
+#   with your one-segment versions, and time `detect_log(log, config)` against
+#   `detect_log(log, config, detector=detect)`.
+# * **Thresholds.** Run `detect_log` with a fixed jump threshold (`dataclasses.replace(config,
+#   jump_abs=0.1, jump_rel=0.0)`, then `jump_abs=1.5`) and compare precision and recall per range bin with the
+#   defaults (your answer to Q2).
+# * **The refinement.** Write `refine_circle` yourself from the equations of Step 2 and compare it with
+#   the provided one on the demo's arcs.

@@ -1,14 +1,14 @@
 """Hidden checks of lesson 4 (landmark detection). Instructor side: never released.
 
 As in lessons 1 to 3: properties with tolerances on randomised (seeded)
-synthetic scans and arcs, the public self-check of a function first, and every
+synthetic scans and arcs, after the part of the public self-check that is
+about the same property (each hidden test checks one property), and every
 other graded or provided function swapped for the reference while one is
 tested (:func:`autograder.checks.isolated`), so that one mistake costs the
 points of its own task only. The rejection rules are graded against the
 reference's verdicts on the same segments (walls, corners, posts seen from
-many places), the detector on synthetic scans and on a held-out recording of
-the lidar world (precision, recall and centre error above bounds calibrated
-with the reference).
+many places) and, with the provided detector, on a held-out recording of the
+lidar world (precision and recall above bounds calibrated with the reference).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.checks import HiddenTests, course_data, isolated, make_grader, student_function
+from autograder.checks import HiddenTests, bind_to_notebook, course_data, isolated, make_grader, student_function
 from sim.course.checks import lesson4 as public
 from sim.course.checks import CheckFailed, call
 from sim.log import load_log
@@ -90,48 +90,59 @@ def _random_scan(rng: np.random.Generator, n_posts: int = 6):
 
 
 # ------------------------------------------------------ segmentation (2 points)
+def _random_stack(rng: np.random.Generator, n_scans: int = 4) -> np.ndarray:
+    stack = np.stack([_random_scan(rng)[0] for _ in range(n_scans)])
+    stack[0, rng.integers(0, B, 20)] = np.inf
+    stack[1, rng.integers(0, B, 10)] = np.nan
+    return stack
+
+
 @tests.of("segmentation")
 def segments_breaks(ns: dict) -> None:
+    """The jump threshold: breaks between beams with returns, away from the seam."""
     f, iso = _get(ns, "find_breaks")
     config = _config(ns)
     with iso:
-        public.check_find_breaks(f, config)
+        public.breaks_at_jumps(f, config)
         rng = np.random.default_rng(401)
-        stack = np.stack([_random_scan(rng)[0] for _ in range(4)])
-        stack[0, rng.integers(0, B, 20)] = np.inf
+        stack = _random_stack(rng)
+        finite = np.isfinite(stack)
+        inner = finite[:, :-1] & finite[:, 1:]  # pairs of beams with returns, not across the seam
         for circular in (True, False):
-            want = ref.find_breaks(stack, CONFIG, circular=circular)
-            for row, w in zip(stack, want):
-                got = np.asarray(call(f, row.copy(), config, circular=circular, name="find_breaks"))
-                if got.shape != w.shape or not np.array_equal(got, w):
-                    _fail("find_breaks disagrees on scans of posts, walls and boxes at many ranges: check the jump "
-                          "threshold (both of its parts) and the neighbour of each beam")
+            want = ref.find_breaks(stack, CONFIG, circular=circular)[:, :-1][inner]
+            rows = np.stack([np.asarray(call(f, row.copy(), config, circular=circular, name="find_breaks"))
+                             for row in stack])
+            if rows.shape != stack.shape or not np.array_equal(rows[:, :-1][inner], want):
+                _fail("find_breaks disagrees on scans of posts, walls and boxes at many ranges: check the jump "
+                      "threshold (both of its parts) and the neighbour of each beam")
             got = np.asarray(call(f, stack.copy(), config, circular=circular, name="find_breaks"))
-            if got.shape != want.shape or not np.array_equal(got, want):
-                _fail("find_breaks should also work on a stack of scans (S, B), one row per scan")
+            if got.shape != stack.shape or not np.array_equal(got[:, :-1][inner], want):
+                _fail("find_breaks should also work on a stack of scans (S, B), one row per scan (work along the "
+                      "last axis)")
 
 
 @tests.of("segmentation")
 def segments_ring(ns: dict) -> None:
-    f, iso = _get(ns, "segment_scan")
+    """Missing returns break the scan; the last element is the seam of a ring, or True."""
+    f, iso = _get(ns, "find_breaks")
     config = _config(ns)
     with iso:
-        public.check_segment_scan(f, config)
+        public.breaks_at_missing_returns(f, config)
+        public.breaks_at_the_seam(f, config)
         rng = np.random.default_rng(402)
-        for i in range(12):
-            r, _, _ = _random_scan(rng)
-            if i % 3 == 0:  # a post right behind the robot: its segment runs across the seam
-                behind, _ = public.cast_scan([(-rng.uniform(2, 5), rng.uniform(-0.05, 0.05), 0.3)])
-                r = np.where(np.isfinite(behind), _noisy(behind, rng), r)
-            if i % 4 == 1:
-                r[rng.integers(0, B, 15)] = np.inf
-            for circular in (True, False):
-                got = public._segments(f, r, config, circular)
-                want = ref.segment_scan(r, CONFIG, circular=circular)
-                if not np.array_equal(got, want):
-                    where = "across the seam of a full turn" if circular else "of a scan that is not a full turn"
-                    _fail(f"segment_scan's segments are wrong for a random scan {where} (with posts, walls, boxes "
-                          "and missing returns)")
+        stack = _random_stack(rng)
+        for row in stack:
+            missing = ~np.isfinite(row)
+            got = public._breaks(f, row, config, True)
+            if not np.all(got[missing] & got[np.roll(missing, -1)]):
+                _fail("find_breaks: on random scans with missing returns (inf and nan), a beam without a return "
+                      "should break the scan on both of its sides")
+            for shift in (1, 90, 181):  # a full turn is a ring: where it starts does not matter
+                if not np.array_equal(public._breaks(f, np.roll(row, shift), config, True), np.roll(got, shift)):
+                    _fail("find_breaks: on a full turn, turning the scan (np.roll of the ranges) should turn its "
+                          "breaks the same way: the last element compares beam B - 1 with beam 0 like any other pair")
+            if not public._breaks(f, row, config, False)[-1]:
+                _fail("find_breaks: a scan that is not a full turn always ends with a break")
 
 
 # ------------------------------------------------------ the algebraic fit (2 points)
@@ -178,52 +189,7 @@ def kasa_noisy(ns: dict) -> None:
                   f"{100 * np.median(errs):.1f} cm; a least squares fit of the circle equation does much better")
 
 
-# ------------------------------------------------------ the geometric fit (2 points)
-@tests.of("geometric_fit")
-def refine_exact(ns: dict) -> None:
-    f, iso = _get(ns, "refine_circle")
-    with iso:
-        public.check_refine_circle(f)
-        rng = np.random.default_rng(405)
-        arcs, centres, radii = _random_arcs(rng, 15, 8, span=(0.6, 1.5))
-        for p, c, R in zip(arcs, centres, radii):
-            start = c + rng.normal(0, 0.05 * R, 2)
-            gc, gR, _, rss = public._refine(f, p, start, R * rng.uniform(0.9, 1.1), SIGMA, None, 8)
-            if not (np.allclose(gc, c, atol=1e-6) and abs(gR - R) < 1e-6 and rss < 1e-10):
-                _fail("refine_circle does not converge onto noise-free arcs of random circles from starts a few "
-                      "percent of the radius off")
-        for _ in range(10):
-            c = rng.uniform(2, 6, 2)
-            p = public.arc_points(c, 0.2, 0.9, 7) + rng.normal(0, SIGMA, (7, 2))
-            c0, R0 = ref.fit_circle_kasa(p)
-            want = ref.refine_circle(p, c0, R0, sigma=SIGMA, iterations=5)
-            gc, gR, _, rss = public._refine(f, p, c0, R0, SIGMA, None)
-            if not (np.allclose(gc, want[0], atol=1e-5) and abs(gR - want[1]) < 1e-5 and abs(rss - want[3]) < 1e-8):
-                _fail("refine_circle: on noisy arcs, the Gauss-Newton iterations should reach the circle of least "
-                      "geometric cost (and report its rss)")
-
-
-@tests.of("geometric_fit")
-def refine_prior(ns: dict) -> None:
-    f, iso = _get(ns, "refine_circle")
-    with iso:
-        rng = np.random.default_rng(406)
-        prior = CONFIG.radius_prior
-        for _ in range(10):
-            c = rng.uniform(4, 8) * np.array([1.0, 0.0])
-            p = public.arc_points(c, rng.choice([0.1, 0.2, 0.3]), 0.1, 3) + rng.normal(0, SIGMA, (3, 2))
-            start = p.mean(axis=0) * (1 + prior[0] / np.hypot(*p.mean(axis=0)))
-            want = ref.refine_circle(p, start, prior[0], sigma=SIGMA, radius_prior=prior, iterations=5)
-            gc, gR, A, rss = public._refine(f, p, start, prior[0], SIGMA, prior)
-            if not (abs(gR - want[1]) < 1e-4 and np.allclose(gc, want[0], atol=1e-4)):
-                _fail("refine_circle: with a radius prior (R_0, s_R), three points of a far post should give the "
-                      "circle of least cost including (R - R_0)^2 / s_R^2")
-            if not np.allclose(A, want[2], rtol=1e-3, atol=1e-6):
-                _fail("refine_circle: A at the solution should include the prior's information 1 / s_R^2 on the "
-                      "radius")
-
-
-# ------------------------------------------------------ rejection (3 points)
+# ------------------------------------------------------ rejection (5 points)
 def _segments_of(r: np.ndarray, hit: np.ndarray, label):
     """(points, reference circle) of every segment of a scan that passes the screening and ``label(hit ids)``."""
     pts = ref.scan_points(public.ANGLES, r)
@@ -269,6 +235,7 @@ def reject_walls(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
     with iso:
+        public.walls_are_straight(f, config, lambda p: ref.fit_segment(p, CONFIG, SIGMA))
         rng = np.random.default_rng(407)
         segs = []
         for d in np.linspace(1.0, 9.0, 17):
@@ -287,6 +254,7 @@ def reject_corners(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
     with iso:
+        public.corners_are_rejected(f, config, lambda p: ref.fit_segment(p, CONFIG, SIGMA))
         rng = np.random.default_rng(408)
         segs = []
         for _ in range(40):
@@ -306,7 +274,7 @@ def accept_posts(ns: dict) -> None:
     f, iso = _get(ns, "classify_segment")
     config = _config(ns)
     with iso:
-        public.check_classify_segment(f, config, lambda p: ref.fit_segment(p, CONFIG, SIGMA))
+        public.posts_are_accepted(f, config, lambda p: ref.fit_segment(p, CONFIG, SIGMA))
         rng = np.random.default_rng(409)
         segs = []
         for i in range(40):
@@ -322,6 +290,28 @@ def accept_posts(ns: dict) -> None:
         if _accepted(got) < _accepted(want) - 1:
             _fail(f"classify_segment rejected {len(segs) - _accepted(got)} of {len(segs)} posts (radius 0.1 to "
                   "0.3 m, 1.5 to 7.5 m away, some partly hidden)")
+
+
+@tests.of("rejection")
+def detect_heldout(ns: dict) -> None:
+    """The provided detector with the student's classify_segment on held-out recordings: precision and recall."""
+    student_function(ns, "classify_segment")
+    folder, info = course_data("lesson4")
+    with isolated(ns, REFERENCE, {"classify_segment"}):
+        # The provided detect (its cell comes later in the notebook), calling the student's classify_segment.
+        detector = bind_to_notebook(ref.detect, ns)
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
+            det = call(ref.detect_log, log, CONFIG, detector=detector, seconds=item["seconds"],
+                       name="detect with your classify_segment (over the scans of a held-out log)")
+            m = log_detection_metrics(det)
+            if not m.precision >= item["min_precision"]:
+                _fail(f"the detector with your classify_segment has precision {m.precision:.2f} on a held-out log "
+                      f"(needs at least {item['min_precision']:.2f}): it takes too many walls and boxes for posts")
+            if not m.recall >= item["min_recall"]:
+                _fail(f"the detector with your classify_segment has recall {m.recall:.2f} on a held-out log (needs "
+                      f"at least {item['min_recall']:.2f}): it rejects posts hit by 3 or more beams within 8 m")
 
 
 # ------------------------------------------------------ the measurement (2 points)
@@ -342,7 +332,7 @@ def _random_centres(rng: np.random.Generator, K: int):
 def measurement_values(ns: dict) -> None:
     f, iso = _get(ns, "circle_measurement")
     with iso:
-        public.check_circle_measurement(f)
+        public.measurement_values(f)
         rng = np.random.default_rng(410)
         c, cov = _random_centres(rng, 30)
         z, _ = _measure(f, c, cov)
@@ -355,6 +345,7 @@ def measurement_values(ns: dict) -> None:
 def measurement_cov(ns: dict) -> None:
     f, iso = _get(ns, "circle_measurement")
     with iso:
+        public.measurement_covariance(f)
         rng = np.random.default_rng(411)
         c, cov = _random_centres(rng, 30)
         _, Q = _measure(f, c, cov)
@@ -365,60 +356,6 @@ def measurement_cov(ns: dict) -> None:
         _, Q2 = _measure(f, c[:6].reshape(2, 3, 2), cov[:6].reshape(2, 3, 2, 2))
         if Q2.shape != (2, 3, 2, 2):
             _fail("circle_measurement should work on stacks of centres (..., 2) and covariances (..., 2, 2)")
-
-
-# ------------------------------------------------------ the detector (3 points)
-def _match(z_got: np.ndarray, z_want: np.ndarray, tol: float = 0.01) -> bool:
-    if len(z_got) != len(z_want):
-        return False
-    a = public._points(z_got[:, 0], z_got[:, 1]) if len(z_got) else np.zeros((0, 2))
-    b = public._points(z_want[:, 0], z_want[:, 1]) if len(z_want) else np.zeros((0, 2))
-    return all(np.min(np.hypot(*(a - q).T)) < tol for q in b)
-
-
-@tests.of("detector")
-def detect_synthetic(ns: dict) -> None:
-    f, iso = _get(ns, "detect")
-    config = _config(ns)
-    with iso:
-        public.check_detect(f, config)
-        rng = np.random.default_rng(412)
-        for i in range(8):
-            r, _, posts = _random_scan(rng, 5)
-            if i % 2 == 0:  # a post right behind the robot, across the seam
-                behind, _ = public.cast_scan([(-rng.uniform(2, 5), rng.uniform(-0.05, 0.05), 0.2)])
-                r = np.where(np.isfinite(behind) & ~(r < behind), _noisy(behind, rng), r)
-            z, Q, radius, seg = public._detect(f, r, config)
-            want = ref.detect(public.ANGLES, r, CONFIG, sigma=SIGMA)
-            if not _match(z, want[0]):
-                _fail(f"detect found {len(z)} posts where there are {len(want[0])} detectable ones (scans of posts, "
-                      "walls and boxes, posts partly hidden and across the seam of the full turn)")
-            if len(z) and not np.allclose(np.sort(radius), np.sort(want[2]), atol=1e-3):
-                _fail("detect: the radii of the detections are not their fitted circles' radii")
-
-
-@tests.of("detector")
-def detect_heldout(ns: dict) -> None:
-    student_function(ns, "detect")
-    folder, info = course_data("lesson4")
-    with isolated(ns, REFERENCE, {"detect"}):
-        for item in info["logs"]:
-            log = load_log(folder / item["file"])
-            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
-            det = call(ref.detect_log, log, CONFIG, detector=ns["detect"], seconds=item["seconds"],
-                       name="detect (over the scans of a held-out log)")
-            m = log_detection_metrics(det)
-            if not m.precision >= item["min_precision"]:
-                _fail(f"your detector's precision on a held-out log is {m.precision:.2f} (needs at least "
-                      f"{item['min_precision']:.2f}): too many of its detections are no posts")
-            if not m.recall >= item["min_recall"]:
-                _fail(f"your detector's recall on a held-out log is {m.recall:.2f} (needs at least "
-                      f"{item['min_recall']:.2f}): it misses posts hit by 3 or more beams within 8 m")
-            if not m.median_error <= item["max_median_error"]:
-                _fail(f"your detector's median centre error on a held-out log is {100 * m.median_error:.1f} cm "
-                      f"(needs at most {100 * item['max_median_error']:.1f} cm)")
-
-
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.
@@ -442,14 +379,14 @@ def calibrate(log, n_particles: int = 0, **_: Any) -> dict[str, float]:
     m = log_detection_metrics(ref.detect_log(log, CONFIG, detector=ref.detect))
     if not (m.precision > 0.9 and m.recall > 0.9):
         raise ValueError(f"held-out log unsuitable: the reference detector has precision {m.precision:.3f}, recall {m.recall:.3f}")
-    # A correct detector passes with a margin; one that keeps walls or corners, misses posts, or measures
-    # the centres badly (e.g. the centroid of the points) does not.
+    # A correct classify_segment passes with a margin; one that keeps walls or corners, or rejects posts, does not.
     return {
         "steps": int(log.n_steps),
         "reference_precision": float(m.precision),
         "reference_recall": float(m.recall),
         "reference_median_error": float(m.median_error),
-        "min_precision": float(min(m.precision - 0.02, 0.95)),  # keeping the walls' short pieces costs ~0.06
+        # The screening rules (provided) already drop most walls: a classify_segment that accepts every
+        # screened segment loses only a few hundredths of precision, so the bound stays close.
+        "min_precision": float(min(m.precision - 0.015, 0.97)),
         "min_recall": float(min(m.recall - 0.03, 0.9)),
-        "max_median_error": float(max(2.0 * m.median_error, 0.05)),
     }

@@ -1,7 +1,9 @@
 """Finding cylindrical landmarks (posts, trees) in 2D lidar scans (lesson 4, reference).
 
-The detector is a chain of small pure functions, each of which a student
-writes and tests on its own in lesson 4, and which the kit's vectorised
+The detector is a chain of small pure functions - four of them
+(:func:`find_breaks`, :func:`fit_circle_kasa`, :func:`classify_segment`,
+:func:`circle_measurement`) a student writes in lesson 4, the others are
+provided there - and which the kit's vectorised
 detector calls on padded batches of segments (a ``mask`` marks the real
 points; ``None`` for one segment):
 

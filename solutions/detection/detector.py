@@ -1,7 +1,7 @@
 """The post detector: a scan's segments, their circles, the rules, the measurements (steps 4 and 5).
 
 :func:`detect` finds the posts in one scan with a loop over its segments (the
-function lesson 4's students write); :func:`detect_scans` does the same for a
+function lesson 4 provides, where it chains the students' functions); :func:`detect_scans` does the same for a
 stack of scans in one vectorised pass over all their segments (what
 :func:`~solutions.detection.logs.detect_log` uses), with the same functions on
 padded batches. :func:`explain_segments` tells for every segment which rule

@@ -3,7 +3,7 @@
 A student calls, right after implementing a function::
 
     from sim.course.checks import lesson4 as checks4
-    checks.run(checks4.check_segment_scan, segment_scan, config=DetectorConfig())
+    checks.run(checks4.check_find_breaks, find_breaks, config=DetectorConfig())
 
 Each check tests a few hand-made scans and arcs and says what is wrong, never
 how to copy an answer. The scans come from :func:`cast_scan`, a small exact
@@ -29,9 +29,7 @@ __all__ = [
     "wall_segment",
     "arc_points",
     "check_find_breaks",
-    "check_segment_scan",
     "check_fit_circle_kasa",
-    "check_refine_circle",
     "check_classify_segment",
     "check_circle_measurement",
     "check_detect",
@@ -115,63 +113,72 @@ def _points(ranges: NDArray, angles: NDArray = ANGLES) -> NDArray[np.float64]:
     return np.stack([ranges * np.cos(angles), ranges * np.sin(angles)], axis=-1)
 
 
-def _segments(f: Callable, ranges, config, circular: bool) -> NDArray[np.int64]:
-    out = call(f, np.array(ranges, dtype=float), config, circular=circular, name="segment_scan")
-    seg = np.asarray(out)
-    if seg.ndim != 2 or seg.shape[1] != 2 or (seg.size and seg.dtype.kind not in "iu"):
-        _fail(f"segment_scan should return an integer array of shape (K, 2), got shape {seg.shape} and dtype {seg.dtype}")
-    return seg.astype(np.int64)
+def _breaks(f: Callable, ranges, config, circular: bool) -> NDArray[np.bool_]:
+    r = np.array(ranges, dtype=float)
+    out = np.asarray(call(f, r, config, circular=circular, name="find_breaks",
+                          pure="find_breaks changed the ranges it was given"))
+    if out.shape != r.shape or out.dtype != bool:
+        _fail(f"find_breaks should return a bool array of shape {r.shape}, got {out.shape} {out.dtype}")
+    return out
 
 
-# ------------------------------------------------------------------ segmentation
-def check_find_breaks(find_breaks: Callable, config: Any) -> None:
-    """Jumps, the threshold growing with range, missing returns and the seam."""
+def breaks_at_jumps(find_breaks: Callable, config: Any) -> None:
+    """Jumps between beams with returns: the threshold ``jump_abs + jump_rel * min(r_i, r_i+1)``, growing with range."""
     thr = lambda r: config.jump_abs + config.jump_rel * r  # noqa: E731
     step = 0.5 * (thr(2.0) + thr(9.0))  # a break at 2 m, none at 9 m
-    r = np.array([2.0, 2.0 + step, 9.0, 9.0 + step, np.inf, 3.0, 3.0, 3.0])
+    small = 0.5 * config.jump_abs  # no break anywhere
+    near = thr(5.0) + 0.25 * config.jump_rel  # a break between 5 m and 5 m + near, by the smaller range only
+    r = np.array([2.0, 2.0 + step, 9.0, 9.0 + step, 9.0 + step + small, 3.0, 3.0, 3.0, 5.0 + near, 5.0, 5.0 + near, 3.0])
     for circular in (True, False):
-        out = np.asarray(call(find_breaks, r, config, circular=circular, name="find_breaks",
-                              pure="find_breaks changed the ranges it was given"))
-        if out.shape != r.shape or out.dtype != bool:
-            _fail(f"find_breaks should return a bool array of shape {r.shape}, got {out.shape} {out.dtype}")
+        out = _breaks(find_breaks, r, config, circular)
+        if not out[4] or out[3]:
+            _fail("find_breaks: element i is the break between beam i and beam i + 1: here between beams 4 and 5, "
+                  "from 9.6 m down to 3 m (compare each beam with the next one, i with i + 1)")
         if not (out[0] and out[1]):
-            _fail("find_breaks: a step larger than jump_abs + jump_rel * range between two beams is a break")
+            _fail("find_breaks: a step larger than jump_abs + jump_rel * min(r_i, r_i+1) between beams i and i + 1 is "
+                  "a break (2 m to 2 m + step here)")
         if out[2]:
-            _fail("find_breaks: the threshold grows with range: a step that breaks the scan at 2 m is no break at 9 m")
-        if out[5] or out[6]:
-            _fail("find_breaks: neighbouring beams with equal ranges are no break")
-        if not (out[3] and out[4]):
-            _fail("find_breaks: a beam without a return (inf) breaks the scan on both of its sides")
-        if not out[7]:
-            _fail("find_breaks: the last element is the break between the last and the first beam (3 m and 2 m here)")
+            _fail("find_breaks: the threshold grows with range: a step that breaks the scan at 2 m is no break at 9 m "
+                  "(the threshold is jump_abs + jump_rel * min(r_i, r_i+1))")
+        if out[3] or out[5] or out[6]:
+            _fail("find_breaks: neighbouring beams whose ranges differ by less than the threshold are no break "
+                  "(a break is a step larger than the threshold, up or down)")
+        if not (out[8] and out[9]):
+            _fail("find_breaks: the threshold takes the smaller of the two ranges, min(r_i, r_i+1), whichever beam "
+                  "is nearer: a step just above the threshold at 5 m between 5 m and a bit more is a break, "
+                  "up and down")
+
+
+def breaks_at_missing_returns(find_breaks: Callable, config: Any) -> None:
+    """A beam without a return (``inf`` or ``nan``) breaks the scan on both of its sides."""
+    for missing in (np.inf, np.nan):
+        r = np.array([3.0, 3.0, missing, 3.0, 3.0, 3.0])
+        for circular in (True, False):
+            out = _breaks(find_breaks, r, config, circular)
+            if not (out[1] and out[2]) or out[0] or out[3]:
+                _fail(f"find_breaks: a beam without a return ({missing}) breaks the scan on both of its sides, "
+                      "and only there (beams 1 | 2 | 3 here)")
+
+
+def breaks_at_the_seam(find_breaks: Callable, config: Any) -> None:
+    """The last element: the seam of a full turn (beam ``B - 1`` and beam 0), always a break otherwise."""
     ring = np.full(6, 4.0)
-    if call(find_breaks, ring, config, circular=True)[-1] or not call(find_breaks, ring, config, circular=False)[-1]:
-        _fail("find_breaks: on a full turn the last beam neighbours the first one (compare them); a scan that is not "
-              "a full turn always ends with a break")
+    if _breaks(find_breaks, ring, config, True)[-1]:
+        _fail("find_breaks: on a full turn the last beam neighbours the first one: equal ranges across the seam are "
+              "no break (the last element compares beam B - 1 with beam 0)")
+    if not _breaks(find_breaks, ring, config, False)[-1]:
+        _fail("find_breaks: a scan that is not a full turn always ends with a break (its last element is True)")
+    r = np.array([4.0, 4.0, 4.0, 4.0, 4.0, 2.0])
+    if not _breaks(find_breaks, r, config, True)[-1]:
+        _fail("find_breaks: on a full turn the last element is the break between the last and the first beam "
+              "(2 m and 4 m here: a jump)")
 
 
-def check_segment_scan(segment_scan: Callable, config: Any) -> None:
-    """Segments of a hand-made ring, across the seam, and around missing returns."""
-    r = np.full(360, 5.0)
-    r[100:110] = 2.0  # a post in front of a circular wall
-    r[200] = np.inf
-    seg = _segments(segment_scan, r, config, circular=True)
-    got = {tuple(s) for s in seg}
-    if (100, 110) not in got:
-        _fail("segment_scan: ten neighbouring beams at 2 m in front of beams at 5 m should be one segment [100, 110)")
-    if any(s[0] <= 200 < s[1] for s in seg):
-        _fail("segment_scan: a beam without a return (inf) belongs to no segment")
-    if len(seg) != 3 or (201, 460) not in got:
-        _fail("segment_scan: on a full turn the segment from beam 201 runs across the seam to beam 99 ([201, 460)); "
-              f"got {sorted(got)}")
-    if not np.all(np.diff(seg[:, 0]) > 0) or not np.all((seg[:, 0] >= 0) & (seg[:, 0] < 360)):
-        _fail("segment_scan: the segments should be sorted by start, with 0 <= start < B")
-    seg = _segments(segment_scan, r, config, circular=False)
-    if {tuple(s) for s in seg} != {(0, 100), (100, 110), (110, 200), (201, 360)}:
-        _fail("segment_scan: a scan that is not a full turn has no seam: its first and last segments end there")
-    ring = _segments(segment_scan, np.full(360, 4.0), config, circular=True)
-    if [tuple(s) for s in ring] != [(0, 360)]:
-        _fail("segment_scan: a full turn without any break is one segment [0, B)")
+def check_find_breaks(find_breaks: Callable, config: Any) -> None:
+    """Jumps, the threshold growing with range, missing returns and the seam."""
+    breaks_at_jumps(find_breaks, config)
+    breaks_at_missing_returns(find_breaks, config)
+    breaks_at_the_seam(find_breaks, config)
 
 
 # ------------------------------------------------------------------ circle fits
@@ -200,93 +207,111 @@ def check_fit_circle_kasa(fit_circle_kasa: Callable) -> None:
               "points, and operations that broadcast over leading axes)")
 
 
-def _refine(f: Callable, p, c0, R0, sigma, prior, iterations=5):
-    out = _tuple(call(f, np.array(p, dtype=float), np.array(c0, dtype=float), float(R0), sigma=sigma,
-                      radius_prior=prior, iterations=iterations, name="refine_circle"), 4, "refine_circle")
-    c = _array(out[0], "refine_circle's centre", (2,))
-    R = float(_array(out[1], "refine_circle's radius", ()))
-    A = _array(out[2], "refine_circle's A", (3, 3))
-    rss = float(_array(out[3], "refine_circle's rss", ()))
-    return c, R, A, rss
-
-
-def check_refine_circle(refine_circle: Callable) -> None:
-    """Converges onto an exact circle from a poor start, lowers the geometric cost, the information A."""
-    p = arc_points((4.0, 1.0), 0.25, 1.0, 8)
-    c, R, A, rss = _refine(refine_circle, p, (4.1, 1.05), 0.2, SIGMA, None)
-    if not (np.allclose(c, (4.0, 1.0), atol=1e-6) and abs(R - 0.25) < 1e-6):
-        _fail("refine_circle: from a start 10 cm off, points exactly on a circle should converge onto it "
-              f"(centre (4, 1), radius 0.25), got centre {np.round(c, 4).tolist()}, radius {R:.4f}")
-    if not rss < 1e-12:
-        _fail("refine_circle: rss is the sum of squared distances |p - c| - R, which is 0 on the exact circle")
-    v = p - np.array([4.0, 1.0])
-    J = np.concatenate([-v / np.hypot(v[:, 0], v[:, 1])[:, None], -np.ones((len(p), 1))], axis=1)
-    if not np.allclose(A, J.T @ J / SIGMA**2, rtol=1e-4):
-        _fail("refine_circle: A at the solution should be J^T J / sigma^2 (plus the prior's information on the "
-              "radius), with the Jacobian rows J_i = [-(p_i - c) / |p_i - c|, -1]")
-    A2 = _refine(refine_circle, p, (4.1, 1.05), 0.2, 2 * SIGMA, None)[2]
-    if not np.allclose(A2, A / 4, rtol=1e-3):
-        _fail("refine_circle: A = J^T J / sigma^2 should shrink with sigma^2")
-    rng = np.random.default_rng(4)
-    q = p + rng.normal(0, SIGMA, p.shape)
-    c0, R0 = np.array([3.95, 1.1]), 0.3
-    before = float(np.sum((np.hypot(*(q - c0).T) - R0) ** 2))
-    after = _refine(refine_circle, q, c0, R0, SIGMA, None)[3]
-    if not after < before:
-        _fail("refine_circle: the geometric cost (rss) should be lower after the refinement than at the start")
-
-
 # ------------------------------------------------------------------ rejection rules
-def check_classify_segment(classify_segment: Callable, config: Any, fit: Callable) -> None:
-    """A post, a wall, a box corner and a segment without a circle; the circles from ``fit(points)`` (a ``CircleFit``)."""
+def _verdict(classify_segment: Callable, config: Any, fit: Callable, p, circle=None) -> str:
+    if circle is None:
+        f = call(fit, p, name="fit_segment")
+        circle = (np.asarray(f.centre, dtype=float).reshape(2), float(f.radius), float(f.rss))
+    v = call(classify_segment, p, *circle, config, SIGMA, name="classify_segment")
+    if not isinstance(v, str):
+        _fail(f"classify_segment should return a str for one segment ('' or the name of a rule), got "
+              f"{type(v).__name__} (np.select gives an array: str(...) of it)")
+    return v
 
-    def verdict(p, circle=None):
-        if circle is None:
-            f = call(fit, p, name="fit_segment (with your refine_circle)")
-            circle = (np.asarray(f.centre, dtype=float).reshape(2), float(f.radius), float(f.rss))
-        v = call(classify_segment, p, *circle, config, SIGMA, name="classify_segment")
-        if not isinstance(v, str):
-            _fail(f"classify_segment should return a str for one segment ('' or the name of a rule), got {type(v).__name__}")
-        return v
 
+def posts_are_accepted(classify_segment: Callable, config: Any, fit: Callable) -> None:
+    """Posts of radius 0.1 to 0.3 m, near and far, return ``""``."""
+    rng = np.random.default_rng(40)
+    for centre, R, span, n, noise in (((4.0, 0.5), 0.2, 1.2, 12, 0.0), ((2.0, -1.5), 0.3, 1.3, 20, 0.0),
+                                      ((6.0, 2.0), 0.1, 0.9, 4, 0.0), ((2.0, 1.0), 0.3, 1.3, 24, SIGMA)):
+        p = arc_points(centre, R, span, n)
+        p = p * (1.0 + noise * rng.standard_normal(n) / np.hypot(p[:, 0], p[:, 1]))[:, None]  # range noise
+        v = _verdict(classify_segment, config, fit, p)
+        if v != "":
+            what = f"with {n} points" + (f" and {100 * noise:g} cm of range noise" if noise else " (no noise)")
+            _fail(f"classify_segment rejected a post of radius {R} m at {np.hypot(*centre):.1f} m {what} "
+                  f"({v!r}); a post returns '' (check that rule's condition and threshold)")
+
+
+def walls_are_straight(classify_segment: Callable, config: Any, fit: Callable) -> None:
+    """A straight piece of wall, and a segment without a circle, are ``"straight"``."""
+    for d, n in ((3.0, 6), (6.0, 4)):
+        line = np.stack([np.full(n, d), np.linspace(-0.05 * n, 0.05 * n, n)], axis=-1)
+        v = _verdict(classify_segment, config, fit, line)
+        if v != "straight":
+            _fail(f"classify_segment: a straight piece of wall {0.1 * n:.1f} m long at {d:g} m should be 'straight' "
+                  f"(a line fits it about as well as the circle), got {v!r}")
     post = arc_points((4.0, 0.5), 0.2, 1.2, 12)
-    if verdict(post) != "":
-        _fail(f"classify_segment rejected a post of radius 0.2 m at 4 m ({verdict(post)!r}); a post returns ''")
-    line = np.stack([np.full(6, 3.0), np.linspace(-0.3, 0.3, 6)], axis=-1)
-    if verdict(line) != "straight":
-        _fail(f"classify_segment: a straight piece of wall 0.6 m long should be 'straight', got {verdict(line)!r}")
-    if verdict(post, (np.full(2, np.nan), np.nan, np.nan)) != "straight":
+    if _verdict(classify_segment, config, fit, post, (np.full(2, np.nan), np.nan, np.nan)) != "straight":
         _fail("classify_segment: a segment without a circle (nan) is no post: 'straight', the first rule")
+
+
+def corners_are_rejected(classify_segment: Callable, config: Any, fit: Callable) -> None:
+    """The corner of a box (two straight pieces at a right angle) is no post."""
     corner = np.concatenate([np.stack([np.linspace(4.3, 4.0, 7), np.linspace(-0.3, 0.0, 7)], -1),
                              np.stack([np.linspace(4.0, 4.3, 7)[1:], np.linspace(0.0, 0.3, 7)[1:]], -1)])
-    if verdict(corner) not in ("corner", "poor_fit", "in_front"):
-        _fail(f"classify_segment: the corner of a box (two straight pieces at a right angle) is no post, got "
-              f"{verdict(corner)!r}")
+    v = _verdict(classify_segment, config, fit, corner)
+    if v != "corner":
+        _fail(f"classify_segment: the corner of a box (two straight pieces at a right angle, seen from outside) "
+              f"should be 'corner' (two lines fit it much better than the circle), got {v!r}")
 
 
-def check_circle_measurement(circle_measurement: Callable) -> None:
-    """Range and bearing of centres in all four quadrants, and the covariance propagated to them."""
-    c = np.array([[3.0, 4.0], [-3.0, 4.0], [-3.0, -4.0], [0.5, -2.0]])
-    cov = np.tile(np.diag([0.01**2, 0.02**2]), (4, 1, 1))
-    out = _tuple(call(circle_measurement, c.copy(), cov.copy(), name="circle_measurement"), 2, "circle_measurement")
-    z = _array(out[0], "circle_measurement's z", (4, 2))
-    Q = _array(out[1], "circle_measurement's Q", (4, 2, 2))
-    want = np.stack([np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0])], axis=-1)
-    if not np.allclose(z[:, 0], want[:, 0]):
+def check_classify_segment(classify_segment: Callable, config: Any, fit: Callable) -> None:
+    """A post, a wall, a box corner and a segment without a circle; the circles from ``fit(points)`` (a ``CircleFit``)."""
+    posts_are_accepted(classify_segment, config, fit)
+    walls_are_straight(classify_segment, config, fit)
+    corners_are_rejected(classify_segment, config, fit)
+
+
+def _measurement(f: Callable, c, cov):
+    out = _tuple(call(f, np.array(c, dtype=float), np.array(cov, dtype=float), name="circle_measurement",
+                      pure="circle_measurement changed the centres or covariances it was given"), 2, "circle_measurement")
+    lead = np.shape(c)[:-1]
+    return _array(out[0], "circle_measurement's z", lead + (2,)), _array(out[1], "circle_measurement's Q", lead + (2, 2))
+
+
+_CENTRES = np.array([[3.0, 4.0], [-3.0, 4.0], [-3.0, -4.0], [0.5, -2.0]])
+
+
+def measurement_values(circle_measurement: Callable) -> None:
+    """Range and bearing of centres in all four quadrants."""
+    c = _CENTRES
+    z, _ = _measurement(circle_measurement, c, np.tile(np.diag([0.01**2, 0.02**2]), (4, 1, 1)))
+    if not np.allclose(z[:, 0], np.hypot(c[:, 0], c[:, 1])):
         _fail("circle_measurement: the range of a centre (x, y) is its distance from the sensor")
-    if not np.allclose(np.angle(np.exp(1j * (z[:, 1] - want[:, 1]))), 0.0, atol=1e-9):
+    if not np.allclose(np.angle(np.exp(1j * (z[:, 1] - np.arctan2(c[:, 1], c[:, 0])))), 0.0, atol=1e-9):
         _fail("circle_measurement: the bearing of a centre (x, y) is the angle of the direction to it, measured "
               "from the x axis (straight ahead), counter-clockwise, in all four quadrants")
     if not np.all((z[:, 1] >= -np.pi) & (z[:, 1] < np.pi)):
         _fail("circle_measurement: bearings should be wrapped to [-pi, pi)")
-    if not (np.allclose(Q, np.swapaxes(Q, -1, -2)) and np.all(np.linalg.eigvalsh(Q) > 0)):
-        _fail("circle_measurement: Q should be symmetric positive definite")
-    iso = np.tile(np.eye(2) * 0.01**2, (4, 1, 1))
-    Qi = np.asarray(call(circle_measurement, c, iso)[1])
-    r = want[:, 0]
+
+
+def measurement_covariance(circle_measurement: Callable) -> None:
+    """The centre's covariance propagated to range and bearing: ``G cov G^T``."""
+    c = _CENTRES
+    r = np.hypot(c[:, 0], c[:, 1])
+    _, Qi = _measurement(circle_measurement, c, np.tile(np.eye(2) * 0.01**2, (4, 1, 1)))
     if not (np.allclose(Qi[:, 0, 0], 0.01**2) and np.allclose(Qi[:, 1, 1], 0.01**2 / r**2)):
         _fail("circle_measurement: with a round centre covariance s^2 I the range variance is s^2 and the bearing "
               "variance s^2 / r^2 (propagate with the Jacobian G of (r, b) with respect to (x, y): G cov G^T)")
+    A = np.array([[[0.02, 0.0], [0.015, 0.01]]])
+    cov = np.tile(A @ np.swapaxes(A, -1, -2), (4, 1, 1))
+    _, Q = _measurement(circle_measurement, c, cov)
+    if not (np.allclose(Q, np.swapaxes(Q, -1, -2)) and np.all(np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2))) > 0)):
+        _fail("circle_measurement: Q should be symmetric positive definite")
+    h = lambda p: np.stack([np.hypot(p[:, 0], p[:, 1]), np.arctan2(p[:, 1], p[:, 0])], axis=-1)  # noqa: E731
+    eps = 1e-6
+    G = np.stack([(h(c + eps * e) - h(c - eps * e)) / (2 * eps) for e in np.eye(2)], axis=-1)  # finite differences
+    if not np.allclose(Q, G @ cov @ np.swapaxes(G, -1, -2), rtol=1e-5, atol=1e-12):
+        _fail("circle_measurement: Q is not G cov G^T for a centre covariance with correlations (checked with a "
+              "numerical Jacobian G of (r, b) with respect to (x, y)): check the signs and the order of G's entries, "
+              "and G cov G^T (not G^T cov G)")
+
+
+def check_circle_measurement(circle_measurement: Callable) -> None:
+    """Range and bearing of centres in all four quadrants, and the covariance propagated to them."""
+    measurement_values(circle_measurement)
+    measurement_covariance(circle_measurement)
 
 
 # ------------------------------------------------------------------ the detector
