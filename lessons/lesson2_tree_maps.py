@@ -32,6 +32,11 @@
 # tree, check that it keeps its promises, plug it into your lesson 1 filter, and **measure** the
 # difference.
 #
+# **Time: about 100 minutes for the graded part** (five functions of 2 to 18 lines, about 55 lines of
+# code in all, and two short questions); steps 6 and 7 run provided code on your functions and take a
+# few minutes. The "Going further" part at the end is optional. A plain Python loop (over particles,
+# over the entries of a lookup) is as good as array operations everywhere: the checks accept both.
+#
 # ### The tree in arrays
 # Nodes are not Python objects but rows of arrays, shared by all particles:
 #
@@ -70,7 +75,7 @@ print(f"{log.source}: {log.n_steps} steps, {log.n_observations} observations, {l
 
 # %% [markdown]
 # The park: thousands of tree trunks on a jittered grid. In this short recording the robot drives
-# the first lane and sees some hundred of them, about 20 per step.
+# the first lane and sees several hundred of them, about 20 per step.
 
 # %%
 fig, ax = new_figure(figsize=(9, 4.5))
@@ -139,7 +144,8 @@ plt.show()
 # level; after the last level `node` is the leaf. Write it for many trees and slots at once: `roots`
 # and `slots` are arrays that **broadcast** (`roots[:, None]` against `slots[None, :]` looks up $K$ slots
 # in each of $M$ trees), and `child[node, bit]` works elementwise on arrays of nodes and bits.
-# `np.broadcast_arrays` gives both the common shape.
+# `np.broadcast_arrays` gives both the common shape. (A loop over the entries of that shape,
+# `np.ndindex(shape)`, with one walk each, is fine too.)
 #
 # **Task 1.** Implement `tree_lookup`.
 
@@ -150,10 +156,10 @@ plt.show()
 checks.run(checks2.check_tree_lookup, tree_lookup)
 
 # %% kind="tests" grade_id="lookup_values" points=1
-# Graded: lookups in random trees (after random inserts, updates and resampling) agree with a dense map (1 point).
+# Graded: lookups in random trees (after random inserts, updates and resampling) and in the empty tree agree with a dense map (1 point).
 
 # %% kind="tests" grade_id="lookup_broadcast" points=1
-# Graded: many roots and slots at once, the empty tree, one root for many slots (1 point).
+# Graded: roots and slots of any shapes that broadcast (one root for many slots, (M, 1) against (1, K), ...) give what one lookup per pair gives (1 point).
 
 # %% [markdown]
 # ## Step 2: Persistent update by path copying
@@ -167,6 +173,7 @@ checks.run(checks2.check_tree_lookup, tree_lookup)
 # caller to append to `child` (it must not write into `child`). The new nodes get the indices
 # `n_nodes, n_nodes + 1, ...` in this order: level by level, and within a level particle by particle,
 # so the copy of particle `m`'s node at level `l` is node `n_nodes + l * M + m`. Its root is at level 0.
+# You may fill the rows with a loop over particles and levels.
 #
 # **Task 2.** Implement `path_copy`.
 
@@ -251,10 +258,10 @@ with demo("tree_insert", tree_insert, path_copy):
     plt.show()
 
 # %% kind="tests" grade_id="insert_new" points=1
-# Graded: random inserts (with growth) into many particles' trees agree with a dense map; old versions stay (1 point).
+# Graded: inserts into empty trees and random inserts (growing by one level or several) agree with a dense map; old versions stay (1 point).
 
 # %% kind="tests" grade_id="insert_occupied" points=1
-# Graded: inserting into an occupied slot raises ValueError, inserting into an empty one does not (1 point).
+# Graded: inserting into a slot occupied in any of the trees raises ValueError, inserting into an empty one does not (1 point).
 
 # %% [markdown]
 # ## Step 4: Resampling by copying roots
@@ -311,6 +318,8 @@ with demo("resample_roots and path_copy", resample_roots, path_copy):
 # level's distinct nodes, and with `return_inverse=True` also the position of each old index among them,
 # i.e. its new index (plus the offset where that level starts). The children of the bottom level are
 # leaves: number them from 1 in the new leaf arrays. Node 0 and leaf 0 stay the empty node and leaf.
+# Any other numbering is fine too (e.g. a depth-first walk with a dictionary from old to new indices),
+# as long as every tree holds the same landmarks and each kept node and leaf is there once.
 #
 # **Task 5.** Implement `compact`.
 
@@ -351,7 +360,7 @@ with demo("path_copy, resample_roots and compact", path_copy, resample_roots, co
     plt.show()
 
 # %% kind="tests" grade_id="compact_maps" points=1
-# Graded: after compaction every particle's map holds the same landmarks (nothing reachable is lost) (1 point).
+# Graded: after compaction every particle's map holds the same landmarks (nothing reachable is lost), and the old arrays are unchanged (1 point).
 
 # %% kind="tests" grade_id="compact_reclaims" points=1
 # Graded: exactly the reachable nodes and leaves are kept, shared ones once (1 point).
@@ -575,3 +584,14 @@ if l1 is not None and not grading():
 # time curves of the measurement cross) the dense copy is cheap and faster: the tree pays for its many
 # small NumPy operations per level and observation (interpreter overhead) and for following indices
 # instead of reading contiguous memory.
+
+# %% [markdown]
+# ## Going further (optional, not graded)
+#
+# * If you wrote a loop anywhere, write the function again with array operations over all particles
+#   at once and time both on 1000 particles (`%timeit`).
+# * `tree_fastslam_step` calls `path_copy` once per observed landmark, so the top levels of the $K$
+#   paths of one step are copied $K$ times. Write `path_copy_many(child, roots, particle, slots, leaves,
+#   depth, n_nodes)` that updates many slots at once and copies each node once (the course's reference
+#   filter works that way). How many nodes per step does it save for $K = 20$ and $N = 1000$?
+# * Run Step 7 with $M = 1000$ particles: where do the two time curves cross now?

@@ -1,12 +1,14 @@
 """Hidden checks of lesson 2 (the landmark map as a persistent shared tree). Instructor side: never released.
 
-Every check tests properties on randomised (seeded) trees: lookups against a
-dense map of leaf indices, persistence of every earlier version after long
-random sequences, the number of new nodes per update, and what compaction
-keeps. The trees a check needs are built with the reference functions, and
-only the function under test is the student's, so one mistake costs the
-points of its own task only. The first check of each task runs the public
-self-check too.
+Every check tests one property on randomised (seeded) trees: lookups against a
+dense map of leaf indices, broadcasting, persistence of every earlier version
+after long random sequences, the number of new nodes per update, what
+compaction keeps. The trees a check needs are built with the reference
+functions, and only the function under test is the student's, so one mistake
+costs the points of its own task only, and within the task the cells of the
+properties it breaks. The public self-checks test the same properties on
+small hand-made trees; the checks here do not run them (a self-check tests
+several properties at once).
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ from typing import Any
 import numpy as np
 
 from autograder.checks import HiddenTests, isolated, make_grader, student_function
-from sim.course.checks import lesson2 as public
-from sim.course.checks import CheckFailed, call
+from sim.course.checks import CheckFailed, NotImplementedYet, call
 from sim.treemaps import NodeStore, slot_leaves
 from solutions import tree as ref
 
@@ -68,20 +69,24 @@ class _History:
     def new_leaves(self) -> np.ndarray:
         return self.store.add_leaves(np.zeros((self.M, 2)), np.zeros((self.M, 2, 2)))
 
-    def step(self, p_resample: float, update: Callable | None = None, insert: Callable | None = None,
-             resample: Callable | None = None) -> None:
+    def step(self, p_resample: float, insert: Callable | None = None, slot: int | None = None) -> None:
+        """Resample (with probability ``p_resample``) or give a random slot (or ``slot``) new leaves.
+
+        A new landmark goes in with ``insert`` (default the reference's), an existing one is updated by the
+        reference's ``path_copy``.
+        """
         rng, M = self.rng, self.M
-        if rng.random() < p_resample:
+        if slot is None and rng.random() < p_resample:
             idx = np.sort(rng.integers(0, M, M))
-            self.roots = np.asarray((resample or ref.resample_roots)(self.roots, idx), dtype=np.int64)
+            self.roots = ref.resample_roots(self.roots, idx)
             self.dense = self.dense[idx]
         else:
-            s = int(rng.integers(0, self.n_slots))
+            s = int(rng.integers(0, self.n_slots)) if slot is None else slot
             leaves = self.new_leaves()
             if self.dense[0, s] == 0:
                 roots, rows, self.depth = (insert or ref.tree_insert)(self.child, self.roots, s, leaves, self.depth, len(self.child))
             else:
-                roots, rows = (update or ref.path_copy)(self.child, self.roots, s, leaves, self.depth, len(self.child))
+                roots, rows = ref.path_copy(self.child, self.roots, s, leaves, self.depth, len(self.child))
             self.roots = np.asarray(roots, dtype=np.int64)
             self.store.add_nodes(rows)
             self.dense[:, s] = leaves
@@ -137,18 +142,23 @@ def _update_out(out: Any, M: int, name: str, n_old: int, n: int = 2) -> tuple[np
 def lookup_values(ns: dict) -> None:
     f, iso = _get(ns, "tree_lookup")
     with iso:
-        public.check_tree_lookup(f)
         for seed in (1, 2, 3):
             h = _History(seed)
             for roots, depth, dense in h.versions[::7] + [h.versions[-1]]:
                 w = min(h.n_slots, 2**depth)
-                got = np.asarray(call(f, h.child, roots[:, None], np.arange(w)[None, :], depth))
-                if got.shape != (h.M, w):
-                    _fail(f"tree_lookup(child, roots (M, 1), slots (1, K), depth) should have shape {(h.M, w)}, got {got.shape}")
-                if not np.array_equal(got, dense[:, :w]):
-                    bad = np.argwhere(got != dense[:, :w])[0]
-                    _fail(f"tree_lookup finds the wrong leaf in random trees of depth {depth} (e.g. slot {bad[1]}, "
-                          f"binary {int(bad[1]):0{depth}b}: the first bit is the root's direction)")
+                # One entry per (tree, slot) pair: roots and slots of the same shape (K,), nothing to broadcast.
+                r, s = np.repeat(roots, w), np.tile(np.arange(w), h.M)
+                got = np.asarray(call(f, h.child, r, s, depth))
+                if got.shape != r.shape:
+                    _fail(f"tree_lookup(child, roots (K,), slots (K,), depth) should have shape (K,) = {r.shape}, got {got.shape}")
+                if not np.array_equal(got, dense[:, :w].reshape(-1)):
+                    bad = int(s[np.flatnonzero(got != dense[:, :w].reshape(-1))[0]])
+                    _fail(f"tree_lookup finds the wrong leaf in random trees of depth {depth} (e.g. slot {bad}, "
+                          f"binary {bad:0{depth}b}: the first bit is the root's direction)")
+        w = h.width()
+        empty = np.asarray(call(f, h.child, np.zeros(3, np.int64), np.array([0, w - 1, w // 2]), h.depth))
+        if np.any(empty != 0):
+            _fail("tree_lookup in the empty tree (root 0) should find leaf 0 in every slot")
 
 
 @tests.of("tree_lookup")
@@ -156,21 +166,26 @@ def lookup_broadcast(ns: dict) -> None:
     f, iso = _get(ns, "tree_lookup")
     with iso:
         h = _History(4, M=6, n_slots=30)
-        roots, depth, dense = h.versions[-1]
+        roots, depth, _ = h.versions[-1]
         w = h.width()
-        one = np.asarray(call(f, h.child, roots[2], np.arange(w), depth))
-        if one.shape != (w,) or not np.array_equal(one, dense[2, :w]):
-            _fail("tree_lookup with one root (a scalar) and an array of slots should give that tree's leaves at those slots")
-        per = np.asarray(call(f, h.child, roots, np.full(h.M, 3), depth))
-        if per.shape != (h.M,) or not np.array_equal(per, dense[:, 3]):
-            _fail("tree_lookup with M roots and M slots should look up slot i in tree i")
+
+        def one_pair_each(r: np.ndarray, s: np.ndarray) -> np.ndarray:
+            """The student's own lookups with one (root, slot) pair per entry, in the broadcast shape."""
+            r, s = np.broadcast_arrays(r, s)
+            got = np.asarray(call(f, h.child, r.reshape(-1), s.reshape(-1), depth))
+            if got.shape != (r.size,):
+                _fail(f"tree_lookup(child, roots (K,), slots (K,), depth) should have shape (K,) = {(r.size,)}, got {got.shape}")
+            return got.reshape(r.shape)
+
         sl = h.rng.integers(0, w, (3, 4))
-        grid = np.asarray(call(f, h.child, roots[:, None, None], sl[None], depth))
-        if grid.shape != (h.M, 3, 4) or not np.array_equal(grid, dense[:, sl]):
-            _fail("tree_lookup should broadcast roots and slots of any shapes (e.g. (M, 1, 1) against (1, 3, 4))")
-        empty = np.asarray(call(f, h.child, np.zeros(3, np.int64), np.array([0, w - 1, 5]), depth))
-        if np.any(empty != 0):
-            _fail("tree_lookup in the empty tree (root 0) should find leaf 0 in every slot")
+        for r, s in ((roots[2], np.arange(w)), (roots, np.int64(3)), (roots[:, None], np.arange(w)[None, :]),
+                     (roots[:, None, None], sl[None])):
+            want = one_pair_each(r, s)
+            got = np.asarray(call(f, h.child, r, s, depth))
+            if got.shape != want.shape or not np.array_equal(got, want):
+                _fail(f"tree_lookup should broadcast roots and slots: roots of shape {np.shape(r)} and slots of shape "
+                      f"{np.shape(s)} should give shape {want.shape}, the leaves that one lookup per (root, slot) pair "
+                      f"gives, got shape {got.shape}{'' if got.shape != want.shape else ' with other leaves'}")
 
 
 # ------------------------------------------------------- path copy (3 points)
@@ -178,7 +193,6 @@ def lookup_broadcast(ns: dict) -> None:
 def path_copy_update(ns: dict) -> None:
     f, iso = _get(ns, "path_copy")
     with iso:
-        public.check_path_copy(f)
         for seed in (11, 12, 13):
             h = _History(seed)
             for _ in range(5):
@@ -197,19 +211,34 @@ def path_copy_update(ns: dict) -> None:
                 h.roots, h.dense = roots, want
 
 
+def _held(child: np.ndarray, roots: np.ndarray, depth: int, width: int) -> np.ndarray | None:
+    """What the trees hold in their first ``width`` slots, or None if they point to nodes that do not exist."""
+    try:
+        return slot_leaves(child, roots, depth)[:, :width] if np.min(roots, initial=0) >= 0 else None
+    except IndexError:
+        return None
+
+
 @tests.of("path_copy")
 def path_copy_persistent(ns: dict) -> None:
     f, iso = _get(ns, "path_copy")
+    pure = ("path_copy changed its input arrays (existing nodes of `child`, or `roots`): old nodes must never be "
+            "modified (persistence); return new rows instead")
     with iso:
         for seed in (21, 22):
-            h = _History(seed, n_ops=20)
+            h = _History(seed, n_ops=40)  # the reference's versions, then 100 of the student's updates and resampling
+            occupied = np.flatnonzero(h.dense[0])
+            versions = [(roots, depth, dense[:, : h.width(depth)]) for roots, depth, dense in h.versions]
             for _ in range(100):
-                h.step(0.15, update=lambda *a: call(f, *a, name="path_copy", pure=(
-                    "path_copy changed its input arrays (existing nodes of `child`, or `roots`): old nodes must never be "
-                    "modified (persistence); return new rows instead")))
-            for roots, depth, dense in h.versions:
-                w = h.width(depth)
-                if not np.array_equal(_walk(h.child, roots, depth, w), dense[:, :w]):
+                if h.rng.random() < 0.15:
+                    h.roots = ref.resample_roots(h.roots, np.sort(h.rng.integers(0, h.M, h.M)))
+                else:
+                    out = call(f, h.child, h.roots, int(h.rng.choice(occupied)), h.new_leaves(), h.depth, len(h.child), pure=pure)
+                    h.roots, rows = _update_out(out, h.M, "path_copy", len(h.child))
+                    h.store.add_nodes(rows)
+                versions.append((h.roots.copy(), h.depth, _held(h.child, h.roots, h.depth, h.width())))
+            for roots, depth, held in versions:  # what each version held when it was made (where it could be read)
+                if held is not None and not np.array_equal(_held(h.child, roots, depth, held.shape[1]), held):
                     _fail("after a long random sequence of updates, an earlier version of the maps no longer holds what "
                           "it held: the old trees must stay valid (persistence)")
 
@@ -231,36 +260,44 @@ def path_copy_sharing(ns: dict) -> None:
                           "about log2(N), not N")
                 n_old = len(h.child)
                 h.store.add_nodes(rows)  # the old trees are the same in the grown store
+                before = _walk(h.child, h.roots, h.depth)
+                after = _walk(h.child, roots, h.depth)
                 for m in range(h.M):
                     new = _nodes_of(h.child, roots[m], h.depth)
                     old = _nodes_of(h.child, h.roots[m], h.depth)
                     shared = {n for n in new if n < n_old}
-                    if shared != old - _path(h.child, h.roots[m], s, h.depth):
-                        _fail("path_copy: every subtree off the path should be shared with the old tree (the same node "
-                              "indices), and only the path copied")
+                    # The path of the slot the new version changed (the one asked for, if it holds another leaf there).
+                    changed = [s] + [int(c) for c in np.flatnonzero(before[m] != after[m])[:3]]
+                    if len(new) - len(shared) != h.depth or all(shared != old - _path(h.child, h.roots[m], c, h.depth)
+                                                               for c in changed):
+                        _fail("path_copy: a new version should be the old tree with one path copied (one new node per "
+                              "level) and every subtree off that path shared with the old tree (the same node indices)")
                 h.roots = roots
-                h.dense[:, s] = _walk(h.child, roots, h.depth, h.width())[:, s]
+                h.dense[:, s] = after[:, s]
 
 
 # ---------------------------------------------------------- insert (2 points)
 @tests.of("tree_insert")
 def insert_new(ns: dict) -> None:
     f, iso = _get(ns, "tree_insert")
+    pure = "tree_insert changed its input arrays (existing nodes): old nodes must never be modified (return new rows)"
     with iso:
-        public.check_tree_insert(f)
         for seed in (41, 42, 43):
-            h = _History(seed, n_ops=5, n_slots=300)
-            for _ in range(40):
-                h.step(0.1, insert=lambda *a: call(f, *a, name="tree_insert", pure=(
-                    "tree_insert changed its input arrays (existing nodes): old nodes must never be modified (return new rows)")))
+            h = _History(seed, n_ops=0, n_slots=300)  # empty trees of depth 1 (slots 0 and 1)
+            # First: growth to exactly 2**depth, by several levels, none, into an occupied tree, to 2**depth again.
+            for slot in (2, 37, 4, 0, 128, 1, *[None] * 40):
+                old_depth = h.depth
+                h.step(0.1, insert=lambda *a: call(f, *a, name="tree_insert", pure=pure), slot=slot)
                 roots, depth, dense = h.versions[-1]
-                if depth != max(1, int(np.flatnonzero(dense[0]).max(initial=0)).bit_length()):
-                    _fail("tree_insert: the depth should grow only as far as needed (the smallest depth whose 2**depth "
-                          "slots include the new slot)")
+                need = max(1, int(np.flatnonzero(dense[0]).max(initial=0)).bit_length())
+                if depth != need:
+                    _fail(f"tree_insert gave depth {depth} for a tree of depth {old_depth} holding slots up to "
+                          f"{int(np.flatnonzero(dense[0]).max())}: the new depth should be the smallest whose 2**depth "
+                          f"slots include the new slot ({need})")
                 w = h.width(depth)
                 if not np.array_equal(_walk(h.child, roots, depth, w), dense[:, :w]):
-                    _fail("after random inserts (some growing the trees), the maps do not hold what was inserted: "
-                          "growing must keep every old slot's leaf in its place")
+                    _fail("after inserts into empty trees and random inserts (some growing the trees), the maps do not "
+                          "hold what was inserted: growing must keep every old slot's leaf in its place")
             for roots, depth, dense in h.versions:
                 w = h.width(depth)
                 if not np.array_equal(_walk(h.child, roots, depth, w), dense[:, :w]):
@@ -284,15 +321,20 @@ def insert_occupied(ns: dict) -> None:
             except Exception as e:  # noqa: BLE001 (the student's error becomes the message)
                 _fail(f"tree_insert into an occupied slot should raise ValueError, it raised {type(e).__name__}")
             _fail(f"tree_insert into a slot that already holds a landmark in {what} of the trees should raise ValueError")
+        # Empty slots (also in empty trees, and beyond the trees' size): no ValueError. Whether the result is right
+        # is insert_new's to grade.
         empty = [i for i in range(h.width()) if h.dense[0, i] == 0]
-        for s in empty[:3] + [2**h.depth + 3]:
-            out = call(f, h.child, h.roots, int(s), h.new_leaves(), h.depth, len(h.child))
-            if not (isinstance(out, tuple) and len(out) == 3):
-                _fail("tree_insert should return three values: new_roots, new_rows and new_depth")
-        out = call(f, np.zeros((1, 2), np.int64), np.zeros(3, np.int64), 0, np.array([1, 2, 3]), 1, 1)
-        roots, rows = _update_out(out, 3, "tree_insert", 1, n=3)
-        if int(out[2]) != 1 or not np.array_equal(_walk(np.concatenate([np.zeros((1, 2), np.int64), rows]), roots, 1)[:, 0], [1, 2, 3]):
-            _fail("tree_insert into slot 0 of three empty trees (root 0, depth 1) should give each its own leaf there")
+        cases = [(h.child, h.roots, int(s), h.depth) for s in empty[:3] + [2**h.depth + 3]]
+        cases.append((np.zeros((1, 2), np.int64), np.zeros(3, np.int64), 0, 1))
+        for child, roots, slot, depth in cases:
+            try:
+                call(f, child, roots, slot, h.new_leaves()[: len(roots)], depth, len(child))
+            except NotImplementedYet:
+                raise
+            except CheckFailed as e:
+                if "raised ValueError" in str(e):
+                    _fail(f"tree_insert raised ValueError for slot {slot}, which is empty in every tree: only an occupied "
+                          "slot is an error")
 
 
 # -------------------------------------------------------- resample (1 point)
@@ -300,7 +342,6 @@ def insert_occupied(ns: dict) -> None:
 def resample(ns: dict) -> None:
     f, iso = _get(ns, "resample_roots")
     with iso:
-        public.check_resample_roots(f)
         rng = np.random.default_rng(61)
         for M in (1, 5, 100):
             roots = rng.integers(1, 10_000, M).astype(np.int64)
@@ -326,9 +367,9 @@ def _compact_case(seed: int, M: int = 6, n_slots: int = 60):
     return h, mu, Sigma
 
 
-def _compact_out(f, h, mu, Sigma, roots):
-    args = (h.child, mu, Sigma, roots, h.depth)
-    out = call(f, *args, pure="compact changed its input arrays")
+def _compact_out(f, child, mu, Sigma, roots, depth, pure: bool = False):
+    out = call(f, child, mu, Sigma, roots, depth, pure=pure and (
+        "compact changed its input arrays: the old store must stay valid for the versions that still use it"))
     if not (isinstance(out, tuple) and len(out) == 4):
         _fail("compact should return four arrays: child, leaf_mu, leaf_Sigma and roots")
     c, m, S, r = map(np.asarray, out)
@@ -341,11 +382,10 @@ def _compact_out(f, h, mu, Sigma, roots):
 def compact_maps(ns: dict) -> None:
     f, iso = _get(ns, "compact")
     with iso:
-        public.check_compact(f)
         for seed in (71, 72, 73):
             h, mu, Sigma = _compact_case(seed)
             for roots in (h.roots, h.roots[[0, 3]]):  # all particles' maps, or only some of them
-                c, m, S, r = _compact_out(f, h, mu, Sigma, roots)
+                c, m, S, r = _compact_out(f, h.child, mu, Sigma, roots, h.depth, pure=True)
                 old = _walk(h.child, roots, h.depth)
                 new = _walk(c, r, h.depth)
                 if new.max(initial=0) >= len(m):
@@ -363,7 +403,7 @@ def compact_reclaims(ns: dict) -> None:
     with iso:
         for seed in (81, 82):
             h, mu, Sigma = _compact_case(seed)
-            c, m, S, r = _compact_out(f, h, mu, Sigma, h.roots)
+            c, m, S, r = _compact_out(f, h.child, mu, Sigma, h.roots, h.depth)
             nodes = set().union(*(_nodes_of(h.child, int(x), h.depth) for x in h.roots))
             leaves = np.unique(_walk(h.child, h.roots, h.depth))
             n_leaves = int(np.count_nonzero(leaves))
@@ -373,14 +413,13 @@ def compact_reclaims(ns: dict) -> None:
                       f"and {len(m) - 1}")
             if not (np.all(c[0] == 0) and np.all(m[0] == 0) and np.all(S[0] == 0)):
                 _fail("compact: node 0 must stay the empty subtree and leaf 0 the empty leaf")
-            c2, m2, S2, r2 = call(f, c, m, S, r, h.depth)
-            if len(c2) != len(c) or len(m2) != len(m):
+            compact_store = ref.compact(h.child, mu, Sigma, h.roots, h.depth)  # nothing to reclaim in it
+            c2, m2, _, _ = _compact_out(f, *compact_store, h.depth)
+            if len(c2) != len(compact_store[0]) or len(m2) != len(compact_store[1]):
                 _fail("compacting an already compact store should keep everything")
-            empty = call(f, h.child, mu, Sigma, np.zeros(3, np.int64), h.depth)
-            if len(empty[0]) != 1 or len(empty[1]) != 1:
+            c3, m3, _, _ = _compact_out(f, h.child, mu, Sigma, np.zeros(3, np.int64), h.depth)
+            if len(c3) != 1 or len(m3) != 1:
                 _fail("compact with only empty maps (all roots 0) should keep just node 0 and leaf 0")
-
-
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.

@@ -11,8 +11,8 @@ which prints one line when everything passes, says so politely when the
 function is still a stub (``raise NotImplementedError``), and otherwise raises
 :class:`CheckFailed` with a message that says *what* is wrong (never how to
 fix it by copying an answer). The instructor's hidden grading checks build on
-the same helpers and run these public checks too, so a passing self-check is a
-necessary (not a sufficient) condition for full marks.
+the same helpers and test the same properties on other data, each hidden test
+one property (``tests/mistakes/`` holds the mistakes both must catch).
 
 Everything here is quiet: no warnings and nothing on ``stderr`` (in an
 nbgrader test cell any ``stderr`` output scores zero). Calls into student code

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from sim.course.checks import CheckFailed, NotImplementedYet, call
-from sim.treemaps import NodeStore, slot_leaves
+from sim.treemaps import NodeStore, balanced_tree, slot_leaves
 
 __all__ = [
     "small_tree",
@@ -142,14 +142,26 @@ def check_tree_insert(tree_insert: Callable) -> None:
     got = _slots(np.concatenate([child, rows]), new_roots, depth)[0]
     if not np.array_equal(got, [1, 3, 7, 2]):
         _fail(f"tree_insert of leaf 7 into slot 2: the new tree should hold leaves [1, 3, 7, 2], holds {got.tolist()}")
-    out = call(tree_insert, child, np.array([root]), 5, np.array([9]), depth, len(child))
-    new_roots, rows = _new_version(out, 1, "tree_insert", len(child))
-    if int(out[2]) != 3:
-        _fail(f"tree_insert into slot 5 of a depth-2 tree should grow it to depth 3 (slots 0..7), got depth {out[2]}")
-    got = _slots(np.concatenate([child, rows]), new_roots, 3)[0]
-    if not np.array_equal(got, [1, 3, 0, 2, 0, 9, 0, 0]):
-        _fail(f"tree_insert of leaf 9 into slot 5 (with growth): the tree should hold [1, 3, 0, 2, 0, 9, 0, 0], holds "
-              f"{got.tolist()} (the old tree becomes the new root's left half)")
+    for slot, new_depth in ((5, 3), (4, 3), (9, 4)):  # one level of growth (slot 4 = 2**depth: the first beyond), two
+        out = call(tree_insert, child, np.array([root]), slot, np.array([9]), depth, len(child))
+        new_roots, rows = _new_version(out, 1, "tree_insert", len(child))
+        if int(out[2]) != new_depth:
+            _fail(f"tree_insert into slot {slot} of a depth-2 tree (slots 0..3) should grow it to depth {new_depth} "
+                  f"(slots 0..{2**new_depth - 1}), got depth {out[2]}")
+        got = _slots(np.concatenate([child, rows]), new_roots, new_depth)[0]
+        want = np.zeros(2**new_depth, dtype=np.int64)
+        want[:4], want[slot] = SMALL_LEAVES, 9
+        if not np.array_equal(got, want):
+            _fail(f"tree_insert of leaf 9 into slot {slot} of a depth-2 tree (with growth): the tree should hold "
+                  f"{want.tolist()}, holds {got.tolist()} (the old tree becomes the new root's left half)")
+    # Two trees, the slot occupied in the second one only.
+    try:
+        tree_insert(child, np.array([0, root]), 3, np.array([5, 6]), depth, len(child))
+    except Exception:  # noqa: BLE001 (ValueError is right; the first case above reported any other error)
+        pass
+    else:
+        _fail("tree_insert into slot 3 of trees [empty, the small tree] should raise ValueError: the slot already holds "
+              "a landmark in one of the trees")
 
 
 def check_resample_roots(resample_roots: Callable) -> None:
@@ -167,25 +179,39 @@ def check_compact(compact: Callable) -> None:
     mu = np.arange(12.0).reshape(6, 2) - 2.0  # leaf 0 (the empty leaf) is all zeros
     Sigma = np.arange(24.0).reshape(6, 2, 2) - 4.0
     mu[0], Sigma[0] = 0.0, 0.0
-    roots = np.array([4, 1, 4])
-    out = call(compact, child, mu, Sigma, roots, depth)
+    _check_compacted(compact, child, mu, Sigma, np.array([4, 1, 4]), depth, 5, 4, "")
+    # Depth 3: an unused tree first (garbage at low indices), a used one, and a root sharing half of each.
+    store = NodeStore()
+    unused, depth = balanced_tree(store, -np.arange(16.0).reshape(8, 2), np.tile(np.eye(2), (8, 1, 1)))
+    used, _ = balanced_tree(store, np.arange(16.0).reshape(8, 2), np.arange(32.0).reshape(8, 2, 2))
+    mixed = int(store.add_nodes([[store.child[used, 0], store.child[unused, 1]]])[0])
+    _check_compacted(compact, store.child, store.leaf_mu, store.leaf_Sigma, np.array([mixed, used, used]), depth,
+                     7 + 1 + 3, 8 + 4, " (trees of depth 3 whose first rows are garbage)")
+
+
+def _check_compacted(compact: Callable, child: np.ndarray, mu: np.ndarray, Sigma: np.ndarray, roots: np.ndarray,
+                     depth: int, n_nodes: int, n_leaves: int, where: str) -> None:
+    """``compact`` keeps every tree's landmarks and exactly ``n_nodes`` nodes and ``n_leaves`` leaves (besides 0)."""
+    out = call(compact, child, mu, Sigma, roots, depth, pure=(
+        "compact changed its input arrays: the old store must stay valid for the versions that still use it (write the "
+        "kept nodes into new arrays)"))
     if _count(out) != 4:
         _fail("compact should return (child, leaf_mu, leaf_Sigma, roots)")
     c, m, S, r = (np.asarray(a) for a in out)
-    r = _ints(r, (3,), "compact's roots")
+    r = _ints(r, roots.shape, "compact's roots")
     if c.ndim != 2 or c.shape[1] != 2 or c.dtype.kind not in "iu" or m.shape[1:] != (2,) or S.shape[1:] != (2, 2):
         _fail("compact should return child (P, 2) int, leaf_mu (L, 2), leaf_Sigma (L, 2, 2) and roots (M,)")
     if r.min() < 0 or r.max() >= len(c) or c.min() < 0:
-        _fail("compact's new arrays point to nodes that do not exist")
+        _fail(f"compact's new arrays point to nodes that do not exist{where}")
     old = _slots(child, roots, depth)
     new = _slots(c, r, depth)
     if new.max(initial=0) >= len(m):
-        _fail("compact's trees point to leaves that do not exist in its leaf arrays")
+        _fail(f"compact's trees point to leaves that do not exist in its leaf arrays{where}")
     if np.any((new == 0) != (old == 0)) or not (np.array_equal(m[new], mu[old]) and np.array_equal(S[new], Sigma[old])):
-        _fail("compact changed a particle's map: every tree must hold the same landmarks (mu, Sigma) afterwards")
-    if len(c) != 6 or len(m) != 5:
-        _fail(f"compact should keep node 0, leaf 0 and exactly what the trees use (here 5 nodes and 4 leaves: 6 and 5 "
-              f"rows), got {len(c)} nodes and {len(m)} leaves")
+        _fail(f"compact changed a particle's map{where}: every tree must hold the same landmarks (mu, Sigma) afterwards")
+    if len(c) != 1 + n_nodes or len(m) != 1 + n_leaves:
+        _fail(f"compact should keep node 0, leaf 0 and exactly what the trees use{where} (here {n_nodes} nodes and "
+              f"{n_leaves} leaves: {1 + n_nodes} and {1 + n_leaves} rows), got {len(c)} nodes and {len(m)} leaves")
     if not (np.all(c[0] == 0) and np.all(m[0] == 0)):
         _fail("compact: node 0 must stay the empty subtree, leaf 0 the empty leaf")
 
