@@ -27,17 +27,25 @@
 # the particles that decided right survive. The filter thus keeps several association hypotheses at
 # once, for free.
 #
-# You implement, one function at a time:
+# You implement three functions, one at a time (about 40 lines in all):
 # 1. the **likelihood** of every observation against every landmark of every particle, with the
 #    **Mahalanobis distance** and a **gate**;
 # 2. the **decision**: the most likely landmark, or a **new landmark** when none is likely enough,
 #    each landmark used at most once per scan (**mutual exclusion**);
-# 3. the **existence estimate** that removes landmarks created by clutter;
-# 4. the **filter step** with unknown association, on top of lesson 1's pieces;
+# 3. the **existence estimate** that removes landmarks created by clutter.
 #
-# and then run your filter in the ambiguous PyBullet world and look at *which particle believed what*.
+# The **filter step** that puts them together on top of lesson 1's pieces is provided (step 4: read
+# it); you then run your filter in the ambiguous PyBullet world and look at *which particle believed what*.
+#
+# **Time:** about 90 minutes for the graded part: three functions (about 40 lines, 12 points) and
+# three short questions (3 points, graded by hand). The closing experiment and "Going further" are
+# optional.
 #
 # The notebook works like lesson 1: a task, a self-check (`[ok]`), a picture, graded cells.
+# A plain Python loop over the particles is a fine way to write every task (the checks accept it);
+# inside it, let NumPy work on all observations and landmarks of the particle at once: the filter
+# calls each function at every step, and Python loops over every single pair make a run of the
+# filter minutes long.
 #
 # ### Notation (as in lesson 1, plus)
 # | symbol | meaning | array |
@@ -80,8 +88,9 @@ print(f"{log.source}: {log.n_steps} steps, {log.n_observations} observations, "
 print(f"sensor: range {log.max_range:g} m, field of view {np.degrees(log.fov):.0f} deg, Q = diag", np.diag(log.Q))
 
 # %% [markdown]
-# **The ambiguous world.** Posts stand in close pairs (0.6 to 1.5 m apart) along the robot's two laps.
-# The sensor misses a post 15 % of the time and reports about 1.5 false detections per scan. Left: every
+# **The ambiguous world.** Most posts stand in close pairs (0.6 to 1.5 m apart: 16 pairs and a few single
+# posts) along the robot's two laps. The sensor misses a post in view 15 % of the time and reports about
+# 1.5 false detections per scan. Left: every
 # observation placed where it was made from the *true* pose, coloured by what it really was; this
 # is information the filter does **not** get (the recorded ids are for grading and plots only).
 # Right: a close-up of one scan.
@@ -164,8 +173,9 @@ print(existence)
 # **Task 1.** Implement `association_log_likelihoods`: for every particle $m$, observation $k$ and
 # map slot $n$ return $\log p(z_k \mid n)$ and $d^2$, shape `(M, K, N)`. Unmapped slots
 # (`exists` False) hold garbage: they get $-\infty$ and $d^2 = \infty$, without warnings or NaN (replace
-# their mean by any harmless point first). Broadcasting does the loops: `pose[:, None, None, :]` is
-# `(M, 1, 1, 3)`, `mu[:, None, :, :]` is `(M, 1, N, 2)`, `z[None, :, None, :]` is `(1, K, 1, 2)`.
+# their mean by any harmless point first). A loop over the particles is fine; to let broadcasting do
+# the loops instead: `pose[:, None, None, :]` is `(M, 1, 1, 3)`, `mu[:, None, :, :]` is `(M, 1, N, 2)`,
+# `z[None, :, None, :]` is `(1, K, 1, 2)`.
 # Lesson 1's pieces do the algebra: `measurement_model` ($\hat z$), `measurement_jacobians` ($H$),
 # `innovation(z, z_hat)` ($\nu$, bearing wrapped), `inv2(S)` ($S^{-1}$ and $\det S$) and
 # `mahalanobis2(nu, S_inv)` ($\nu^T S^{-1} \nu$ for stacks). Leave `pose_cov` alone: the kit's
@@ -233,8 +243,9 @@ with demo("association_log_likelihoods", association_log_likelihoods):
 #
 # This is an **assignment problem**: with a cost matrix of $-\log p$ (rows: observations; columns:
 # the landmarks plus one "new landmark" column per observation, cost $-\log p_0$ on its own row and
-# impossible elsewhere), `scipy.optimize.linear_sum_assignment(cost)` finds the optimum. Use a large
-# finite cost (e.g. `1e6`) for impossible pairs; the solver cannot handle infinities.
+# impossible elsewhere), `scipy.optimize.linear_sum_assignment(cost)` finds the optimum. An impossible
+# pair may cost `np.inf` (the solver never picks it; the "new landmark" columns always leave a possible
+# assignment) or a large finite cost such as `1e6`; a NaN cost is an error.
 #
 # **Task 2.** Implement `associate(log_lik, new_log_likelihood, mutual_exclusion=True)`: for every
 # particle and observation, the chosen slot or `NEW` (-1), shape `(M, K)`. A Python loop over the
@@ -277,6 +288,9 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
 
 # %% kind="tests" grade_id="associate_joint" points=1
 # Graded: the joint decision maximises the product of likelihoods, checked against all possibilities (1 point).
+
+# %% kind="tests" grade_id="filter_accuracy" points=2
+# Graded: your associate in this lesson's filter (step 4) on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
 
 # %% [markdown]
 # ## Step 3: Clutter and the existence estimate
@@ -345,12 +359,14 @@ with demo("update_existence", update_existence):
 # Graded: over a sequence of scans, landmarks created by clutter are removed while real ones stay (1 point).
 
 # %% [markdown]
-# ## Step 4: The filter step with unknown association
+# ## Step 4: The filter step with unknown association (provided)
 #
-# One step of FastSLAM 1.0 with unknown association, for the scan `z (K, 2)`:
+# The cell below puts your three functions together: one step of FastSLAM 1.0 with unknown
+# association, for the scan `z (K, 2)`. Read it, run it, do not change it; it does:
 # 1. sample every particle's new pose (`sample_motion`);
 # 2. make sure every particle has at least $K$ free slots (`make_room`, provided above);
-# 3. `association_log_likelihoods` against each particle's own map, then `associate` (settings `da`);
+# 3. your `association_log_likelihoods` against each particle's own map, then your `associate`
+#    (settings `da`);
 # 4. observations that start a new landmark get the particle's **free slots** (`exists` False), in
 #    order: `np.argsort(exists, axis=1, kind="stable")` lists each particle's free slots first;
 # 5. gather each particle's chosen slots (`mu[rows, slots]` with `rows = np.arange(M)[:, None]`),
@@ -358,37 +374,21 @@ with demo("update_existence", update_existence):
 #    the new landmarks exist now, with log-odds 0;
 # 6. the weight factor: the matches' log-likelihoods (from `update_landmarks`) plus $\log p_0$ for
 #    every new landmark; add it to `log_w` and normalise;
-# 7. `update_existence` with the slots observed in this scan (settings `existence`, the view range
+# 7. your `update_existence` with the slots observed in this scan (settings `existence`, the view range
 #    `existence.range_fraction * max_range`, the field of view `fov`).
 #
-# Return the new particle set and `slots (M, K)`, the slot each particle gave each observation.
-# Resampling stays in the loop (`run_filter`, provided): it gathers every particle's map, its
-# existence log-odds *and its association history*.
+# It returns the new particle set and `slots (M, K)`, the slot each particle gave each observation.
+# Resampling stays in the loop (`run_filter`, also provided): it is lesson 1's `run_filter` with the
+# existence log-odds and each particle's association history `assoc (M, K_total)` carried along
+# (and resampled).
 
-# %% kind="solution" grade_id="fastslam_step_unknown" source="solutions.lesson3.fastslam_step_unknown"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks3.check_fastslam_step_unknown, fastslam_step_unknown, da=da, existence=existence)
-
-# %% [markdown]
-# The loop over the log is given: it is lesson 1's `run_filter` with the existence log-odds and each
-# particle's association history `assoc (M, K_total)` carried along (and resampled).
-
-# %% kind="provided" grade_id="provided_run_filter" source="solutions.lesson3.run_filter"
-# The filter loop (provided).
-
-# %% kind="tests" grade_id="step_update" points=1
-# Graded: fastslam_step_unknown's motion, landmark updates and weights, with matches and new landmarks (1 point).
-
-# %% kind="tests" grade_id="step_new_landmarks" points=1
-# Graded: new landmarks in free slots, initialised where they were seen, existence kept per particle (1 point).
+# %% kind="provided" grade_id="provided_step" source="solutions.lesson3.fastslam_step_unknown solutions.lesson3.run_filter"
+# The filter step and its loop (provided).
 
 # %% [markdown]
 # ## Your filter in the ambiguous world
 #
-# 30 particles, the ids of the log ignored. We compare with lesson 1's situation, the same filter with
-# known association (the kit's reference), and score every association decision of the best particle
+# 30 particles, the ids of the log ignored. We score every association decision of the best particle
 # against the truth: **correct**, **wrong** (another landmark's slot), or a **duplicate** new landmark
 # (see `sim.metrics.association_metrics`). The reported map holds the landmarks the particle is
 # confident about ($\ell \ge$ `existence.confirm`).
@@ -396,8 +396,8 @@ checks.run(checks3.check_fastslam_step_unknown, fastslam_step_unknown, da=da, ex
 # %%
 result = None
 if not grading():  # the grader runs your filter on other recordings
-    with demo("fastslam_step_unknown (and everything it uses)", fastslam_step_unknown, association_log_likelihoods,
-              associate, update_existence, seconds=60):
+    with demo("the filter with your association_log_likelihoods, associate and update_existence",
+              association_log_likelihoods, associate, update_existence, seconds=60):
         result = run_filter(log, 30, np.random.default_rng(0), da, existence)
         estimate, n_eff, (pose_T, log_w_T, mu_T, Sigma_T, exists_T, odds_T), assoc = result
         best = int(np.argmax(log_w_T))
@@ -440,9 +440,6 @@ if result is not None:
     plot_confusion(axes[2], log, assoc[best])
     plt.show()
 
-# %% kind="tests" grade_id="filter_accuracy" points=2
-# Graded: your fastslam_step_unknown in run_filter on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
-
 # %% [markdown]
 # ## Closing experiment: the threshold, mutual exclusion and the existence estimate
 #
@@ -484,19 +481,27 @@ if result is not None and not grading():
 # Each particle has its own pose and map, so the most likely association differs between particles;
 # deciding per particle keeps many association hypotheses at once (a mixture), instead of committing
 # the whole filter to one decision that can never be undone. A particle that associates wrongly
-# corrupts its own map only; its later measurements fit badly, its weight drops and it is removed at
-# resampling, while particles that decided right survive. (Enough particles must have decided right.)
+# corrupts its own map only; the wrongly paired measurement (and later ones, against its corrupted map)
+# fit badly, its weight drops and it is removed at resampling, while particles that decided right
+# survive: forced to make one wrong decision, even the best particle of this lesson's filter falls to
+# the bottom of the weights at once and leaves no descendant a few seconds later. (Enough particles
+# must have decided right.)
 
 # %% [markdown]
 # **Q2.** What goes wrong when the new-landmark threshold $p_0$ is much too small, and when it is much
 # too large? Use your closing experiment.
 
 # %% [markdown] kind="answer" grade_id="q2_threshold" points=1
-# With $p_0$ too small, even poor matches beat "new landmark": observations of a neighbouring post
-# or clutter are merged into an existing landmark, which pulls it off and produces wrong
-# associations (and a too small map). With $p_0$ too large, correct but slightly unlikely matches
-# are rejected and the same post is mapped several times (duplicates, a too large map); the
-# duplicates then compete for later observations, and the pose is corrected less.
+# With $p_0$ too large ($\log p_0 = 0$), correct but slightly unlikely matches are rejected and the same
+# post is mapped several times: the duplicates grow from a few percent to about a fifth of the
+# observations, the correct associations drop, the map holds more landmarks than with $\log p_0 = -8$,
+# the duplicates compete for later observations, and the pose is corrected less (the trajectory error
+# grows). With $p_0$ too small ($\log p_0 = -20$) the experiment barely changes: every pairing inside the
+# gate is already more likely than $\log p_0 = -8$ (its log-likelihood is at least
+# $-\gamma/2 - \tfrac12\log\det S - \log 2\pi$, about $-4$ here), so the gate, not $p_0$, decides
+# which matches are possible. Where $p_0$ does decide (a much wider gate), a too small $p_0$ lets poor
+# matches beat "new landmark": clutter is merged into existing landmarks, pulling them off, and the
+# map is too small.
 
 # %% [markdown]
 # **Q3.** Why must the existence estimate count a *miss* only for landmarks that are in view, and why
@@ -507,4 +512,17 @@ if result is not None and not grading():
 # nothing about whether it exists; counting it as missed would delete the real map behind the robot.
 # Real landmarks are missed too (detection probability 0.85, occlusions), so one missed scan is weak
 # evidence: the log-odds accumulate evidence over several scans, so that phantoms seen once disappear
-# after a few scans while real landmarks, seen most of the time, grow more certain.
+# after a few scans while real landmarks, seen most of the time, grow more certain. (Removing a new
+# landmark after one miss loses real posts; counting misses out of view leaves the best particle
+# with only a handful of the posts; without misses the phantoms stay, and the best particle's map,
+# tentative landmarks included, grows to more than three times its size.)
+
+# %% [markdown]
+# ## Going further (optional, not graded)
+#
+# * If you wrote `association_log_likelihoods` or `update_existence` with a loop over the particles,
+#   write them again with broadcasting (the hints of task 1) and time `run_filter` on the log with both
+#   versions (`%time`). Where does the filter spend its time now?
+# * If your `associate` solves the assignment problem for every particle, make it solve it only for the
+#   particles where two observations want the same landmark (the others keep their independent choice).
+#   How often does that happen on this log? Count it with a counter in your `associate`.

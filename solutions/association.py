@@ -89,7 +89,7 @@ def chi2_gate(probability: float) -> float:
 class AssociationConfig:
     """Settings of maximum-likelihood data association.
 
-    Lesson 3's filter (:func:`solutions.lesson3.fastslam_step`) uses ``gate``,
+    Lesson 3's filter (:func:`solutions.lesson3.fastslam_step_unknown`) uses ``gate``,
     ``new_log_likelihood`` and ``mutual_exclusion``; the kit's filter
     (:class:`solutions.fastslam.FastSLAM`) all of them.
 

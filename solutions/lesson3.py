@@ -6,9 +6,9 @@ filter (:class:`solutions.fastslam.FastSLAM` with ``association="ml"``) calls:
 every pairing, with the gate), :func:`~solutions.association.associate` (the
 new-landmark threshold and mutual exclusion) and
 :func:`~solutions.association.update_existence` (the existence log-odds that
-remove landmarks begun by clutter). Task 4, :func:`fastslam_step_unknown`, is
-the lesson's own filter step on plain arrays, built on lesson 1's pieces
-(:mod:`solutions.models`), and :func:`run_filter` its loop. The kit's filter
+remove landmarks begun by clutter). :func:`fastslam_step_unknown` is the
+lesson's own filter step on plain arrays, built on lesson 1's pieces
+(:mod:`solutions.models`) and the three tasks, and :func:`run_filter` its loop. The kit's filter
 adds what the lesson leaves out (candidate landmarks near each particle,
 confirmed landmarks first, tentative landmarks weighing like new ones, map
 backends, FastSLAM 2.0); with ``AssociationConfig(confirmed_margin=None)``
@@ -16,9 +16,10 @@ and ``ExistenceConfig(weigh_tentative=True)`` it computes what the lesson's
 filter computes (the two are tested against each other).
 
 The settings are the kit's: :class:`~solutions.association.AssociationConfig`
-and :class:`~solutions.association.ExistenceConfig`. They, :func:`make_room`
-and :func:`run_filter` are given to the students (the notebook's provided
-cells). The notebook gets the tasks' bodies as its solution cells.
+and :class:`~solutions.association.ExistenceConfig`. They, :func:`make_room`,
+:func:`fastslam_step_unknown` and :func:`run_filter` are given to the students
+(the notebook's provided cells). The notebook gets the tasks' bodies as its
+solution cells.
 
 Arrays as in lesson 1: ``pose (M, 3)``, ``log_w (M,)``, ``mu (M, N, 2)``,
 ``Sigma (M, N, 2, 2)``, ``exists (M, N)``, plus ``log_odds (M, N)``, each

@@ -1,18 +1,21 @@
 """Hidden checks of lesson 3 (data association). Instructor side: never released.
 
-As in lesson 1: properties with tolerances on randomised (seeded) inputs, the
-public self-check of a function first, and every other graded or provided
-function swapped for the reference while one is tested
+As in lesson 1: properties with tolerances on randomised (seeded) inputs, one
+property per test cell (the public self-check, which tests many at once, is
+the student's, not one of them), and every other graded or provided function
+swapped for the reference while one is tested
 (:func:`autograder.checks.isolated`), so that one mistake costs the points of
-its own task only. Where a check needs a reference function to call the
-student's (the filter step calling the student's existence update, the loop
-calling the student's step), the reference function's code is bound to the
-notebook's namespace (:func:`_bound`): it then looks its helpers up there.
+its own task only. Three tasks: the likelihood and its gate (4 points), the
+decision with mutual exclusion (3 points, and 2 for the decisions in the
+provided filter on held-out logs) and the existence log-odds (3 points). Where a check needs a reference function to call the
+student's (the filter step calling the student's existence update, the
+lesson's loop and step calling the student's ``associate``), the reference
+function's code is bound to the notebook's namespace (:func:`_bound`): it then
+looks its helpers up there.
 """
 
 from __future__ import annotations
 
-import itertools
 import types
 from typing import Any
 
@@ -21,12 +24,11 @@ import numpy as np
 from autograder.checks import HiddenTests, bind_to_notebook, course_data, isolated, make_grader, student_function
 from sim.course.checks import lesson3 as public
 from sim.course.checks import CheckFailed, call
-from sim.geometry import apply_motion, range_bearing
+from sim.geometry import range_bearing
 from sim.log import load_log
 from sim.metrics import association_metrics, ate
 from solutions import association as ref_assoc
 from solutions import lesson3 as ref3
-from solutions import models as ref
 
 __all__ = ["grade", "GRADERS", "TASKS", "REFERENCE", "calibrate"]
 
@@ -71,13 +73,10 @@ def _configs(ns: dict) -> tuple[Any, Any]:
 
 
 # ------------------------------------------------------ likelihoods (4 points)
-def _random_maps(rng: np.random.Generator, M: int, N: int, K: int, behind: bool = False):
-    """Particles near the origin facing +x, landmarks and observations in front (or behind)."""
+def _random_maps(rng: np.random.Generator, M: int, N: int, K: int):
+    """Particles near the origin facing +x, landmarks and observations in front."""
     pose = np.column_stack([rng.normal(0, 0.3, (M, 2)), rng.normal(0, 0.1, M)])
-    if behind:
-        ang = np.pi + rng.uniform(-0.15, 0.15, N)
-    else:
-        ang = rng.uniform(-1.2, 1.2, N)
+    ang = rng.uniform(-1.2, 1.2, N)
     r = rng.uniform(2.0, 8.0, N)
     lm = np.column_stack([r * np.cos(ang), r * np.sin(ang)])
     mu = lm[None] + rng.normal(0, 0.3, (M, N, 2))
@@ -91,39 +90,30 @@ def _random_maps(rng: np.random.Generator, M: int, N: int, K: int, behind: bool 
     return pose, mu, Sigma, exists, z
 
 
-def _ll_out(f, case, gate):
+def _ll_out(f, case, gate, pure: bool = False):
     pose, mu, Sigma, exists, z = case
-    return public._ll(f, pose, mu, Sigma, exists, z, Q, gate)
+    return public._ll(f, pose, mu, Sigma, exists, z, Q, gate, pure=pure)
 
 
-def _same_ll(ll, want, d2=None, d2_want=None, exists=None) -> bool:
-    if not np.array_equal(np.isneginf(ll), np.isneginf(want)):
-        return False
-    fin = np.isfinite(want)
-    if not np.allclose(ll[fin], want[fin], rtol=1e-6, atol=1e-6):
-        return False
-    if d2 is not None:
-        mapped = np.broadcast_to(exists[:, None, :], d2.shape)
-        if not np.allclose(d2[mapped], d2_want[mapped], rtol=1e-6, atol=1e-6):
-            return False
-    return True
+def _mapped(exists: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``exists (M, N)`` broadcast to the ``(M, K, N)`` pairs."""
+    return np.broadcast_to(exists[:, None, :], shape)
 
 
 @tests.of("likelihood")
 def likelihood_values(ns: dict) -> None:
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
-        public.check_association_log_likelihoods(f, GATE)
         rng = np.random.default_rng(301)
         for _ in range(3):
             case = _random_maps(rng, 6, 8, 5)
             ll, d2 = _ll_out(f, case, 1e9)
             want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
-            mapped = np.broadcast_to(case[3][:, None, :], d2.shape)
+            mapped = _mapped(case[3], d2.shape)
             if not np.allclose(d2[mapped], d2_want[mapped], rtol=1e-6, atol=1e-6):
                 _fail("association_log_likelihoods: the squared Mahalanobis distances are wrong for random maps "
                       "(d2 = nu^T S^-1 nu with S = H Sigma H^T + Q, H at each particle's landmark)")
-            if not _same_ll(ll, want):
+            if not np.allclose(ll[mapped], want[mapped], rtol=1e-6, atol=1e-6):
                 _fail("association_log_likelihoods: the log-likelihoods are wrong for random maps (a 2D Gaussian "
                       "density of the innovation with covariance S, in logs)")
 
@@ -143,52 +133,58 @@ def likelihood_mahalanobis(ns: dict) -> None:
             Sigma = np.array([[np.eye(2) * 0.03**2, np.diag([0.2**2, 0.6**2])]])
             z = range_bearing(np.zeros(3), zpt[None])
             case = (np.zeros((1, 3)), mu, Sigma, np.ones((1, 2), bool), z)
-            ll, d2 = _ll_out(f, case, 1e9)
-            want, d2_want = ref_assoc.association_log_likelihoods(*case, Q, 1e9)
-            if np.argmax(ll[0, 0]) != np.argmax(want[0, 0]) or not np.allclose(d2, d2_want, rtol=1e-6, atol=1e-6):
+            ll, _ = _ll_out(f, case, 1e9)
+            want, _ = ref_assoc.association_log_likelihoods(*case, Q, 1e9)
+            if np.argmax(ll[0, 0]) != np.argmax(want[0, 0]):
                 _fail("association_log_likelihoods: for an observation between a precisely known and an uncertain "
-                      "landmark, the preferred landmark (or the distance) is wrong: measure the distance with the "
-                      "innovation covariance S of each landmark, not in metres and radians")
+                      "landmark, the preferred landmark is wrong: measure the distance with the innovation "
+                      "covariance S of each landmark, not in metres and radians")
 
 
 @tests.of("likelihood")
 def likelihood_gate(ns: dict) -> None:
+    """Unmapped slots and pairs beyond the gate (by the student's own ``d2``) are impossible, the others are not."""
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
         rng = np.random.default_rng(303)
         for gate in (ref_assoc.chi2_gate(0.95), GATE):
             case = _random_maps(rng, 8, 6, 6)
-            ll, d2 = _ll_out(f, case, gate)
-            want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, gate)
-            exists = case[3]
-            if not np.all(np.isneginf(ll[~np.broadcast_to(exists[:, None, :], ll.shape)])):
+            ll, d2 = _ll_out(f, case, gate, pure=True)
+            mapped = _mapped(case[3], ll.shape)
+            if not np.all(np.isneginf(ll[~mapped])):
                 _fail("association_log_likelihoods: unmapped slots must have log_lik -inf")
-            if not np.all(np.isposinf(d2[~np.broadcast_to(exists[:, None, :], d2.shape)])):
+            if not np.all(np.isposinf(d2[~mapped])):
                 _fail("association_log_likelihoods: unmapped slots must have d2 inf")
-            outside = np.isneginf(want) & np.broadcast_to(exists[:, None, :], want.shape)
-            if not np.all(np.isneginf(ll[outside])):
+            if not np.all(np.isneginf(ll[mapped & (d2 > gate)])):
                 _fail(f"association_log_likelihoods: pairs with d2 beyond the gate ({gate:g}) must be impossible "
                       "(log_lik -inf)")
-            if not np.all(np.isfinite(ll[np.isfinite(want)])):
+            if not np.all(np.isfinite(ll[mapped & (d2 <= gate)])):
                 _fail(f"association_log_likelihoods: pairs inside the gate ({gate:g}) must keep their finite "
                       "log-likelihood")
 
 
 @tests.of("likelihood")
 def likelihood_wrap(ns: dict) -> None:
+    """Turned around (heading + pi) with its observations (bearing + pi), a particle's likelihoods stay the same."""
     f, iso = _get(ns, "association_log_likelihoods")
     with iso:
         rng = np.random.default_rng(304)
         for _ in range(3):
-            case = _random_maps(rng, 5, 6, 4, behind=True)
+            pose, mu, Sigma, exists, z = case = _random_maps(rng, 5, 6, 4)
+            turned = (pose + [0.0, 0.0, np.pi], mu, Sigma, exists, z + [0.0, np.pi])
+            for c in turned[0][:, 2], turned[4][:, 1]:
+                c[:] = (c + np.pi) % (2 * np.pi) - np.pi
             ll, d2 = _ll_out(f, case, 1e9)
-            want, d2_want = ref_assoc.association_log_likelihoods(*case[:4], case[4], Q, 1e9)
-            if not _same_ll(ll, want, d2, d2_want, case[3]):
+            ll_t, d2_t = _ll_out(f, turned, 1e9)
+            mapped = _mapped(exists, d2.shape)
+            if not (np.allclose(d2_t[mapped], d2[mapped], rtol=1e-6, atol=1e-6)
+                    and np.allclose(ll_t[mapped], ll[mapped], rtol=1e-6, atol=1e-6)):
                 _fail("association_log_likelihoods is wrong for landmarks behind the robot, where the measured and "
-                      "the predicted bearing lie on both sides of +-pi")
+                      "the predicted bearing lie on both sides of +-pi: particles turned around with their "
+                      "observations got other likelihoods than facing forward")
 
 
-# ------------------------------------------------------ decisions (3 points)
+# ------------------------------------------------------ decisions (3 points, and 2 in the filter)
 def _random_ll(rng: np.random.Generator, M: int, K: int, N: int, p_inf: float = 0.3):
     ll = rng.normal(-6.0, 3.0, (M, K, N))
     ll[rng.random((M, K, N)) < p_inf] = -np.inf
@@ -203,7 +199,6 @@ def _choice(f, ll, lp0, me):
 def associate_threshold(ns: dict) -> None:
     f, iso = _get(ns, "associate")
     with iso:
-        public.check_associate(f)
         rng = np.random.default_rng(311)
         for lp0 in (-9.0, -5.0, -2.0):
             ll = _random_ll(rng, 30, 4, 6)
@@ -224,15 +219,11 @@ def associate_threshold(ns: dict) -> None:
                   "simply get its most likely one")
 
 
-def _check_exclusive(out: np.ndarray, ll: np.ndarray, lp0: float) -> None:
+def _check_exclusive(out: np.ndarray) -> None:
     for m in range(len(out)):
         used = out[m][out[m] >= 0]
         if len(np.unique(used)) != len(used):
             _fail("associate with mutual_exclusion=True gave one landmark two observations of the same scan")
-        for k, n in enumerate(out[m]):
-            if n >= 0 and not ll[m, k, n] > lp0:
-                _fail("associate gave an observation a landmark that is outside the gate or less likely than a new "
-                      "landmark (log p0)")
 
 
 @tests.of("associate")
@@ -243,7 +234,7 @@ def associate_exclusion(ns: dict) -> None:
         for _ in range(5):
             ll = _random_ll(rng, 40, 5, 3, p_inf=0.2)  # more observations than landmarks: conflicts
             out = _choice(f, ll, -9.0, True)
-            _check_exclusive(out, ll, -9.0)
+            _check_exclusive(out)
         # Particles without conflict keep their independent choice.
         ind = ref_assoc.associate(ll, -9.0, False)
         for m in range(len(ll)):
@@ -251,18 +242,6 @@ def associate_exclusion(ns: dict) -> None:
             if len(np.unique(used)) == len(used) and not np.array_equal(out[m], ind[m]):
                 _fail("associate with mutual exclusion changed the choice of a particle whose observations did not "
                       "compete for a landmark")
-
-
-def _best_total(ll: np.ndarray, lp0: float) -> float:
-    K, N = ll.shape
-    best = -np.inf
-    for pick in itertools.product(range(-1, N), repeat=K):
-        used = [n for n in pick if n >= 0]
-        if len(set(used)) != len(used):
-            continue
-        total = sum(lp0 if n < 0 else ll[k, n] for k, n in enumerate(pick))
-        best = max(best, total)
-    return best
 
 
 @tests.of("associate")
@@ -275,30 +254,76 @@ def associate_joint(ns: dict) -> None:
             ll = _random_ll(rng, 50, K, N, p_inf=0.15)
             ll -= rng.uniform(0, 2, (50, K, 1))
             out = _choice(f, ll, lp0, True)
-            _check_exclusive(out, ll, lp0)
             for m in range(len(ll)):
-                total = sum(lp0 if n < 0 else ll[m, k, n] for k, n in enumerate(out[m]))
-                if total < _best_total(ll[m], lp0) - 1e-9:
+                for k, n in enumerate(out[m]):
+                    if n >= 0 and not ll[m, k, n] > lp0:
+                        _fail("associate with mutual exclusion gave an observation a landmark that is outside the gate "
+                              "or less likely than a new landmark (log p0)")
+                if public._total(out[m], ll[m], lp0) < public._best_total(ll[m], lp0) - 1e-9:
                     _fail("associate with mutual exclusion: some scans got a joint association whose product of "
                           "likelihoods (new landmarks counting p0) is not the largest possible; deciding one "
                           "observation after the other is not enough (an assignment problem)")
 
 
+# ------------------------------------------- the decisions in the filter (2 points)
+def _run(ns: dict, log, item: dict):
+    """The lesson's filter (the provided step and loop: the reference's code) with the notebook's functions.
+
+    Built here rather than taken from the notebook: the test cell comes with its task, before the cell
+    that defines the provided step, and the code is the same.
+    """
+    step = _bound(ref3.fastslam_step_unknown, ns)
+    run = types.FunctionType(ref3.run_filter.__code__, {**ref3.run_filter.__globals__, "fastslam_step_unknown": step},
+                             ref3.run_filter.__name__, ref3.run_filter.__defaults__)
+    da, existence = _configs(ns)
+    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), da, existence,
+                seconds=item["seconds"], name="associate (run in the lesson's filter)")
+
+
+@tests.of("associate")
+def filter_accuracy(ns: dict) -> None:
+    """The student's ``associate`` in the lesson's filter on held-out logs (the other tasks' functions: the reference's)."""
+    student_function(ns, "associate")
+    folder, info = course_data("lesson3")
+    with isolated(ns, REFERENCE, {"associate", "fastslam_step_unknown"}):  # the notebook's step (if defined) stays
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
+            out = _run(ns, log, item)
+            if not isinstance(out, tuple) or len(out) != 4:
+                _fail("run_filter should return (estimate, n_eff, final, assoc)")
+            est = np.asarray(out[0], dtype=float)
+            assoc = np.asarray(out[3])
+            lw = np.asarray(out[2][1], dtype=float)
+            if est.shape != (log.n_steps, 3) or assoc.shape[1] != log.n_observations or not np.isfinite(est).all():
+                _fail("run_filter with your associate gave estimates of the wrong shape or with nan")
+            am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
+            err = ate(est, log.truth).rmse_xy
+            if not am.correct >= item["min_correct"]:
+                _fail(f"your filter associates too few observations correctly on a held-out log: {am.correct:.0%} "
+                      f"(needs at least {item['min_correct']:.0%}; wrong {am.wrong:.0%}, duplicates {am.false_new:.0%})")
+            if not err <= item["max_ate"]:
+                _fail(f"your filter is not accurate enough on a held-out log: trajectory error {err:.2f} m (needs at "
+                      f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
+
+
 # ------------------------------------------------------ existence (3 points)
-def _existence_case(rng: np.random.Generator, M: int, N: int, spread: float):
+def _existence_case(rng: np.random.Generator, M: int, N: int, spread: float, odds: tuple[float, float] = (-0.25, 6.0),
+                    p_observed: float = 0.4):
+    """Particles anywhere, landmarks within ``spread`` of each heading; log-odds multiples of 0.25 in ``odds``."""
     pose = np.column_stack([rng.normal(0, 1, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
     ang = pose[:, 2:3] + rng.uniform(-spread, spread, (M, N))
     r = rng.uniform(0.5, 14.0, (M, N))
     mu = pose[:, None, :2] + np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
     exists = rng.random((M, N)) < 0.8
-    log_odds = np.where(exists, rng.uniform(-0.2, 6.0, (M, N)), 0.0)
-    observed = exists & (rng.random((M, N)) < 0.4)
+    log_odds = np.where(exists, 0.25 * rng.integers(round(4 * odds[0]), round(4 * odds[1]) + 1, (M, N)), 0.0)
+    observed = exists & (rng.random((M, N)) < p_observed)
     return pose, mu, exists, log_odds, observed
 
 
-def _ex_out(f, case, *args):
-    out = public._tuple(call(f, *case, *args, pure="update_existence modified the arrays it was given: compute new ones instead"),
-                        2, "update_existence")
+def _ex_out(f, case, *args, pure: bool = False):
+    out = public._tuple(call(f, *case, *args, pure=pure and "update_existence modified the arrays it was given: compute "
+                             "new ones instead"), 2, "update_existence")
     M, N = case[2].shape
     odds = public._array(out[0], "update_existence's log_odds", (M, N)).astype(float)
     ex = public._array(out[1], "update_existence's exists", (M, N))
@@ -309,15 +334,15 @@ def _ex_out(f, case, *args):
 def existence_hit_miss(ns: dict) -> None:
     f, iso = _get(ns, "update_existence")
     with iso:
-        public.check_update_existence(f)
         rng = np.random.default_rng(321)
         for hit, miss, cap in ((1.0, -0.25, 6.0), (0.7, -0.4, 3.0)):
-            case = _existence_case(rng, 20, 10, 1.2)  # all within the field of view
-            args = (20.0, np.pi, hit, miss, 0.0, cap)  # and within range
-            odds, ex = _ex_out(f, case, *args)
+            case = _existence_case(rng, 20, 10, 1.2)
+            args = (1e3, 2 * np.pi, hit, miss, 0.0, cap)  # every landmark in view
+            odds, ex = _ex_out(f, case, *args, pure=True)
             w_odds, w_ex = ref_assoc.update_existence(*case, *args)
-            if not np.allclose(np.where(w_ex, odds, 0.0), w_odds, atol=1e-9):
-                _fail(f"update_existence: wrong log-odds for landmarks in view (hit {hit:g}, miss {miss:g}, cap {cap:g})")
+            if not np.allclose(odds, w_odds, atol=1e-9):
+                _fail(f"update_existence: wrong log-odds for landmarks in view (hit {hit:g}, miss {miss:g}, cap {cap:g}, "
+                      "removed ones reset to 0)")
             if not np.array_equal(ex, w_ex):
                 _fail("update_existence: the wrong landmarks were removed (remove those whose log-odds fall below "
                       "remove_below)")
@@ -329,7 +354,8 @@ def existence_in_view(ns: dict) -> None:
     with iso:
         rng = np.random.default_rng(322)
         for view_range, fov in ((9.0, np.pi), (6.0, 2 * np.pi / 3), (12.0, 2 * np.pi)):
-            case = _existence_case(rng, 20, 12, np.pi)
+            # Nothing observed, log-odds far from the cap and from removal: only what counts as missed matters.
+            case = _existence_case(rng, 20, 12, np.pi, odds=(2.0, 4.0), p_observed=0.0)
             args = (view_range, fov, 1.0, -0.25, 0.0, 6.0)
             odds, ex = _ex_out(f, case, *args)
             w_odds, w_ex = ref_assoc.update_existence(*case, *args)
@@ -387,159 +413,6 @@ def existence_clutter_removed(ns: dict) -> None:
                 _fail(f"update_existence: after {n_scans} scans of a static scene with clutter (none in the last {clean} scans), "
                       f"a particle still has {len(lm) - len(real)} landmarks created by clutter: they were in view "
                       "and never seen again")
-
-
-# ------------------------------------------------------ the filter (4 points)
-def _step_case(seed: int, M: int = 8):
-    """Particles with three common landmarks, a fourth mapped by half of them, two free slots; a scan of four."""
-    rng = np.random.default_rng(seed)
-    lm = np.array([[4.0, 1.0], [3.0, -2.0], [6.0, 0.5], [5.0, 3.0]])
-    N = 6
-    pose = np.column_stack([rng.normal(0, 0.1, (M, 2)), rng.normal(0, 0.02, M)])
-    mu = np.zeros((M, N, 2))
-    mu[:, :4] = lm[None] + rng.normal(0, 0.1, (M, 4, 2))
-    Sigma = np.zeros((M, N, 2, 2))
-    Sigma[:, :4] = np.eye(2) * 0.02
-    exists = np.zeros((M, N), bool)
-    exists[:, :3] = True
-    exists[: M // 2, 3] = True
-    log_odds = np.where(exists, 2.0, 0.0)
-    log_w = np.log(rng.dirichlet(np.ones(M) * 3))
-    u = np.array([0.02, 0.2, -0.01])
-    truth = apply_motion(np.zeros(3), u)
-    # Landmarks 0 and 2 (mapped by all), 3 (mapped by half: new for the others), and one far from everything.
-    pts = np.array([lm[0], lm[2], lm[3], [2.0, -6.0]])
-    z = range_bearing(truth, pts) + rng.normal(0, [0.03, 0.005], (4, 2))
-    return pose, log_w, mu, Sigma, exists, log_odds, u, z, np.zeros(4), Q
-
-
-def _step_out(f, case, da, existence):
-    out = call(f, *case, np.random.default_rng(0), da, existence, *SENSOR,
-               pure="fastslam_step_unknown changed its input arrays; return new arrays")
-    if not isinstance(out, tuple) or len(out) != 7:
-        _fail("fastslam_step_unknown should return (pose, log_w, mu, Sigma, exists, log_odds, slots)")
-    M, K = len(case[0]), len(case[7])
-    res = [np.asarray(o) for o in out]
-    N = res[4].shape[1] if res[4].ndim == 2 else -1
-    for o, n, s in zip(res, ["pose", "log_w", "mu", "Sigma", "exists", "log_odds", "slots"],
-                       [(M, 3), (M,), (M, N, 2), (M, N, 2, 2), (M, N), (M, N), (M, K)]):
-        if o.shape != s:
-            _fail(f"fastslam_step_unknown's {n} should have shape {s}, got {o.shape}")
-    if N < case[4].shape[1]:
-        _fail("fastslam_step_unknown lost map slots: the maps may only grow")
-    if res[6].dtype.kind not in "iu" or res[6].min() < 0 or res[6].max() >= N:
-        _fail("fastslam_step_unknown's slots should be the (integer) map slot of every observation in every particle")
-    # Without motion noise the step is deterministic: the reference's result is the oracle.
-    want = ref3.fastslam_step_unknown(*case, np.random.default_rng(0), da, existence, *SENSOR)
-    return res, [np.asarray(o) for o in want]
-
-
-@tests.of("filter")
-def step_update(ns: dict) -> None:
-    f, iso = _get(ns, "fastslam_step_unknown")
-    with iso:
-        da, existence = _configs(ns)
-        public.check_fastslam_step_unknown(f, da, existence)
-        case = _step_case(331)
-        pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
-        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, lw_w, mu_w, S_w, _, _, slots_w) = _step_out(f, case, da, existence)
-        if not np.allclose(p1, apply_motion(pose, u), atol=1e-9):
-            _fail("fastslam_step_unknown: without motion noise each particle should just move by u")
-        M, N = exists.shape
-        rows = np.arange(M)[:, None]
-        matched = np.take_along_axis(np.pad(exists, ((0, 0), (0, slots_w.max() + 1))), slots_w, axis=1)
-        if not np.array_equal(np.where(matched, slots, -1), np.where(matched, slots_w, -1)):
-            _fail("fastslam_step_unknown: observations made right at mapped landmarks should be associated with them, in "
-                  "each particle's own map")
-        if not (np.allclose(np.where(matched[..., None], mu1[rows, slots], 0), np.where(matched[..., None], mu_w[rows, slots_w], 0), atol=1e-8)
-                and np.allclose(np.where(matched[..., None, None], S1[rows, slots], 0),
-                                np.where(matched[..., None, None], S_w[rows, slots_w], 0), atol=1e-10)):
-            _fail("fastslam_step_unknown: matched landmarks should be EKF-updated from each particle's new pose")
-        if not np.allclose(mu1[:, 1], mu[:, 1]):
-            _fail("fastslam_step_unknown: landmarks that were not observed must not change")
-        if not np.allclose(lw1, lw_w, atol=1e-8):
-            n_new = (~matched).sum(axis=1)
-            if np.allclose(lw1, ref.normalize_log_weights(lw_w - n_new * da.new_log_likelihood), atol=1e-8):
-                _fail("fastslam_step_unknown's weights ignore the new landmarks: an unexplained observation has "
-                      "likelihood p0")
-            _fail("fastslam_step_unknown's log-weights are wrong: add the log-likelihoods of the matched observations and "
-                  "log p0 for every new landmark to log_w, then normalise")
-
-
-@tests.of("filter")
-def step_new_landmarks(ns: dict) -> None:
-    f, iso = _get(ns, "fastslam_step_unknown")
-    with iso:
-        case = _step_case(332)
-        pose, log_w, mu, Sigma, exists, log_odds, u, z, alpha, Q_ = case
-        da, existence = _configs(ns)
-        (p1, lw1, mu1, S1, ex1, lo1, slots), (_, _, _, _, _, _, slots_w) = _step_out(f, case, da, existence)
-        M, N = exists.shape
-        moved = apply_motion(pose, u)
-        was_free = np.concatenate([~exists, np.ones((M, ex1.shape[1] - N), bool)], axis=1)
-        new_w = np.take_along_axis(np.pad(~exists, ((0, 0), (0, slots_w.max() + 1)), constant_values=True), slots_w, axis=1)
-        for m in range(M):
-            s_new = slots[m][new_w[m]]
-            if len(np.unique(slots[m])) != len(slots[m]):
-                _fail("fastslam_step_unknown: two observations of one scan got the same slot in one particle")
-            if not np.all(was_free[m, s_new]):
-                _fail("fastslam_step_unknown: a new landmark must go to a free slot (exists False), not overwrite a mapped "
-                      "landmark")
-            if not np.all(ex1[m, s_new]):
-                _fail("fastslam_step_unknown: a new landmark should exist after the step")
-            mu0, S0 = ref.landmark_init(moved[m], z[new_w[m]], Q_)
-            if not (np.allclose(mu1[m, s_new], mu0, atol=1e-8) and np.allclose(S1[m, s_new], S0, rtol=1e-6, atol=1e-12)):
-                _fail("fastslam_step_unknown: a new landmark should be initialised from its observation and the particle's "
-                      "new pose")
-            if not np.allclose(lo1[m, s_new], existence.hit):
-                _fail("fastslam_step_unknown: a new landmark's existence log-odds should start at 0 and get the hit of its "
-                      "first sighting")
-        if not (np.allclose(lo1[:, 0], np.minimum(2.0 + existence.hit, existence.max_odds))
-                and np.allclose(lo1[:, 1], 2.0 + existence.miss)):
-            _fail("fastslam_step_unknown: the existence log-odds should be updated after the association (observed "
-                  "landmarks gain, landmarks in view that were not observed lose)")
-        half = M // 2  # only these particles had mapped slot 3 (and observed it)
-        if not (np.all(ex1[:half, 3]) and np.allclose(lo1[:half, 3], min(2.0 + existence.hit, existence.max_odds))):
-            _fail("fastslam_step_unknown: a landmark mapped by only some particles must stay in exactly those "
-                  "particles' maps")
-
-
-def _run(ns: dict, log, item: dict):
-    if getattr(ns, "is_provided", lambda name: False)("run_filter"):
-        run = ns["run_filter"]  # autograding: the provided run_filter, in the student's process (one call per run)
-    else:
-        run = _bound(ns.get("run_filter") if isinstance(ns.get("run_filter"), types.FunctionType) else ref3.run_filter, ns)
-    da, existence = _configs(ns)
-    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), da, existence,
-                seconds=item["seconds"], name="run_filter (with your fastslam_step_unknown)")
-
-
-@tests.of("filter")
-def filter_accuracy(ns: dict) -> None:
-    student_function(ns, "fastslam_step_unknown")
-    folder, info = course_data("lesson3")
-    with isolated(ns, REFERENCE, {"fastslam_step_unknown"}):
-        for item in info["logs"]:
-            log = load_log(folder / item["file"])
-            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
-            out = _run(ns, log, item)
-            if not isinstance(out, tuple) or len(out) != 4:
-                _fail("run_filter should return (estimate, n_eff, final, assoc)")
-            est = np.asarray(out[0], dtype=float)
-            assoc = np.asarray(out[3])
-            lw = np.asarray(out[2][1], dtype=float)
-            if est.shape != (log.n_steps, 3) or assoc.shape[1] != log.n_observations or not np.isfinite(est).all():
-                _fail("run_filter with your fastslam_step_unknown gave estimates of the wrong shape or with nan")
-            am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
-            err = ate(est, log.truth).rmse_xy
-            if not am.correct >= item["min_correct"]:
-                _fail(f"your filter associates too few observations correctly on a held-out log: {am.correct:.0%} "
-                      f"(needs at least {item['min_correct']:.0%}; wrong {am.wrong:.0%}, duplicates {am.false_new:.0%})")
-            if not err <= item["max_ate"]:
-                _fail(f"your filter is not accurate enough on a held-out log: trajectory error {err:.2f} m (needs at "
-                      f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
-
-
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.
