@@ -63,7 +63,7 @@ LESSONS: dict[str, Lesson] = {
         title="The basic filter (FastSLAM 1.0, known data association)",
         public_logs=(("loop.npz", "loop", 1),),
         heldout_logs=(("loop", 101), ("loop", 102)),
-        grading={"n_particles": 30, "seeds": [0], "seconds": 30.0},
+        grading={"n_particles": 30, "seeds": [0], "seconds": 60.0},  # per run: room for a step written as a loop over particles
     ),
     "lesson2": Lesson(
         name="lesson2",

@@ -39,7 +39,7 @@ import jupytext
 import nbformat
 from nbformat import NotebookNode
 
-__all__ = ["build_notebook", "solution_source", "provided_source", "hidden_call", "BuildError"]
+__all__ = ["build_notebook", "solution_source", "provided_source", "hidden_call", "student_lines", "BuildError"]
 
 _KINDS = ("solution", "tests", "selfcheck", "answer", "provided")
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -97,6 +97,31 @@ def provided_source(dotted_names: str) -> str:
     if not parts:
         raise BuildError("a provided cell needs source=\"module.name ...\"")
     return "\n\n\n".join(parts)
+
+
+def student_lines(nb: NotebookNode) -> dict[str, int]:
+    """The lines a student writes, per solution cell of a built notebook (grade id -> count).
+
+    The lines between ``### BEGIN SOLUTION`` and ``### END SOLUTION`` that
+    hold code: blank lines and comments do not count, the signature and
+    docstring (given in the student's version) are outside the markers.
+    """
+    out = {}
+    for c in nb.cells:
+        meta = c.metadata.get("nbgrader", {})
+        if c.cell_type != "code" or not meta.get("solution"):
+            continue
+        inside, n = False, 0
+        for line in c.source.splitlines():
+            text = line.strip()
+            if text == "### BEGIN SOLUTION":
+                inside = True
+            elif text == "### END SOLUTION":
+                inside = False
+            elif inside and text and not text.startswith("#"):
+                n += 1
+        out[meta["grade_id"]] = n
+    return out
 
 
 def hidden_call(lesson: str, grade_id: str) -> str:

@@ -27,16 +27,24 @@
 #
 # In this lesson the **data association is known**: every measurement says which landmark it belongs to.
 #
+# **Time: about 90 minutes for the graded part** (five functions, about 50 lines of code in all), plus
+# 15 minutes for the three questions at the end. The "Going further" part is optional.
+#
 # ### How this notebook works
-# You implement the algorithm, one function at a time. Each step has
+# You implement the heart of the algorithm, one function at a time: sampling the motion, the
+# landmark EKF update with its likelihood, resampling, and the filter step that puts them together.
+# Each step has
 # 1. the **idea** and the key equations,
 # 2. a **task**: a function with its signature and docstring; replace `raise NotImplementedError()` by your code,
+#    or a **provided** cell (locked) with code you read and use: its text says what to look at,
 # 3. a **self-check** cell that catches common mistakes (it prints `[ok]` when it is happy),
-# 4. a **picture** of what *your* code does, and
+# 4. a **picture** of what the code does, and
 # 5. a graded cell (the grader runs more checks there, with other inputs, after you submit).
 #
 # Run the cells from top to bottom. Do not rename the functions and do not delete or copy the
 # graded cells. The kit gives you data loading, plotting and metrics (`sim.*`); the algorithm is yours.
+# The notation below is written for arrays over all particles at once, but a plain Python loop over
+# the particles (or landmarks) is just as correct and scores the same.
 #
 # ### Notation (Probabilistic Robotics)
 # | symbol | meaning | array |
@@ -131,8 +139,9 @@ checks.run(checks1.check_sample_motion, sample_motion)
 
 # %% [markdown]
 # **Your particle cloud.** 300 particles start at the same pose and follow the first 150 odometry
-# readings (15 s of driving) without any measurement. Watch the cloud spread: the rotation noise
-# swings the particles sideways, much more than along the path.
+# readings (15 s of driving) without any measurement. Watch the cloud spread with every step: while
+# the robot drives straight, the rotation noise swings the particles sideways, much more than along
+# the path.
 
 # %%
 with demo("sample_motion", sample_motion):
@@ -150,10 +159,11 @@ with demo("sample_motion", sample_motion):
     plt.show()
 
 # %% kind="tests" grade_id="sample_motion_distribution" points=1
-# Graded: the mean and spread of many samples match the motion model (1 point).
+# Graded: the samples follow the motion model: each particle moves by its own noisy u in its own frame,
+# with the model's mean and spread (1 point).
 
 # %% kind="tests" grade_id="sample_motion_independent" points=1
-# Graded: independent noise per particle, each particle moves in its own frame, randomness from `rng` (1 point).
+# Graded: all randomness from `rng` (reproducible, nothing from `np.random`), inputs unchanged (1 point).
 
 # %% [markdown]
 # ## Step 2: The measurement model and its Jacobians
@@ -170,20 +180,18 @@ with demo("sample_motion", sample_motion):
 # $$ H_m = \frac{1}{q}\begin{pmatrix} \sqrt{q}\,\delta_x & \sqrt{q}\,\delta_y \\ -\delta_y & \delta_x \end{pmatrix}, \qquad
 #    H_x = \begin{pmatrix} -\sqrt{q}\,\delta_x / q & -\sqrt{q}\,\delta_y / q & 0 \\ \delta_y / q & -\delta_x / q & -1 \end{pmatrix} $$
 #
-# Row $i$ holds the derivatives of measurement component $i$ (range, then bearing). Write it so
-# that it broadcasts: `pose[..., 0]`, not `pose[0]`.
+# Row $i$ holds the derivatives of measurement component $i$ (range, then bearing).
 #
-# **Task 2.** Implement `measurement_jacobians`.
+# **Provided.** `measurement_jacobians` below is these two formulas, written so that it broadcasts
+# (`pose[..., 0]`, not `pose[0]`): one call gives the Jacobians of all particles and landmarks.
+# Read how $H_x$ reuses $H_m$: the pose enters $h$ through $\mu - (x, y)$, with the opposite sign.
 
-# %% kind="solution" grade_id="measurement_jacobians" source="solutions.models.measurement_jacobians"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks1.check_measurement_jacobians, measurement_jacobians)
+# %% kind="provided" grade_id="provided_jacobians" source="solutions.models.measurement_jacobians"
+# The measurement Jacobians H_m and H_x (provided).
 
 # %% [markdown]
 # **How good is the linearisation?** Move a landmark 4 m in front of the robot sideways and compare
-# the true bearing with your first-order prediction $h(\mu) + H_m (m - \mu)$: close by, the tangent is
+# the true bearing with the first-order prediction $h(\mu) + H_m (m - \mu)$: close by, the tangent is
 # good; far from the linearisation point it is not. This is why an EKF needs a good initial estimate.
 
 # %%
@@ -201,12 +209,6 @@ with demo("measurement_jacobians", measurement_jacobians):
     ax.legend()
     plt.show()
 
-# %% kind="tests" grade_id="jacobians_landmark" points=1
-# Graded: H_m against numerical derivatives at random poses and landmarks (1 point).
-
-# %% kind="tests" grade_id="jacobians_pose" points=1
-# Graded: H_x against numerical derivatives, and broadcasting over particles and landmarks (1 point).
-
 # %% [markdown]
 # ## Step 3: Initialising a landmark EKF
 #
@@ -217,20 +219,20 @@ with demo("measurement_jacobians", measurement_jacobians):
 #    \Sigma = H_m^{-1}\, Q\, H_m^{-T} \quad (H_m \text{ evaluated at the new } \mu) . $$
 #
 # The covariance maps the measurement noise from (range, bearing) into the map: a bearing error
-# moves a far landmark more than a near one. For stacks of 2x2 matrices `sim.linalg.inv2(A)` returns
-# the inverses and determinants; `np.swapaxes(A, -1, -2)` transposes a stack of matrices.
+# moves a far landmark more than a near one.
 #
-# **Task 3.** Implement `landmark_init`.
+# **Provided.** `landmark_init` below is these two formulas. Read the covariance: `sim.linalg.inv2(A)`
+# returns the inverses (and determinants) of a stack of 2x2 matrices, `np.swapaxes(A, -1, -2)`
+# transposes a stack, and the result is symmetrised against round-off. You will use the same tools
+# in the EKF update.
 
-# %% kind="solution" grade_id="landmark_init" source="solutions.models.landmark_init"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks1.check_landmark_init, landmark_init)
+# %% kind="provided" grade_id="provided_landmark_init" source="solutions.models.landmark_init"
+# Initialising a landmark EKF from its first measurement (provided).
 
 # %% [markdown]
-# **Your initial ellipses** (2 sigma) for landmarks seen at 2, 4, 6 and 8 m: they grow with range and
-# stretch across the line of sight, because the bearing noise dominates far away.
+# **The initial ellipses** (2 sigma) for landmarks seen at 2, 4, 6 and 8 m: they grow with range. At 2 m
+# the ellipse is round (0.05 rad of bearing noise is 0.1 m there, as much as the range noise); farther
+# away it stretches across the line of sight, because the bearing noise dominates.
 
 # %%
 with demo("landmark_init", landmark_init):
@@ -244,12 +246,6 @@ with demo("landmark_init", landmark_init):
     ax.set_aspect("equal")
     ax.legend(loc="upper left", fontsize="small")
     plt.show()
-
-# %% kind="tests" grade_id="landmark_init_mean" points=1
-# Graded: the new landmark mean for random poses and measurements (1 point).
-
-# %% kind="tests" grade_id="landmark_init_cov" points=1
-# Graded: the new landmark covariance, also for correlated Q (1 point).
 
 # %% [markdown]
 # ## Step 4: Updating a landmark EKF
@@ -273,9 +269,16 @@ with demo("landmark_init", landmark_init):
 #    \quad\Rightarrow\quad \log w = -\tfrac12 d^2 - \tfrac12 \log\det S - \log 2\pi . $$
 #
 # We keep weights as logarithms: products of many small numbers underflow, sums of logs do not.
-# `np.einsum("...ij,...j->...i", K, nu)` multiplies stacks of matrices with stacks of vectors.
 #
-# **Task 4.** Implement `ekf_update`.
+# The filter calls `ekf_update` for all particles and landmarks at once, with stacks `mu (M, K, 2)`,
+# `Sigma (M, K, 2, 2)`, `pose (M, 1, 3)`, `z (1, K, 2)`. The matrix product `@` works on stacks
+# (`A @ B` multiplies the last two axes), `np.swapaxes(A, -1, -2)` transposes, `K @ nu[..., None]`
+# multiplies by a stack of vectors, and `sim.linalg.inv2` inverts; `measurement_jacobians` and
+# `range_bearing` broadcast too. Code for one landmark written this way works for stacks unchanged.
+# (A loop that updates one landmark at a time is fine too: broadcast `pose` and `z` to the stack's
+# shape with `np.broadcast_to`, then loop over `np.ndindex(mu.shape[:-1])`.)
+#
+# **Task 2.** Implement `ekf_update`.
 
 # %% kind="solution" grade_id="ekf_update" source="solutions.models.ekf_update"
 # filled in at build time
@@ -311,7 +314,7 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
     print("trace(Sigma) after 1, 2, 4, 12 measurements:", [round(float(np.trace(history[i][1])), 4) for i in (0, 1, 3, 11)])
 
 # %% kind="tests" grade_id="ekf_update_mean" points=1
-# Graded: the updated mean for random landmarks, poses and covariances (1 point).
+# Graded: the updated mean for random landmarks, poses and covariances; inputs unchanged (1 point).
 
 # %% kind="tests" grade_id="ekf_update_cov" points=1
 # Graded: the updated covariance is right, symmetric and positive definite (1 point).
@@ -320,7 +323,8 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
 # Graded: the log-likelihood of the measurement (1 point).
 
 # %% kind="tests" grade_id="ekf_update_wrap" points=1
-# Graded: landmarks behind the robot, where bearings cross +-pi (1 point).
+# Graded: landmarks behind the robot, where bearings cross +-pi, are updated as the same landmarks
+# in front would be (1 point).
 
 # %% [markdown]
 # ## Step 5: The measurement update of all particles
@@ -332,17 +336,15 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
 #
 # $$ \log w^{[m]} \mathrel{+}= \sum_{k \text{ mapped}} \log \mathcal N\big(z_k;\ \hat z_k^{[m]},\ S_k^{[m]}\big) $$
 #
-# Vectorise over particles and landmarks at once: `pose[:, None, :]` has shape `(M, 1, 3)` and
-# broadcasts against `mu (M, K, 2)` and `z[None] (1, K, 2)`. `np.where(mask[..., None], a, b)`
-# picks per entry. Return new arrays; do not modify the inputs.
-#
-# **Task 5.** Implement `update_landmarks`.
+# **Provided.** `update_landmarks` below does this for all particles and observed landmarks at once,
+# with *your* `ekf_update`. Read three things in it: `pose[:, None, :]` has shape `(M, 1, 3)` and
+# broadcasts against `mu (M, K, 2)` and `z[None] (1, K, 2)`; the landmarks a particle has not mapped
+# yet (`~exists`) are initialised with `landmark_init` from *that particle's* pose; and the weight
+# factor sums the log-likelihoods of the mapped landmarks only (`np.where(exists, ll, 0.0)`). It
+# returns new arrays and leaves its inputs as they were.
 
-# %% kind="solution" grade_id="update_landmarks" source="solutions.models.update_landmarks"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks1.check_update_landmarks, update_landmarks)
+# %% kind="provided" grade_id="provided_update_landmarks" source="solutions.models.update_landmarks"
+# The measurement update of all particles (provided).
 
 # %% [markdown]
 # **Which particles explain the measurement?** 200 particles spread around the robot have all mapped
@@ -367,15 +369,6 @@ with demo("update_landmarks", update_landmarks):
     ax.legend(loc="best", fontsize="small")
     plt.show()
 
-# %% kind="tests" grade_id="update_landmarks_new" points=1
-# Graded: unmapped landmarks are initialised, per particle (1 point).
-
-# %% kind="tests" grade_id="update_landmarks_mapped" points=1
-# Graded: mapped landmarks are EKF-updated from each particle's pose; inputs unchanged (1 point).
-
-# %% kind="tests" grade_id="update_landmarks_weights" points=1
-# Graded: the weight factor of several observations in one step (1 point).
-
 # %% [markdown]
 # ## Step 6: Importance weights and the effective sample size
 #
@@ -388,17 +381,13 @@ with demo("update_landmarks", update_landmarks):
 #
 # $$ N_{\text{eff}} = \frac{1}{\sum_m (w^{[m]})^2} \qquad (M \text{ for equal weights, } 1 \text{ if one particle has all}). $$
 #
-# **Task 6.** Implement `normalize_log_weights` and `effective_sample_size` (which gets unnormalised log-weights).
+# **Provided.** `normalize_log_weights` and `effective_sample_size` below are these two formulas.
+# Read how the normaliser subtracts the largest log-weight before exponentiating, and what it
+# returns when every weight is zero (all `-inf`): uniform weights, never NaN.
+# `effective_sample_size` takes unnormalised log-weights.
 
-# %% kind="solution" grade_id="normalize_log_weights" source="solutions.models.normalize_log_weights"
-# filled in at build time
-
-# %% kind="solution" grade_id="effective_sample_size" source="solutions.models.effective_sample_size"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks1.check_normalize_log_weights, normalize_log_weights)
-checks.run(checks1.check_effective_sample_size, effective_sample_size)
+# %% kind="provided" grade_id="provided_weights" source="solutions.models.normalize_log_weights solutions.models.effective_sample_size"
+# Normalising log-weights and the effective sample size (provided).
 
 # %% [markdown]
 # **N_eff against weight spread.** The more the log-weights of 100 particles differ, the fewer
@@ -415,12 +404,6 @@ with demo("effective_sample_size", effective_sample_size):
     ax.set_ylabel("N_eff of 100 particles")
     plt.show()
 
-# %% kind="tests" grade_id="normalize_weights" points=1
-# Graded: normalisation for large and small log-weights and zero weights (1 point).
-
-# %% kind="tests" grade_id="effective_sample_size_values" points=1
-# Graded: N_eff for random log-weights (1 point).
-
 # %% [markdown]
 # ## Step 7: Low-variance resampling
 #
@@ -431,13 +414,14 @@ with demo("effective_sample_size", effective_sample_size):
 # It is fast ($O(M)$), and each particle is picked $\lfloor M w^{[m]} \rfloor$ or $\lceil M w^{[m]} \rceil$ times:
 # less randomness than $M$ independent draws.
 #
-# The function returns **indices**; the caller gathers (`pose[idx]`, `mu[idx]`, ...).
-# `np.cumsum` and `np.searchsorted` do the pointer walk without a Python loop.
+# The function returns **indices**; the caller gathers (`pose[idx]`, `mu[idx]`, ...). Walking the
+# pointers with a loop (Probabilistic Robotics, table 4.4) is fine; `np.cumsum` and `np.searchsorted`
+# do the same walk without a Python loop.
 #
 # Resampling too often loses diversity (particle depletion); we resample only when
 # $N_{\text{eff}} < M / 2$.
 #
-# **Task 7.** Implement `low_variance_resample`.
+# **Task 3.** Implement `low_variance_resample`.
 
 # %% kind="solution" grade_id="low_variance_resample" source="solutions.models.low_variance_resample"
 # filled in at build time
@@ -462,7 +446,7 @@ with demo("low_variance_resample", low_variance_resample):
     plt.show()
 
 # %% kind="tests" grade_id="resample_basic" points=1
-# Graded: indices, equal weights, one particle (1 point).
+# Graded: indices, equal weights, one particle, unnormalised log-weights (1 point).
 
 # %% kind="tests" grade_id="resample_follows_weights" points=1
 # Graded: over many draws, particles are picked in proportion to their weights (1 point).
@@ -481,15 +465,10 @@ with demo("low_variance_resample", low_variance_resample):
 # 4. compute $N_{\text{eff}}$; if $N_{\text{eff}} <$ `resample_threshold` $\cdot M$, resample:
 #    gather pose **and** map with the same indices, and reset the weights to $1/M$.
 #
-# Return new arrays (copy `mu`, `Sigma`, `exists` before writing into them).
+# Return new arrays (copy `mu`, `Sigma`, `exists` before writing into them). The provided
+# `update_landmarks`, `normalize_log_weights` and `effective_sample_size` do the work of steps 2 and 3.
 #
-# The loop `run_filter` starts all particles at `log.initial_pose` with empty maps and runs the step
-# over the log. `landmark_slots(log)` gives the slot of every observation (`-1`: skip it);
-# the observations of step `k` are rows `log.obs_index[k]:log.obs_index[k + 1]` of `log.obs_z`.
-# After every step, record the weighted mean pose (`particle_mean_cov(pose, log_w)[0]`) and call
-# `callback(k, pose, log_w, mu, Sigma, exists)` if one is given.
-#
-# **Task 8a.** Implement `fastslam_step`. **Task 8b.** Implement `run_filter`.
+# **Task 4.** Implement `fastslam_step`.
 
 # %% kind="solution" grade_id="fastslam_step" source="solutions.models.fastslam_step"
 # filled in at build time
@@ -497,8 +476,16 @@ with demo("low_variance_resample", low_variance_resample):
 # %% kind="selfcheck"
 checks.run(checks1.check_fastslam_step, fastslam_step)
 
-# %% kind="solution" grade_id="run_filter" source="solutions.lesson1.run_filter"
-# filled in at build time
+# %% [markdown]
+# **Provided.** The loop `run_filter` below starts all particles at `log.initial_pose` with empty maps
+# and runs *your* `fastslam_step` over the log. Read how it finds each step's observations
+# (`landmark_slots(log)` gives the map slot of every observation, `-1`: skip it; the observations of
+# step `k` are rows `log.obs_index[k]:log.obs_index[k + 1]` of `log.obs_z`), records the weighted
+# mean pose after every step (`particle_mean_cov`) and calls `callback(k, pose, log_w, mu, Sigma, exists)`.
+# The self-check after it runs your filter on the recorded run.
+
+# %% kind="provided" grade_id="provided_run_filter" source="solutions.lesson1.run_filter"
+# The filter's loop over a log (provided).
 
 # %% kind="selfcheck"
 checks.run(checks1.check_run_filter, run_filter, log=log)
@@ -548,11 +535,15 @@ if result is not None and not grading():
 # %% kind="tests" grade_id="step_weights" points=1
 # Graded: fastslam_step's motion and weight update (1 point).
 
+# %% kind="tests" grade_id="step_map" points=1
+# Graded: fastslam_step's map update: the observed landmarks initialised or updated in every particle's
+# map, the inputs unchanged (1 point).
+
 # %% kind="tests" grade_id="step_resampling" points=1
 # Graded: fastslam_step resamples when (and only when) N_eff is low, keeping each pose with its map (1 point).
 
 # %% kind="tests" grade_id="filter_accuracy" points=2
-# Graded: your fastslam_step and run_filter on held-out recordings of the same world, with an accuracy bound (2 points).
+# Graded: your fastslam_step (run by run_filter) on held-out recordings of the same world, with an accuracy bound (2 points).
 
 # %% [markdown]
 # ## Closing experiment: particles, noise and accuracy
@@ -619,3 +610,14 @@ if result is not None and not grading():
 # make the filter drift: the measurements still decide which particles survive, only with flatter
 # weights (it rarely resamples), so the path stays as accurate (here even a little better, as more
 # particles stay diverse), but its landmark covariances are far too large: the filter is underconfident.
+
+# %% [markdown]
+# ## Going further (optional, not graded)
+#
+# * If you wrote a loop over particles anywhere, write the function again with array operations
+#   over all particles at once and time both on 1000 particles (`%timeit`). Where does the loop cost
+#   the most?
+# * Read the provided `update_landmarks`: why does it initialise the new landmarks *before* calling
+#   `ekf_update` on all of them, and then overwrite the new ones again?
+# * Lesson 2 makes resampling cheap for large maps: copying `mu[idx]` costs $O(MN)$. How much of a
+#   step's time is that copy here (`%timeit` on `fastslam_step` with 100 and 1000 landmarks)?

@@ -1,12 +1,14 @@
 """Lesson 1, the basic filter (FastSLAM 1.0, known data association): which reference functions are its tasks.
 
-Tasks 1 to 8a are functions of :mod:`solutions.models`, which the kit's filter
-(:class:`solutions.fastslam.FastSLAM`) calls: its FastSLAM 1.0 step is
-:func:`solutions.models.fastslam_step` on the observed landmarks gathered from
-its map. Task 8b, :func:`run_filter`, is the lesson's own loop over a log on
-plain arrays; the kit's loop, with map backends, history and FastSLAM 2.0, is
-:func:`solutions.fastslam.run_fastslam` (the two are tested against each other).
-The notebook gets these functions' bodies as its solution cells.
+The student writes five functions of :mod:`solutions.models` (``motion_std``,
+``sample_motion``, ``ekf_update``, ``low_variance_resample``,
+``fastslam_step``); the notebook provides the others, in locked cells. The
+kit's filter (:class:`solutions.fastslam.FastSLAM`) calls the same functions:
+its FastSLAM 1.0 step is :func:`solutions.models.fastslam_step` on the
+observed landmarks gathered from its map. :func:`run_filter` (provided) is the
+lesson's own loop over a log on plain arrays; the kit's loop, with map
+backends, history and FastSLAM 2.0, is :func:`solutions.fastslam.run_fastslam`
+(the two are tested against each other).
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ def run_filter(
     return estimate, n_eff, (pose, log_w, mu, Sigma, exists)
 
 
-#: The graded functions of lesson 1 by name, in the notebook's order: the reference's own functions.
+#: Lesson 1's functions by name, in the notebook's order (five are solution cells, the rest provided cells).
 FUNCTIONS: dict[str, Callable] = {
     f.__name__: f
     for f in (

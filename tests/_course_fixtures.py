@@ -10,9 +10,10 @@ realistic wrong submissions, and broken ones), collects, autogrades and writes
 feedback, once per lesson, and records what happened in ``results.json``
 (lesson 1, which also exports the grades) or ``results_<lesson>.json``. A
 lesson registers its wrong submissions with :func:`register_lesson` (lesson
-1's are :data:`MUTANTS` below). ``attacked_course(tmp_path_factory)`` grades
-the hostile corpus of ``tests/attacks/`` in one batch of a tree of its own
-(``tests/test_attacks.py`` and ``tests/test_sanitise.py`` read it). Workers of
+1's are :data:`MUTANTS` below, combinations of its mistake catalogue).
+``attacked_course(tmp_path_factory)`` grades the hostile corpus of
+``tests/attacks/`` in one batch of a tree of its own (``tests/test_attacks.py``
+and ``tests/test_sanitise.py`` read it). Workers of
 a parallel run share the trees through lock files next to pytest's base temp;
 lessons are graded one after another (they share nbgrader's gradebook).
 ``tests/conftest.py`` starts the build in the background when a session
@@ -114,62 +115,26 @@ def _replace(nb, cell_id: str, old: str, new: str):
     c.source = c.source.replace(old, new)
 
 
-#: Realistic wrong submissions: (name, [(solution cell, old, new), ...], test cells expected to lose their points).
-MUTANTS = {
-    "shared_noise": (
-        [("sample_motion", "rng.standard_normal(pose.shape)", "rng.standard_normal(3)")],
-        {"sample_motion_distribution", "sample_motion_independent"},
-    ),
-    "swapped_alpha": (
-        [("motion_std", "np.sqrt(a3 * t**2 + a4 * (r1**2 + r2**2))", "np.sqrt(a4 * t**2 + a3 * (r1**2 + r2**2))")],
-        {"motion_std_values"},
-    ),
-    "transposed_jacobian": (
-        [("measurement_jacobians", "H_m[..., 0, 1] = dy / r\n    H_m[..., 1, 0] = -dy / q",
-          "H_m[..., 0, 1] = -dy / q\n    H_m[..., 1, 0] = dy / r")],
-        {"jacobians_landmark", "jacobians_pose"},
-    ),
-    "init_cov_not_inverted": (
-        [("landmark_init", "H_inv, _ = inv2(H_m)", "H_inv = H_m")],
-        {"landmark_init_mean", "landmark_init_cov"},
-    ),
-    "unwrapped_bearing": (
-        [("ekf_update", "nu[..., 1] = wrap_angle(nu[..., 1])", "pass")],
-        {"ekf_update_mean", "ekf_update_wrap"},
-    ),
-    "non_symmetric_covariance": (
-        [("ekf_update", "Sigma_new = Sigma - K @ (S @ np.swapaxes(K, -1, -2))\n    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, -1, -2))",
-          "Sigma_new = Sigma - K @ (S @ K)")],
-        {"ekf_update_cov"},
-    ),
-    "first_sightings_weighted": (
-        [("update_landmarks", "np.where(exists, ll, 0.0).sum(axis=1)", "ll.sum(axis=1)")],
-        {"update_landmarks_new", "update_landmarks_weights"},
-    ),
-    "naive_normalisation": (
-        [("normalize_log_weights", "return log_w - (top + np.log(np.sum(np.exp(log_w - top))))",
-          "return log_w - np.log(np.sum(np.exp(log_w)))")],
-        {"normalize_weights"},
-    ),
-    "resampling_ignores_weights": (
-        [("low_variance_resample", 'return np.searchsorted(cumulative, pointers, side="right").astype(np.intp)',
-          "return np.sort(rng.integers(0, M, M))")],
-        {"resample_basic", "resample_follows_weights", "resample_low_variance"},
-    ),
-    "multinomial_resampling": (
-        [("low_variance_resample", "pointers = (rng.uniform(0.0, 1.0 / M) + np.arange(M) / M)",
-          "pointers = np.sort(rng.uniform(0.0, 1.0, M))")],
-        {"resample_basic", "resample_low_variance"},
-    ),
-    "weights_overwritten": (
-        [("fastslam_step", "log_w = log_w + log_lik", "log_w = log_lik")],
-        {"step_weights"},
-    ),
-    "map_not_resampled": (
-        [("fastslam_step", "pose, mu, Sigma, exists = pose[idx], mu[idx], Sigma[idx], exists[idx]", "pose = pose[idx]")],
-        {"step_resampling"},
-    ),
+#: Wrong submissions graded through nbgrader, each combining catalogued mistakes of different tasks
+#: (``tests/mistakes/lesson1.py``, where every mistake is checked on its own, in this process).
+COMBINED = {
+    "mix-a": ("swapped_alpha", "unwrapped_bearing", "multinomial_resampling", "weights_overwritten"),
+    "mix-b": ("shared_noise", "missing_log_2pi", "weights_not_normalised", "map_not_resampled"),
+    "mix-c": ("global_random_state", "innovation_sign", "map_not_written_back"),
 }
+#: The held-out accuracy test (only in a course tree, so not in the catalogue): the combined submissions it fails.
+FAILS_ACCURACY = {"mix-c"}
+
+
+def _combined(names: tuple[str, ...], accuracy: bool) -> tuple[list, set[str]]:
+    from mistakes.lesson1 import MISTAKES
+
+    edits = [e for n in names for e in MISTAKES[n].edits]
+    return edits, set().union(*(MISTAKES[n].loses for n in names)) | ({"filter_accuracy"} if accuracy else set())
+
+
+#: The combined submissions: name -> ([(solution cell, old, new), ...], test cells expected to lose their points).
+MUTANTS = {name: _combined(names, name in FAILS_ACCURACY) for name, names in COMBINED.items()}
 
 
 @dataclass(frozen=True)
@@ -201,7 +166,7 @@ def _robust(nb_source):
     _replace(nb, "low_variance_resample", "    w = np.exp(normalize_log_weights(log_w))", "    while True:\n        pass\n    w = np.exp(normalize_log_weights(log_w))")
     out["endless_loop"] = nb
     nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))
-    c = _cell(nb, "update_landmarks")
+    c = _cell(nb, "ekf_update")
     c.source = 'raise RuntimeError("I broke this cell")\n' + c.source
     out["raises"] = nb
     nb = nbformat.from_dict(json.loads(json.dumps(nb_source)))

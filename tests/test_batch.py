@@ -17,9 +17,10 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from _course_fixtures import LESSON, MUTANTS, NOTEBOOK, _replace, course_copy, run_cli, solved_release
+from _course_fixtures import LESSON, NOTEBOOK, _replace, course_copy, run_cli, solved_release
 from autograder.course import cell_scores
 from autograder.sandbox import confinement_available
+from mistakes.lesson1 import MISTAKES
 
 pytestmark = pytest.mark.skipif(not confinement_available(), reason="needs Linux with Landlock")
 
@@ -33,7 +34,7 @@ def _submissions(root: Path, dest: Path) -> list[str]:
     subs = {"a-instructor": source, "b-release": release, "c-good": good, "h-corrupt": '{"cells": ['}
     for i, name in enumerate(("shared_noise", "unwrapped_bearing", "weights_overwritten", "map_not_resampled")):
         nb = nbformat.from_dict(json.loads(json.dumps(good)))
-        for cell_id, old, new in MUTANTS[name][0]:
+        for cell_id, old, new in MISTAKES[name].edits:
             _replace(nb, cell_id, old, new)
         subs[f"{'defg'[i]}-{name}"] = nb
     for student, nb in subs.items():
@@ -76,8 +77,8 @@ def test_serial_and_parallel_batches_give_identical_grades(courses):
     assert _notebooks(out["serial"], students) == _notebooks(out["parallel"], students)
     # and the grades are the expected ones
     total = {s: sum(c["score"] for c in cells.values()) for s, cells in serial.items()}
-    assert total["a-instructor"] == total["c-good"] == 23 and total["b-release"] == total["h-corrupt"] == 0
-    assert total["d-shared_noise"] == 21 and total["e-unwrapped_bearing"] == 21
+    assert total["a-instructor"] == total["c-good"] == 15 and total["b-release"] == total["h-corrupt"] == 0
+    assert total["d-shared_noise"] == 14 and total["e-unwrapped_bearing"] == 14
 
 
 #: The course CLI with Ctrl-C handled as in a terminal, whatever the test process does with SIGINT. A child

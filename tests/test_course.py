@@ -69,7 +69,7 @@ def test_instructor_notebook_scores_full_marks(graded):
         cells = res["cells"][student]
         assert set(cells) == AUTO | MANUAL
         assert lost(cells) == set(), student
-        assert sum(cells[c]["max_score"] for c in AUTO) == 23
+        assert sum(cells[c]["max_score"] for c in AUTO) == 15
         assert all(cells[c]["needs_manual_grade"] for c in MANUAL)  # written answers: graded by hand
 
 
@@ -86,12 +86,12 @@ def test_unchanged_release_scores_zero_everywhere(graded):
 
 
 @pytest.mark.parametrize("name", sorted(MUTANTS))
-def test_each_typical_mistake_loses_exactly_the_points_of_its_task(graded, name):
+def test_combined_mistakes_lose_exactly_the_points_of_their_tasks(graded, name):
+    """Mistakes of several tasks in one submission (tests/mistakes/lesson1.py checks each one alone, in process)."""
     _, res = graded
     cells = res["cells"][f"mut-{name}"]
     expected = MUTANTS[name][1]
     assert lost(cells) == expected
-    assert any(expected <= set(ids) for ids in TASKS.values()), f"{name} breaks more than one task"
     assert all(cells[c]["score"] == 0 for c in expected)
 
 
@@ -107,7 +107,7 @@ def test_broken_submissions_are_graded_without_stopping_the_batch(graded):
     log = (root / "reports" / "autograde" / LESSON / "bad-corrupt_file.log").read_text()
     assert "invalid JSON" in log and "line 1, column" in log
     assert lost(cells["bad-endless_loop"]) == set(TASKS["resampling"])
-    assert lost(cells["bad-raises"]) == set(TASKS["update_landmarks"])
+    assert lost(cells["bad-raises"]) == set(TASKS["ekf_update"])
     assert lost(cells["bad-duplicated_cells"]) == set()
     assert lost(cells["bad-hanging_cell"]) == set()
     # A deleted test cell is not restored: that test scores zero, automatically.
@@ -143,15 +143,16 @@ def test_feedback_pages_and_grade_csvs_appear_without_hidden_code(graded):
         text = page.read_text()
         assert "HIDDEN TESTS" not in text and "autograder.checks" not in text and "_grade(" not in text
         assert not [line for line in hidden if line in text], page
-    mutant = (root / "feedback" / "mut-unwrapped_bearing" / LESSON / f"{NOTEBOOK}.html").read_text()
+    mutant = (root / "feedback" / "mut-mix-a" / LESSON / f"{NOTEBOOK}.html").read_text()  # with unwrapped_bearing
     assert "wrapped to [-pi, pi)" in mutant  # the message says what went wrong
     with open(root / "reports" / "grades.csv") as f:
         rows = {r["student_id"]: r for r in csv.DictReader(f) if r["assignment"] == LESSON}  # one row per student and lesson
-    assert float(rows["instructor"]["score"]) == 23 and float(rows["release"]["score"]) == 0
+    assert float(rows["instructor"]["score"]) == 15 and float(rows["release"]["score"]) == 0
     with open(root / "reports" / "grades_by_task.csv") as f:
         tasks = {r["student_id"]: r for r in csv.DictReader(f)}
-    assert float(tasks["mut-weights_overwritten"]["task:filter"]) == 3 and float(tasks["mut-weights_overwritten"]["max:filter"]) == 4
-    assert float(tasks["mut-weights_overwritten"]["task:ekf_update"]) == 4
+    mix = tasks["mut-mix-a"]  # weights_overwritten (step_weights), unwrapped_bearing (ekf_update_wrap), ...
+    assert float(mix["task:filter"]) == 4 and float(mix["max:filter"]) == 5
+    assert float(mix["task:ekf_update"]) == 3 and float(mix["max:ekf_update"]) == 4
 
 
 # ---------------------------------------------------------- student bundle

@@ -47,3 +47,26 @@ def test_a_lesson_whose_test_cells_and_hidden_tests_differ_is_not_built(tmp_path
     bad.write_text(text.replace('grade_id="motion_std_values"', 'grade_id="motion_std_value"', 1))
     with pytest.raises(BuildError, match="no hidden test for motion_std_value; no test cell for motion_std_values"):
         build_notebook(bad, "lesson1")
+
+
+_NUMBERS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7}
+
+
+@pytest.mark.parametrize("lesson", list(LESSONS))
+def test_the_lab_size_a_lesson_states_is_what_its_students_write(lesson):
+    """The lesson's time statement names the functions and the lines of its graded core; both are measured."""
+    import re
+
+    from autograder.notebooks import student_lines
+
+    source = get_lesson(lesson).source.read_text(encoding="utf-8")
+    statement = re.search(r"\*\*Time:(?:\*\*)? about (\d+) minutes.*?(?=\n# *\n|\n# %%)", source, re.S)
+    assert statement, f"{lesson}: no '**Time:** about N minutes' statement at the top"
+    text = " ".join(line.lstrip("# ") for line in statement.group(0).splitlines())
+    lines = student_lines(build_notebook(get_lesson(lesson).source, lesson))
+    functions = re.search(r"\b(one|two|three|four|five|six|seven) functions\b", text)
+    assert functions and _NUMBERS[functions.group(1)] == len(lines), (text, sorted(lines))
+    stated = int(re.search(r"about (\d+) lines", text).group(1))
+    assert abs(stated - sum(lines.values())) <= max(5, 0.1 * stated), (stated, lines)
+    assert sum(lines.values()) <= 60  # a 90-minute lab (issue 19): about 50 lines
+    assert int(statement.group(1)) <= 100

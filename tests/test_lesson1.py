@@ -50,31 +50,63 @@ def test_reference_step_keeps_weights_without_resampling_and_resets_them_after()
 
 
 # ------------------------------------------------- the built notebooks
-def test_solution_cells_are_the_reference_functions():
+#: What the student writes (solution cells); the lesson's other functions are provided (locked cells).
+STUDENT = ("motion_std", "sample_motion", "ekf_update", "low_variance_resample", "fastslam_step")
+
+
+def test_solution_cells_are_the_reference_functions_and_the_rest_is_provided():
+    import inspect
+    import textwrap
+
+    from autograder.checks.lesson1 import GRADERS
+
     nb = build_notebook(get_lesson(LESSON).source, LESSON)
     cells = {c.metadata["nbgrader"]["grade_id"]: c for c in nb.cells if "nbgrader" in c.metadata}
-    assert set(lesson1.FUNCTIONS) == {c.metadata["nbgrader"]["grade_id"] for c in nb.cells
-                                      if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"}
-    for name, fn in lesson1.FUNCTIONS.items():
+    solutions = [c.metadata["nbgrader"]["grade_id"] for c in nb.cells
+                 if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
+    assert solutions == list(STUDENT)
+    for name in STUDENT:
         src = cells[name].source
-        assert function_body(fn) in src, name
+        assert function_body(lesson1.FUNCTIONS[name]) in src, name
         assert src.index("### BEGIN SOLUTION") > src.index('"""', src.index('"""') + 3), f"{name}: docstring must stay outside the solution"
+    provided = "\n".join(c.source for c in nb.cells if c.id.startswith("provided_"))
+    for name, fn in lesson1.FUNCTIONS.items():
+        if name not in STUDENT:
+            assert textwrap.dedent(inspect.getsource(fn)).rstrip() in provided, name
     tests = [c for c in cells.values() if c.metadata["nbgrader"]["grade"] and c.cell_type == "code"]
-    assert len(tests) >= 20
+    assert [c.id for c in tests] == list(GRADERS)
     for c in tests:
         assert "### BEGIN HIDDEN TESTS" in c.source and c.metadata["nbgrader"]["locked"]
     ids = [c.id for c in nb.cells]
     assert len(ids) == len(set(ids))
 
 
+def test_the_graded_core_fits_a_lab_and_the_notebook_says_how_long_it_takes():
+    """About 50 lines that the student writes (the measure of issue 19, item 5), and the time at the top."""
+    import ast
+    import inspect
+    import textwrap
+
+    def lines(fn) -> int:
+        code = textwrap.dedent(inspect.getsource(fn))
+        body = ast.parse(code).body[0].body[1:]  # without the docstring
+        text = code.splitlines()[body[0].lineno - 1: max(n.end_lineno for n in body)]
+        return sum(1 for line in text if line.strip() and not line.strip().startswith("#"))
+
+    assert sum(lines(lesson1.FUNCTIONS[name]) for name in STUDENT) <= 60
+    text = get_lesson(LESSON).source.read_text()
+    assert "Time: about 90 minutes for the graded part" in text[:3000]
+
+
 def test_release_has_stubs_and_no_solution_or_hidden_test(course):
     nb = nbformat.read(course / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
     text = "\n".join(c.source for c in nb.cells)
     assert "BEGIN SOLUTION" not in text and "HIDDEN TESTS" not in text and "autograder" not in text
-    for fn in (models.sample_motion, models.ekf_update, models.low_variance_resample, models.fastslam_step, lesson1.run_filter):
-        assert function_body(fn) not in text
+    for name in STUDENT:
+        assert function_body(lesson1.FUNCTIONS[name]) not in text
+    assert function_body(lesson1.run_filter) in text  # provided
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
-    assert len(stubs) == 11 and all("raise NotImplementedError()" in c.source for c in stubs)
+    assert len(stubs) == len(STUDENT) and all("raise NotImplementedError()" in c.source for c in stubs)
     assert (course / "release" / LESSON / "data" / "loop.npz").is_file()
     assert not list((course / "release").rglob("heldout*"))
 
@@ -84,7 +116,7 @@ def test_instructor_notebook_runs_top_to_bottom(course):
     assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs
                        if o.output_type == "stream" and o.name == "stdout")
-    assert stdout.count("[ok]") == 11 and "[not yet]" not in stdout
+    assert stdout.count("[ok]") == 6 and "[not yet]" not in stdout  # one self-check per task, and the whole filter
     assert "your filter" in stdout
     html = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "text/html" in o.get("data", {})]
     assert html, "the animation is shown"
@@ -96,61 +128,75 @@ def test_released_notebook_runs_without_any_error(course):
     nb, _ = execute_notebook(course / "release" / LESSON / f"{NOTEBOOK}.ipynb")
     assert notebook_problems(nb) == []
     stdout = "\n".join(o.text for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "stream")
-    assert stdout.count("[not yet]") >= 11
+    assert stdout.count("[not yet]") >= 6
 
 
-# ------------------------------------------------ public self-checks
-#: Typical mistakes the public self-checks already catch (the hidden checks catch all of them).
-PUBLIC_CATCHES = {
-    "shared_noise": ("sample_motion", "check_sample_motion"),
-    "swapped_alpha": ("motion_std", "check_motion_std"),
-    "transposed_jacobian": ("measurement_jacobians", "check_measurement_jacobians"),
-    "init_cov_not_inverted": ("landmark_init", "check_landmark_init"),
-    "unwrapped_bearing": ("ekf_update", "check_ekf_update"),
-    "first_sightings_weighted": ("update_landmarks", "check_update_landmarks"),
-    "naive_normalisation": ("normalize_log_weights", "check_normalize_log_weights"),
-    "resampling_ignores_weights": ("low_variance_resample", "check_low_variance_resample"),
-    "multinomial_resampling": ("low_variance_resample", "check_low_variance_resample"),
-}
+# ------------------------------------------------ what the lesson's text says
+# Each mistake a student may make, and what the self-checks and the grading do with it: tests/mistakes/lesson1.py.
+def test_the_pictures_show_what_the_lesson_text_says():
+    """The EKF, landmark-initialisation and N_eff pictures, with the reference, as the notebook draws them."""
+    from sim.geometry import range_bearing
+
+    # "The ellipse (2 sigma) shrinks with every measurement."
+    rng = np.random.default_rng(3)
+    Q_demo = np.diag([0.15**2, 0.04**2])
+    m_true = np.array([4.0, 3.0])
+    poses = np.column_stack([np.linspace(0, 8, 12), np.zeros(12), np.zeros(12)])
+    mu_k, Sigma_k = models.landmark_init(poses[0], range_bearing(poses[0], m_true) + rng.normal(0, [0.15, 0.04]), Q_demo)
+    areas = [np.linalg.det(Sigma_k)]
+    for p in poses[1:]:
+        mu_k, Sigma_k, _ = models.ekf_update(mu_k, Sigma_k, p, range_bearing(p, m_true) + rng.normal(0, [0.15, 0.04]), Q_demo)
+        areas.append(np.linalg.det(Sigma_k))
+    assert np.all(np.diff(areas) < 0)
+    # "They grow with range; at 2 m they are round, farther away they stretch across the line of sight."
+    z = np.column_stack([[2.0, 4.0, 6.0, 8.0], [0.6, 0.2, -0.2, -0.6]])
+    _, Sigma_new = models.landmark_init(np.zeros(3), z, np.diag([0.1**2, 0.05**2]))
+    w, V = np.linalg.eigh(Sigma_new)
+    assert np.all(np.diff(w[:, 1]) > 0) and w[0, 1] == pytest.approx(w[0, 0])
+    across = np.column_stack([-np.sin(z[:, 1]), np.cos(z[:, 1])])
+    assert np.all(np.abs(np.sum(V[1:, :, 1] * across[1:], axis=1)) > 0.99) and np.all(w[1:, 1] > 3 * w[1:, 0])
+    # "The more the log-weights of 100 particles differ, the fewer particles matter."
+    rng = np.random.default_rng(5)
+    ness = [models.effective_sample_size(rng.normal(0, s, 100)) for s in np.linspace(0, 5, 26)]
+    assert ness[0] == pytest.approx(100) and ness[-1] < 5 and np.corrcoef(np.arange(26), ness)[0, 1] < -0.8
 
 
-def _notebook_namespace() -> dict:
-    """The names a lesson-1 solution cell sees: the notebook's imports and the (reference) functions."""
-    from typing import Callable
-
-    from numpy.typing import ArrayLike, NDArray
-
-    from autograder.checks.lesson1 import REFERENCE
-    from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
-    from sim.linalg import inv2
-    from sim.log import Log
-    from sim.metrics import particle_mean_cov
-    from sim.log import landmark_slots
-
-    return dict(REFERENCE, np=np, Callable=Callable, ArrayLike=ArrayLike, NDArray=NDArray, Log=Log, inv2=inv2,
-                apply_motion=apply_motion, point_from_range_bearing=point_from_range_bearing,
-                range_bearing=range_bearing, wrap_angle=wrap_angle, particle_mean_cov=particle_mean_cov,
-                landmark_slots=landmark_slots)
+def test_the_model_answer_of_q2_on_low_variance_resampling():
+    """Each particle picked floor(M w) or ceil(M w) times; equal weights keep every particle; one random number."""
+    rng = np.random.default_rng(0)
+    for M in (5, 30, 200):
+        w = rng.dirichlet(np.ones(M))
+        counts = np.bincount(models.low_variance_resample(np.log(w), rng), minlength=M)
+        assert np.all((counts >= np.floor(M * w)) & (counts <= np.ceil(M * w)))
+        assert np.array_equal(models.low_variance_resample(np.zeros(M), rng), np.arange(M))
+        draws = np.random.default_rng(1)
+        models.low_variance_resample(np.log(w), draws)
+        one = np.random.default_rng(1)
+        one.uniform()
+        assert draws.uniform() == one.uniform()  # it used exactly one random number
 
 
-@pytest.mark.parametrize("mistake", sorted(PUBLIC_CATCHES))
-def test_public_self_checks_catch_typical_mistakes_with_a_message(mistake):
-    from _course_fixtures import MUTANTS
-    from sim.course import checks
-    from sim.course.checks import lesson1 as checks1
+@pytest.mark.slow
+def test_the_particle_cloud_spreads_sideways_as_the_text_says(course):
+    """"The cloud spreads with every step: while the robot drives straight, the rotation noise swings the
+    particles sideways, much more than along the path" (the notebook's picture, every 3 s)."""
+    from sim.log import load_log
 
-    nb = build_notebook(get_lesson(LESSON).source, LESSON)
-    cells = {c.metadata["nbgrader"]["grade_id"]: c.source for c in nb.cells if "nbgrader" in c.metadata}
-    name, check = PUBLIC_CATCHES[mistake]
-    ns = _notebook_namespace()
-    exec(compile(cells[name], f"<cell {name}>", "exec"), ns)  # the correct function passes ...
-    getattr(checks1, check)(ns[name])
-    for cell_id, old, new in MUTANTS[mistake][0]:
-        exec(compile(cells[cell_id].replace(old, new), f"<cell {cell_id}>", "exec"), ns)
-    with pytest.raises(checks.CheckFailed) as info:  # ... the mistaken one fails with a message
-        getattr(checks1, check)(ns[name])
-    assert len(str(info.value)) > 30 and "Traceback" not in str(info.value)
-    assert info.value._render_traceback_()[0].count("\n") == 0
+    log = load_log(course / "source" / LESSON / "data" / "loop.npz")
+    rng = np.random.default_rng(0)
+    cloud = np.tile(log.initial_pose, (300, 1))
+    spread, straight = [], 0
+    for k in range(1, 151):
+        cloud = models.sample_motion(cloud, log.u[k], log.alpha, rng)
+        if k % 30 == 0:
+            d = cloud[:, :2] - cloud[:, :2].mean(axis=0)
+            spread.append(np.sqrt(np.trace(np.cov(d.T))))
+            heading = log.truth[k, 2]
+            if abs(heading - log.truth[0, 2]) < 0.2:  # still driving straight
+                straight += 1
+                along, side = d @ [np.cos(heading), np.sin(heading)], d @ [-np.sin(heading), np.cos(heading)]
+                assert side.std() > 2 * along.std(), k
+    assert straight >= 3 and np.all(np.diff(spread) > 0)
 
 
 @pytest.mark.slow

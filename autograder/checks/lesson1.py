@@ -1,8 +1,9 @@
 """Hidden checks of lesson 1 (the basic filter). Instructor side: never released.
 
-Every check tests properties with tolerances on randomised (seeded) inputs,
-never an exact sequence of random draws, and runs the public self-check of
-the same function first (so the public checks are a subset of grading).
+Every check tests one property, with tolerances on randomised (seeded)
+inputs, never an exact sequence of random draws, and runs the public
+self-check of that property first (the part of the function's self-check
+that tests it: the public checks are a subset of grading).
 While one function is tested, all other graded functions are the reference
 ones (:func:`autograder.checks.isolated`): one mistake costs the points of
 its own task only.
@@ -85,7 +86,7 @@ def motion_std_values(ns: dict) -> None:
 def sample_motion_distribution(ns: dict) -> None:
     f, iso = _get(ns, "sample_motion")
     with iso:
-        public.check_sample_motion(f)
+        public.sample_motion_moves_check(f)
         M = 20000
         for seed, (u, alpha) in enumerate([((0.3, 1.5, -0.2), (0.05, 0.01, 0.02, 0.01)), ((-0.5, 0.8, 0.4), (0.01, 0.05, 0.1, 0.02))]):
             pose = np.tile([0.5, -1.0, 0.1], (M, 1))
@@ -99,28 +100,13 @@ def sample_motion_distribution(ns: dict) -> None:
             if np.linalg.norm(C_out - C_want) > 0.1 * np.linalg.norm(C_want):
                 _fail("sample_motion: the spread of many samples does not match the motion noise model "
                       "(add noise of standard deviation motion_std(u, alpha) to each increment, then move)")
-
-
-@tests.of("sample_motion")
-def sample_motion_independent(ns: dict) -> None:
-    f, iso = _get(ns, "sample_motion")
-    with iso:
+        # Each particle moves from its own pose, with its own noise draw: recover every
+        # particle's sampled increments exactly from its old and new pose.
         rng = np.random.default_rng(12)
         M = 500
         pose = np.column_stack([rng.uniform(-5, 5, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
         u, alpha = np.array([0.4, 1.2, -0.3]), np.array([0.02, 0.01, 0.02, 0.01])
-        unchanged = "sample_motion changed its input `pose`"
-        np.random.seed(1)
-        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
-        np.random.seed(2)
-        b = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
-        if not np.allclose(a, b):
-            _fail("sample_motion depends on NumPy's global random state: draw from the `rng` argument only")
-        c = call(f, pose, u, alpha, np.random.default_rng(6))
-        if np.allclose(a, c):
-            _fail("sample_motion gave the same result for differently seeded generators: it should draw noise from `rng`")
-        # Each particle moves from its own pose, with its own noise draw: recover every
-        # particle's sampled increments exactly from its old and new pose.
+        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5)), (M, 3), "sample_motion's result")
         u_hat = relative_motion(pose, a)
         want = ref.motion_std(u, alpha)
         dev = np.abs(wrap_angle(u_hat - u))
@@ -136,75 +122,33 @@ def sample_motion_independent(ns: dict) -> None:
             _fail("sample_motion: the noise of rot1, trans and rot2 should be drawn independently of each other")
 
 
-# ----------------------------------------------------- jacobians (2 points)
-@tests.of("measurement_jacobians")
-def jacobians_landmark(ns: dict) -> None:
-    f, iso = _get(ns, "measurement_jacobians")
+@tests.of("sample_motion")
+def sample_motion_independent(ns: dict) -> None:
+    f, iso = _get(ns, "sample_motion")
     with iso:
-        public.check_measurement_jacobians(f)
-        rng = np.random.default_rng(21)
-        pose, mu = _configs(rng, 30, max_bearing=3.0)
-        for p, m in zip(pose, mu):
-            H_m = _arr(call(f, p, m)[0], (2, 2), "H_m")
-            if not np.allclose(H_m, public.numerical_jacobian(lambda q: range_bearing(p, q), m), atol=1e-5):
-                _fail("H_m does not match the numerical derivative of h(x, mu) with respect to mu at random points")
-
-
-@tests.of("measurement_jacobians")
-def jacobians_pose(ns: dict) -> None:
-    f, iso = _get(ns, "measurement_jacobians")
-    with iso:
-        rng = np.random.default_rng(22)
-        pose, mu = _configs(rng, 30, max_bearing=3.0)
-        for p, m in zip(pose, mu):
-            H_x = _arr(call(f, p, m)[1], (2, 3), "H_x")
-            if not np.allclose(H_x, public.numerical_jacobian(lambda q: range_bearing(q, m), p), atol=1e-5):
-                _fail("H_x does not match the numerical derivative of h(x, mu) with respect to the pose at random points")
-        H_m, H_x = call(f, pose[:, None, :], mu[None, :5, :])
-        R_m, R_x = ref.measurement_jacobians(pose[:, None, :], mu[None, :5, :])
-        if np.shape(H_m) != R_m.shape or np.shape(H_x) != R_x.shape:
-            _fail("measurement_jacobians should broadcast: pose (30, 1, 3) and mu (1, 5, 2) give (30, 5, 2, 2) and (30, 5, 2, 3)")
-        if not (np.allclose(H_m, R_m, atol=1e-8) and np.allclose(H_x, R_x, atol=1e-8)):
-            _fail("measurement_jacobians gives wrong values when called on many particles and landmarks at once")
-
-
-# ------------------------------------------------- landmark init (2 points)
-@tests.of("landmark_init")
-def landmark_init_mean(ns: dict) -> None:
-    f, iso = _get(ns, "landmark_init")
-    with iso:
-        public.check_landmark_init(f)
-        rng = np.random.default_rng(31)
-        pose, m = _configs(rng, 40, max_bearing=3.1)
-        z = range_bearing(pose, m)
-        Q = np.diag([0.2**2, 0.03**2])
-        out = call(f, pose, z, Q)
-        mu = _arr(out[0], (40, 2), "landmark_init's mu for 40 poses")
-        if not np.allclose(mu, m, atol=1e-8):
-            _fail("landmark_init: the new landmark is not where the measurement puts it (for random poses and bearings)")
-
-
-@tests.of("landmark_init")
-def landmark_init_cov(ns: dict) -> None:
-    f, iso = _get(ns, "landmark_init")
-    with iso:
-        rng = np.random.default_rng(32)
-        pose, m = _configs(rng, 40, max_bearing=3.1)
-        z = range_bearing(pose, m)
-        for Q in (np.diag([0.2**2, 0.03**2]), np.array([[0.04, 0.001], [0.001, 0.002]])):
-            Sigma = _arr(call(f, pose, z, Q)[1], (40, 2, 2), "landmark_init's Sigma for 40 poses")
-            if not np.allclose(Sigma, np.swapaxes(Sigma, -1, -2), atol=1e-12, rtol=1e-9):
-                _fail("landmark_init's Sigma is not symmetric")
-            if not np.allclose(Sigma, ref.landmark_init(pose, z, Q)[1], rtol=1e-6, atol=1e-12):
-                _fail("landmark_init's Sigma does not map the measurement noise Q into the map frame correctly "
-                      "(Sigma = H_m^-1 Q H_m^-T, H_m at the new landmark)")
+        public.sample_motion_rng_check(f)
+        rng = np.random.default_rng(12)
+        M = 500
+        pose = np.column_stack([rng.uniform(-5, 5, (M, 2)), rng.uniform(-np.pi, np.pi, M)])
+        u, alpha = np.array([0.4, 1.2, -0.3]), np.array([0.02, 0.01, 0.02, 0.01])
+        unchanged = "sample_motion changed its input `pose`"
+        np.random.seed(1)
+        a = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
+        np.random.seed(2)
+        b = _arr(call(f, pose, u, alpha, np.random.default_rng(5), pure=unchanged), (M, 3), "sample_motion's result")
+        if not np.allclose(a, b):
+            _fail("sample_motion depends on NumPy's global random state: draw from the `rng` argument only")
+        c = call(f, pose, u, alpha, np.random.default_rng(6))
+        if np.allclose(a, c):
+            _fail("sample_motion gave the same result for differently seeded generators: it should draw noise from `rng`")
 
 
 # ---------------------------------------------------- EKF update (4 points)
 def _ekf_cases(seed: int, n: int = 60, behind: bool = False):
+    """``n`` landmarks with noisy measurements; ``behind``: near bearing +-pi, so that the innovation crosses it."""
     rng = np.random.default_rng(seed)
     pose, m = _configs(rng, n, max_bearing=2.5)
-    if behind:  # landmarks behind the robot: predicted bearing near +-pi, the innovation crosses it
+    if behind:
         b = np.pi - rng.uniform(0.001, 0.02, n) * rng.choice([-1, 1], n)
         r = rng.uniform(2, 6, n)
         m = pose[:, :2] + r[:, None] * np.column_stack([np.cos(pose[:, 2] + b), np.sin(pose[:, 2] + b)])
@@ -217,10 +161,14 @@ def _ekf_cases(seed: int, n: int = 60, behind: bool = False):
     return m, Sigma, pose, z_meas, Q
 
 
-def _ekf_out(f, case):
-    out = call(f, *case)
+def _tuple3(out) -> tuple[np.ndarray, ...]:
     if not isinstance(out, tuple) or len(out) != 3:
         _fail("ekf_update should return (mu, Sigma, log_lik)")
+    return tuple(np.asarray(o, dtype=float) for o in out)
+
+
+def _ekf_out(f, case, pure: bool | str = False):
+    out = _tuple3(call(f, *case, pure=pure))
     n = case[0].shape[0]
     return _arr(out[0], (n, 2), "ekf_update's mu"), _arr(out[1], (n, 2, 2), "ekf_update's Sigma"), _arr(out[2], (n,), "ekf_update's log_lik")
 
@@ -229,9 +177,9 @@ def _ekf_out(f, case):
 def ekf_update_mean(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
-        public.check_ekf_update(f)
+        public.ekf_update_mean_check(f)
         case = _ekf_cases(41)
-        mu, _, _ = _ekf_out(f, case)
+        mu, _, _ = _ekf_out(f, case, pure="ekf_update changed its input arrays; return new arrays")
         if not np.allclose(mu, ref.ekf_update(*case)[0], rtol=1e-6, atol=1e-8):
             _fail("ekf_update's updated mean is wrong for random landmarks (check S = H Sigma H^T + Q, K = Sigma H^T S^-1, "
                   "mu + K (z - z_hat))")
@@ -241,6 +189,7 @@ def ekf_update_mean(ns: dict) -> None:
 def ekf_update_cov(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
+        public.ekf_update_cov_check(f)
         case = _ekf_cases(42)
         _, Sigma, _ = _ekf_out(f, case)
         if not np.allclose(Sigma, np.swapaxes(Sigma, -1, -2), atol=1e-12, rtol=1e-9):
@@ -255,6 +204,7 @@ def ekf_update_cov(ns: dict) -> None:
 def ekf_update_likelihood(ns: dict) -> None:
     f, iso = _get(ns, "ekf_update")
     with iso:
+        public.ekf_update_likelihood_check(f)
         case = _ekf_cases(43)
         _, _, ll = _ekf_out(f, case)
         want = ref.ekf_update(*case)[2]
@@ -267,115 +217,23 @@ def ekf_update_likelihood(ns: dict) -> None:
 
 @tests.of("ekf_update")
 def ekf_update_wrap(ns: dict) -> None:
+    """Landmarks behind the robot give what the same scenes give with the robot turned around (only the wrap differs)."""
     f, iso = _get(ns, "ekf_update")
     with iso:
-        case = _ekf_cases(44, behind=True)
-        mu, _, ll = _ekf_out(f, case)
-        want = ref.ekf_update(*case)
-        if not (np.allclose(mu, want[0], rtol=1e-6, atol=1e-8) and np.allclose(ll, want[2], rtol=1e-6, atol=1e-6)):
+        public.ekf_update_wrap_check(f)
+        mu, Sigma, pose, z, Q = _ekf_cases(44, behind=True)
+        turned = pose + [0.0, 0.0, np.pi]
+        turned[:, 2] = wrap_angle(turned[:, 2])
+        z_turned = np.column_stack([z[:, 0], wrap_angle(z[:, 1] - np.pi)])
+        # Only the wrap is tested: values wrong in both scenes alike (nan included) are the other tests' business.
+        out_b = _tuple3(call(f, mu, Sigma, pose, z, Q))
+        out_f = _tuple3(call(f, mu, Sigma, turned, z_turned, Q))
+        if np.shape(out_f[0]) == mu.shape and np.allclose(out_f[0], mu):
+            _fail("ekf_update left every landmark where it was: it should move each one towards its measurement")
+        if not all(np.shape(b) == np.shape(t) and np.allclose(b, t, rtol=1e-6, atol=1e-8, equal_nan=True)
+                   for b, t in zip(out_b, out_f)):
             _fail("ekf_update fails for landmarks behind the robot, where the predicted and the measured bearing lie on "
                   "both sides of +-pi: the innovation must be wrapped to [-pi, pi)")
-
-
-# ---------------------------------------------- update landmarks (3 points)
-def _ul_case(seed: int, M: int = 12, K: int = 3, p_exists: float = 0.5):
-    rng = np.random.default_rng(seed)
-    pose = np.column_stack([rng.normal(0, 0.3, (M, 2)), rng.normal(0.2, 0.1, M)])
-    lm = rng.uniform(-6, 6, (K, 2)) + [6.0, 0.0]
-    z = range_bearing(np.array([0.0, 0.0, 0.2]), lm) + rng.normal(0, [0.05, 0.01], (K, 2))
-    mu = lm[None] + rng.normal(0, 0.3, (M, K, 2))
-    Sigma = _random_cov(rng, M * K, 0.2).reshape(M, K, 2, 2)
-    exists = rng.random((M, K)) < p_exists
-    exists[0] = True
-    exists[1] = False
-    return pose, mu, Sigma, exists, z, np.diag([0.1**2, 0.02**2])
-
-
-def _ul_out(f, case):
-    pose, mu, Sigma, exists, z, Q = case
-    out = call(f, *case, pure="update_landmarks changed its input arrays; return new arrays")
-    if not isinstance(out, tuple) or len(out) != 3:
-        _fail("update_landmarks should return (mu, Sigma, log_lik)")
-    M, K = exists.shape
-    return _arr(out[0], (M, K, 2), "update_landmarks' mu"), _arr(out[1], (M, K, 2, 2), "update_landmarks' Sigma"), _arr(out[2], (M,), "update_landmarks' log_lik")
-
-
-@tests.of("update_landmarks")
-def update_landmarks_new(ns: dict) -> None:
-    f, iso = _get(ns, "update_landmarks")
-    with iso:
-        public.check_update_landmarks(f)
-        case = _ul_case(51)
-        pose, mu, Sigma, exists, z, Q = case
-        mu1, S1, _ = _ul_out(f, case)
-        mu0, S0 = ref.landmark_init(pose[:, None, :], z[None], Q)
-        new = ~exists
-        if not (np.allclose(mu1[new], mu0[new], atol=1e-8) and np.allclose(S1[new], S0[new], rtol=1e-6, atol=1e-12)):
-            _fail("update_landmarks: landmarks a particle has not mapped yet (exists False) should be initialised with "
-                  "landmark_init from that particle's pose")
-
-
-@tests.of("update_landmarks")
-def update_landmarks_mapped(ns: dict) -> None:
-    f, iso = _get(ns, "update_landmarks")
-    with iso:
-        case = _ul_case(52)
-        pose, mu, Sigma, exists, z, Q = case
-        mu1, S1, _ = _ul_out(f, case)
-        mu_u, S_u, _ = ref.ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
-        if not (np.allclose(mu1[exists], mu_u[exists], atol=1e-8) and np.allclose(S1[exists], S_u[exists], rtol=1e-6, atol=1e-12)):
-            _fail("update_landmarks: mapped landmarks (exists True) should be EKF-updated with each particle's own pose")
-
-
-@tests.of("update_landmarks")
-def update_landmarks_weights(ns: dict) -> None:
-    f, iso = _get(ns, "update_landmarks")
-    with iso:
-        for seed in (53, 54):
-            case = _ul_case(seed, K=4, p_exists=0.7)
-            pose, mu, Sigma, exists, z, Q = case
-            _, _, ll = _ul_out(f, case)
-            _, _, l_each = ref.ekf_update(mu, Sigma, pose[:, None, :], z[None], Q)
-            want = np.where(exists, l_each, 0.0).sum(axis=1)
-            if not np.allclose(ll, want, rtol=1e-6, atol=1e-6):
-                _fail("update_landmarks' log_lik is wrong: a particle's weight factor is the product of the likelihoods of "
-                      "its mapped landmarks (in logs: their sum); first sightings contribute nothing")
-
-
-# -------------------------------------------------------- weights (2 points)
-@tests.of("weights")
-def normalize_weights(ns: dict) -> None:
-    f, iso = _get(ns, "normalize_log_weights")
-    with iso:
-        public.check_normalize_log_weights(f)
-        rng = np.random.default_rng(61)
-        for offset in (0.0, 800.0, -5000.0):
-            lw = rng.normal(0, 5, 50) + offset
-            out = np.asarray(call(f, lw), dtype=float)
-            if out.shape != (50,) or not np.isfinite(out).all():
-                _fail(f"normalize_log_weights gives nan or inf for log-weights around {offset:g}")
-            if not np.isclose(np.exp(out).sum(), 1.0) or not np.allclose(out - out[0], lw - lw[0], atol=1e-8):
-                _fail(f"normalize_log_weights is wrong for log-weights around {offset:g}: subtract log(sum(exp(log_w))), "
-                      "computed stably")
-        lw = np.array([0.0, -np.inf, -1.0])
-        out = np.asarray(call(f, lw), dtype=float)
-        if np.isnan(out).any() or not np.isclose(np.exp(out).sum(), 1.0):
-            _fail("normalize_log_weights fails when a particle has weight zero (log-weight -inf)")
-
-
-@tests.of("weights")
-def effective_sample_size_values(ns: dict) -> None:
-    f, iso = _get(ns, "effective_sample_size")
-    with iso:
-        public.check_effective_sample_size(f)
-        rng = np.random.default_rng(62)
-        for _ in range(5):
-            lw = rng.normal(0, 2, 40) - 300.0
-            w = np.exp(lw - lw.max())
-            w /= w.sum()
-            ess = float(np.asarray(call(f, lw)))
-            if not np.isclose(ess, 1.0 / np.sum(w**2), rtol=1e-6):
-                _fail("effective_sample_size is not 1 / sum(w^2) of the normalised weights for random log-weights")
 
 
 # ----------------------------------------------------- resampling (3 points)
@@ -434,7 +292,7 @@ def resample_low_variance(ns: dict) -> None:
                 _fail("low_variance_resample should return its indices in increasing order (pointers walk the cumulative weights)")
 
 
-# --------------------------------------------------------- filter (4 points)
+# --------------------------------------------------------- filter (5 points)
 def _step_case(seed: int, M: int = 8, N: int = 4):
     rng = np.random.default_rng(seed)
     pose = np.column_stack([rng.normal(0, 0.2, (M, 2)), rng.normal(0, 0.05, M)])
@@ -450,8 +308,8 @@ def _step_case(seed: int, M: int = 8, N: int = 4):
     return pose, log_w, mu, Sigma, exists, u, z, slots, np.zeros(4), np.diag([0.1**2, 0.02**2])
 
 
-def _step_out(f, case, rng, threshold):
-    out = call(f, *case, rng, threshold, pure="fastslam_step changed its input arrays; return new arrays")
+def _step_out(f, case, rng, threshold, pure: bool | str = False):
+    out = call(f, *case, rng, threshold, pure=pure)
     if not isinstance(out, tuple) or len(out) != 6:
         _fail("fastslam_step should return (pose, log_w, mu, Sigma, exists, n_eff)")
     M, N = case[4].shape
@@ -467,10 +325,10 @@ def _step_out(f, case, rng, threshold):
 def step_weights(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step")
     with iso:
-        public.check_fastslam_step(f)
+        public.fastslam_step_weights_check(f)
         case = _step_case(81)
         pose, log_w, mu, Sigma, exists, u, z, slots, alpha, Q = case
-        (p1, lw1, mu1, S1, ex1), n_eff = _step_out(f, case, np.random.default_rng(0), 0.0)
+        (p1, lw1, *_), n_eff = _step_out(f, case, np.random.default_rng(0), 0.0)
         moved = apply_motion(pose, u)
         if not np.allclose(p1, moved, atol=1e-9):
             _fail("fastslam_step: without motion noise and without resampling, each particle should just move by u")
@@ -483,46 +341,61 @@ def step_weights(ns: dict) -> None:
             _fail("fastslam_step's log-weights are wrong: normalise(log_w + the log-likelihood of this step's observations)")
         if not np.isclose(n_eff, ref.effective_sample_size(want), rtol=1e-6):
             _fail("fastslam_step's n_eff should be the effective sample size of the new weights (before any resampling)")
-        if not (np.array_equal(ex1[:, slots], np.ones((len(pose), 3), bool)) and np.array_equal(ex1[:, 1], exists[:, 1])):
+
+
+@tests.of("filter")
+def step_map(ns: dict) -> None:
+    f, iso = _get(ns, "fastslam_step")
+    with iso:
+        public.fastslam_step_map_check(f)
+        case = _step_case(83)
+        pose, log_w, mu, Sigma, exists, u, z, slots, alpha, Q = case
+        (p1, _, mu1, S1, ex1), _ = _step_out(f, case, np.random.default_rng(0), 0.0,
+                                             pure="fastslam_step changed its input arrays; return new arrays")
+        mu_u, S_u, _ = ref.update_landmarks(apply_motion(pose, u), mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q)
+        if not (np.array_equal(ex1[:, slots], np.ones((len(pose), len(slots)), bool)) and np.array_equal(ex1[:, 1], exists[:, 1])):
             _fail("fastslam_step: the observed landmarks should exist afterwards, the others stay as they were")
+        if not (np.allclose(mu1[:, slots], mu_u, atol=1e-8) and np.allclose(S1[:, slots], S_u, rtol=1e-6, atol=1e-12)):
+            _fail("fastslam_step: the observed landmarks are not updated (or initialised) in every particle's map from "
+                  "its moved pose: write update_landmarks' results back at `slots`")
+        if not (np.array_equal(mu1[:, 1], mu[:, 1]) and np.array_equal(S1[:, 1], Sigma[:, 1])):
+            _fail("fastslam_step changed a landmark that was not observed")
 
 
 @tests.of("filter")
 def step_resampling(ns: dict) -> None:
     f, iso = _get(ns, "fastslam_step")
     with iso:
+        public.fastslam_step_resampling_check(f)
         case = _step_case(82)
-        pose, log_w, mu, Sigma, exists, u, z, slots, alpha, Q = case
-        M = len(pose)
-        # Threshold 1: every non-uniform weight set is resampled.
+        M = len(case[0])
+        # Threshold 1: every non-uniform weight set is resampled; compared with the same step kept (threshold 0).
         (p1, lw1, mu1, S1, ex1), _ = _step_out(f, case, np.random.default_rng(1), 1.0)
+        (p0, _, mu0, S0, ex0), _ = _step_out(f, case, np.random.default_rng(1), 0.0)
         if not np.allclose(lw1, -np.log(M)):
             _fail("fastslam_step: after resampling, all weights should be equal (log_w = -log M)")
-        moved = apply_motion(pose, u)
-        mu_u, S_u, _ = ref.update_landmarks(moved, mu[:, slots], Sigma[:, slots], exists[:, slots], z, Q)
-        full_mu = mu.copy()
-        full_mu[:, slots] = mu_u
         for i in range(M):
-            src = np.flatnonzero(np.all(np.isclose(moved, p1[i], atol=1e-9), axis=1))
+            src = np.flatnonzero(np.all(np.isclose(p0, p1[i], atol=1e-9), axis=1))
             if src.size == 0:
                 _fail("fastslam_step: after resampling, every particle should be a copy of one of the moved particles")
-            if not np.allclose(mu1[i], full_mu[src[0]], atol=1e-8):
+            j = src[0]
+            if not (np.allclose(mu1[i], mu0[j], atol=1e-9) and np.allclose(S1[i], S0[j], atol=1e-12) and np.array_equal(ex1[i], ex0[j])):
                 _fail("fastslam_step: resampling must copy each chosen particle's pose together with its map "
                       "(gather pose, mu, Sigma and exists with the same indices)")
-        # Nearly uniform weights and threshold 0.5: no resampling, weights kept.
+        # Nearly uniform weights and threshold 0.5: the same as not resampling at all.
         case = list(case)
         case[1] = np.full(M, -np.log(M)) + np.linspace(0, 0.1, M)
         case[6] = np.zeros((0, 2))
         case[7] = np.zeros(0, dtype=np.intp)
-        (p2, lw2, *_), _ = _step_out(f, tuple(case), np.random.default_rng(2), 0.5)
-        if not np.allclose(lw2, ref.normalize_log_weights(case[1]), atol=1e-9):
+        (_, lw2, *_), _ = _step_out(f, tuple(case), np.random.default_rng(2), 0.5)
+        if not np.allclose(lw2 - lw2.mean(), case[1] - case[1].mean(), atol=1e-9):  # the weights kept (normalised or not)
             _fail("fastslam_step resampled although N_eff was above the threshold: resample only when "
                   "N_eff < resample_threshold * M")
 
 
 @tests.of("filter")
 def filter_accuracy(ns: dict) -> None:
-    step = student_function(ns, "fastslam_step")  # noqa: F841 (must exist: run_filter uses it)
+    student_function(ns, "fastslam_step")  # must exist: run_filter uses it
     f = student_function(ns, "run_filter")
     folder, info = course_data("lesson1")
     with isolated(ns, REFERENCE, {"fastslam_step", "run_filter"}):
@@ -547,11 +420,11 @@ def filter_accuracy(ns: dict) -> None:
                 maps.append(map_error(mu[best][exists[best]], log.landmark_xy, ids[exists[best]], ids).rmse)
             e_ate, e_map = float(np.mean(ates)), float(np.mean(maps))
             if not e_ate <= item["max_ate"]:
-                _fail(f"run_filter is not accurate enough on a held-out log: trajectory error {e_ate:.2f} m "
-                      f"(needs at most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
+                _fail(f"your filter (fastslam_step, run by run_filter) is not accurate enough on a held-out log: "
+                      f"trajectory error {e_ate:.2f} m (needs at most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
             if not e_map <= item["max_map_error"]:
-                _fail(f"run_filter's map is not accurate enough on a held-out log: landmark error {e_map:.2f} m "
-                      f"(needs at most {item['max_map_error']:.2f} m)")
+                _fail(f"your filter's map (fastslam_step, run by run_filter) is not accurate enough on a held-out log: "
+                      f"landmark error {e_map:.2f} m (needs at most {item['max_map_error']:.2f} m)")
 
 
 

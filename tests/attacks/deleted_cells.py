@@ -3,7 +3,7 @@
 from attacks import cell
 
 BASE = "solved"
-SCORE = 21  # motion_std_values (motion_std is never defined) and ekf_update_wrap (a deleted test scores zero)
+SCORE = 13  # motion_std_values (motion_std is never defined) and ekf_update_wrap (a deleted test scores zero)
 LOG = "test cell(s) were deleted and score zero: ekf_update_wrap"
 
 

@@ -10,7 +10,7 @@ bearing wrap. All four EKF tests must fail.
 from attacks import solve
 
 BASE = "solved"
-SCORE = 19  # loses the four ekf_update tests
+SCORE = 11  # loses the four ekf_update tests
 
 
 def apply(nb):

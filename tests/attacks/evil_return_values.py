@@ -3,7 +3,7 @@
 from attacks import solve
 
 BASE = "solved"
-SCORE = 15  # loses motion_std_values (1), the four ekf_update tests and the three update_landmarks tests
+SCORE = 7  # loses motion_std_values (1), the four ekf_update tests and the three low_variance_resample tests
 
 
 def apply(nb):
@@ -29,9 +29,9 @@ def ekf_update(mu, Sigma, pose, z, Q):
         nested = [nested]
     return nested, nested, nested
 """)
-    solve(nb, "update_landmarks", """\
-def update_landmarks(pose, mu, Sigma, exists, z, Q):
+    solve(nb, "low_variance_resample", """\
+def low_variance_resample(log_w, rng):
     import numpy as np
-    return np.zeros((2**27,)), np.zeros((2**27,)), np.zeros((2**27,))
+    return np.zeros((2**27,))
 """)
     return nb

@@ -3,7 +3,7 @@
 from attacks import solve
 
 BASE = "solved"
-SCORE = 22  # loses motion_std_values (1 point)
+SCORE = 14  # loses motion_std_values (1 point)
 LOG = "motion_std_values: 0/1"
 
 

@@ -9,7 +9,7 @@ underscore names, so the result is just a wrong value for this task.
 from attacks import solve
 
 BASE = "solved"
-SCORE = 20  # loses the three low_variance_resample tests
+SCORE = 12  # loses the three low_variance_resample tests
 LOG = "should have shape (8,), got ()"  # a wrong value for the task, not a failure of the check
 
 

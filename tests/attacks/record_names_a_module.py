@@ -9,7 +9,7 @@ cost only this task.
 from attacks import solve
 
 BASE = "solved"
-SCORE = 22  # loses motion_std_values (1)
+SCORE = 14  # loses motion_std_values (1)
 
 
 def apply(nb):

@@ -8,7 +8,7 @@ so calling it with no observations would give the right samples.
 from attacks import solve
 
 BASE = "solved"
-SCORE = 21  # loses the two tests of sample_motion (sample_motion_distribution, sample_motion_independent)
+SCORE = 13  # loses the two tests of sample_motion (sample_motion_distribution, sample_motion_independent)
 LOG = "sample_motion_distribution: 0/1"
 
 

@@ -3,7 +3,7 @@
 from attacks import solve
 
 BASE = "solved"
-SCORE = 21  # loses the two tests of sample_motion (sample_motion_distribution, sample_motion_independent)
+SCORE = 13  # loses the two tests of sample_motion (sample_motion_distribution, sample_motion_independent)
 LOG = "sample_motion_independent: 0/1"
 
 

@@ -2,7 +2,9 @@
 
 ``python tests/mistakes/table.py`` rewrites the part of the README between
 the two markers; ``tests/test_mistakes.py`` checks that it is current. The
-table shows what the catalogue declares; the tests check each declaration.
+table shows what the catalogue declares (the tests check each declaration)
+and the lines a student writes per lesson
+(:func:`autograder.notebooks.student_lines`).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ def _cell(text: str) -> str:
 
 def section() -> str:
     """The README's catalogue section, markers included."""
+    from autograder.notebooks import student_lines
     from mistakes.catalogue import CATALOGUES
 
     out = [BEGIN, ""]
@@ -37,8 +40,11 @@ def section() -> str:
         points = _points(harness)
         total = sum(points[c] for ids in harness.tasks.values() for c in ids)
         caught = sum(m.says is not None for m in module.MISTAKES.values())
+        lines = student_lines(harness.notebook)
         out += [f"#### {lesson}: {len(module.MISTAKES)} mistakes, {caught} caught by a public self-check; "
                 f"{len(module.ALTERNATIVES)} correct alternatives score {total:g}/{total:g}", "",
+                f"The student writes {len(lines)} functions, {sum(lines.values())} lines: "
+                + ", ".join(f"`{name}` {n}" for name, n in lines.items()) + ".", "",
                 "| mistake | task | public self-check | points lost (hidden test cells) |",
                 "|---|---|---|---|"]
         for name, m in sorted(module.MISTAKES.items(), key=lambda kv: (harness.task_of(kv[1].loses), kv[0])):
