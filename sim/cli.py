@@ -458,7 +458,7 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     rec.add_argument("--seed", type=_int_in(0, 2**63 - 1), default=0, help="seed of the sensor noise (default: 0)")
     rec.add_argument("--out", required=True, type=_out_arg, metavar="FILE", help="output log file (.npz is appended if missing)")
     rec.add_argument("--force", action="store_true", help="replace FILE if it exists (only an .npz archive)")
-    rec.add_argument("--gui", action="store_true", help="show the run in the PyBullet GUI, in real time (needs a display)")
+    rec.add_argument("--gui", action="store_true", help="show the run in the PyBullet GUI (needs a display; keys: space pause, +/- speed, c camera)")
     rec.add_argument("--duration", type=_duration, metavar="S", help=f"record at most S seconds, up to {MAX_DURATION:g} (default: the scenario's)")
     rec.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="show a progress bar (default: when stderr is a terminal)")

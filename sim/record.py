@@ -13,13 +13,20 @@ The noise of the odometry, the landmark sensor and the lidar come from three
 independent streams spawned from ``seed``: the same scenario and seed give an
 identical log, and switching the lidar on or off does not change the other
 streams.
+
+A live consumer (a filter run as the robot drives, a view of the run) is
+given each step as it is recorded (:class:`RecordedStep`, read-only arrays);
+it draws no random numbers of the recording's streams, so the log is the same
+with or without it, in ``DIRECT`` mode as in the GUI. With the GUI and no
+consumer of its own, the run is shown by a :class:`sim.live.LiveView`
+(observation rays, the true path, pause, speed and camera keys).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
+from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -31,20 +38,63 @@ from sim.geometry import relative_motion
 from sim.log import LidarScans, Log, make_log
 from sim.scenario import Scenario
 from sim.sensors import WheelOdometry, beam_angles, lidar_scan, observe_landmarks
-from sim.world import Husky, PurePursuit, World, WorldError
+from sim.world import DEFAULT_WINDOW, Husky, PurePursuit, World, WorldError
 
-__all__ = ["record", "recording_memory", "build_world", "render_scenario", "SETTLE_TIME"]
+__all__ = ["record", "recording_memory", "build_world", "render_scenario", "RecordedStep", "SETTLE_TIME"]
 
 #: Time [s] the robot stands still after being placed, before the first step.
 SETTLE_TIME = 0.5
 
 
-def build_world(scenario: Scenario, *, gui: bool = False) -> tuple[World, Husky]:
+@dataclasses.dataclass(frozen=True)
+class RecordedStep:
+    """One sensing step of a recording, as it is recorded (the arrays are read-only).
+
+    Attributes
+    ----------
+    k : int
+        Step index.
+    t : float, [s]
+    truth : (3,) float, [m, m, rad]
+        True pose.
+    u : (3,) float, [rad, m, rad]
+        Odometry increments since the previous step (zeros at step 0): the
+        log's ``u[k]``.
+    z : (K, 2) float, ``(range [m], bearing [rad])``
+        Landmark observations.
+    ids : (K,) int
+        Their landmark ids (negative: clutter).
+    final : bool
+        The last step of the run (the route is driven or the time is up).
+    """
+
+    k: int
+    t: float
+    truth: NDArray[np.float64]
+    u: NDArray[np.float64]
+    z: NDArray[np.float64]
+    ids: NDArray[np.int64]
+    final: bool
+
+
+#: What :func:`record` calls with the world once it is built; it returns the
+#: callable that is given each :class:`RecordedStep`.
+LiveConsumer = Callable[[World], Callable[[RecordedStep], None]]
+
+
+def _read_only(a: NDArray) -> NDArray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def build_world(scenario: Scenario, *, gui: bool = False, window: tuple[int, int] = DEFAULT_WINDOW) -> tuple[World, Husky]:
     """Build the scenario's world with the robot at its start pose, settled on the ground.
 
     The caller owns the world: close it (or use it in a ``with`` block).
+    ``window`` is the GUI window's size [px].
     """
-    world = World(gui=gui, physics_rate=scenario.physics_rate)
+    world = World(gui=gui, physics_rate=scenario.physics_rate, window=window)
     try:
         xmin, ymin, xmax, ymax = scenario.bounds()
         world.add_ground((0.5 * (xmin + xmax), 0.5 * (ymin + ymax)))
@@ -138,6 +188,8 @@ def record(
     duration: float | None = None,
     progress: bool = False,
     gui: bool = False,
+    window: tuple[int, int] = DEFAULT_WINDOW,
+    live: LiveConsumer | None = None,
 ) -> Log:
     """Simulate ``scenario`` and return the log of the run.
 
@@ -151,13 +203,25 @@ def record(
     progress : bool
         Show a progress bar (tqdm, on stderr).
     gui : bool
-        Show the run in PyBullet's GUI, paced to real time.
+        Show the run in PyBullet's GUI. Without ``live``, a
+        :class:`sim.live.LiveView` shows it, paced to real time.
+    window : (int, int), [px]
+        Size of the GUI window.
+    live : callable(world) -> callable(step), optional
+        Called with the world once it is built; the callable it returns is
+        given every :class:`RecordedStep` as soon as it is recorded (it draws,
+        paces and runs filters as it likes; the log does not depend on it).
 
     Returns
     -------
     Log
         ``T`` steps at the scenario's sensing rate: until the path is driven or
         the duration is over, whichever comes first.
+
+    Raises
+    ------
+    WorldError
+        The robot fell, tipped over or got stuck, or the GUI window was closed.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -183,46 +247,56 @@ def record(
 
     from tqdm.auto import tqdm
 
-    world, robot = build_world(scenario, gui=gui)
+    world, robot = build_world(scenario, gui=gui, window=window)
     with world, tqdm(total=T_max, disable=not progress, unit="step", desc=f"recording {scenario.name}") as bar:
         controller = PurePursuit(
             scenario.path, closed=scenario.path_closed, loops=scenario.path_loops, config=scenario.controller
         )
         odometry = WheelOdometry(scenario.odometry, robot.pose(), robot.wheel_angles())
-        wall0 = time.perf_counter()
+        if live is None and gui:
+            live = _show_run(scenario)
+        on_step = live(world) if live is not None else None
         progress_log: list[tuple[float, float]] = []
         check_every = max(1, round(scenario.sensing_rate))
         T = T_max
-        for k in range(T_max):
-            if k > 0:
-                for _ in range(n_sense):
-                    v, omega = controller.command(robot.pose(), dt_ctrl)
-                    robot.drive(v, omega)
-                    world.step(n_ctrl)
-                    odometry.update(robot.wheel_angles(), rng_odo)
-            pose = robot.pose()
-            if k % check_every == 0:
-                _check_robot(robot, controller, k / scenario.sensing_rate, progress_log)
-            truth[k] = pose
-            odo_pose[k] = odometry.pose
-            z, ids = observe_landmarks(world, pose, sensor, rng_obs)
-            obs_step.append(np.full(ids.shape[0], k, dtype=np.int64))
-            obs_z.append(z)
-            obs_id.append(ids)
-            if lidar is not None and k % lidar_every == 0:
-                ranges, hit_id = lidar_scan(world, pose, lidar, rng_lidar, angles)
-                scan_step.append(k)
-                scan_ranges.append(ranges)
-                scan_hits.append(hit_id)
-            bar.update(1)
-            if gui:
-                world.follow_camera(pose)
-                world.pace(wall0, k / scenario.sensing_rate)
-            if controller.done:
-                T = k + 1
-                bar.total = T  # the route ended before the time limit: the bar ends full
-                bar.refresh()
-                break
+        try:
+            for k in range(T_max):
+                if k > 0:
+                    for _ in range(n_sense):
+                        v, omega = controller.command(robot.pose(), dt_ctrl)
+                        robot.drive(v, omega)
+                        world.step(n_ctrl)
+                        odometry.update(robot.wheel_angles(), rng_odo)
+                pose = robot.pose()
+                if k % check_every == 0:
+                    _check_robot(robot, controller, k / scenario.sensing_rate, progress_log)
+                truth[k] = pose
+                odo_pose[k] = odometry.pose
+                z, ids = observe_landmarks(world, pose, sensor, rng_obs)
+                obs_step.append(np.full(ids.shape[0], k, dtype=np.int64))
+                obs_z.append(z)
+                obs_id.append(ids)
+                if lidar is not None and k % lidar_every == 0:
+                    ranges, hit_id = lidar_scan(world, pose, lidar, rng_lidar, angles)
+                    scan_step.append(k)
+                    scan_ranges.append(ranges)
+                    scan_hits.append(hit_id)
+                bar.update(1)
+                if on_step is not None:
+                    u_k = relative_motion(odo_pose[k - 1], odo_pose[k]) if k > 0 else np.zeros(3)
+                    on_step(RecordedStep(
+                        k=k, t=k / scenario.sensing_rate, truth=_read_only(truth[k].copy()), u=_read_only(u_k),
+                        z=_read_only(z), ids=_read_only(ids), final=controller.done or k == T_max - 1,
+                    ))
+                if controller.done:
+                    T = k + 1
+                    bar.total = T  # the route ended before the time limit: the bar ends full
+                    bar.refresh()
+                    break
+        except world.p.error:
+            if gui and not world.window_open:
+                raise WorldError("the PyBullet window was closed; the recording was stopped") from None
+            raise
         path_done = controller.done
 
     truth, odo_pose = truth[:T], odo_pose[:T]
@@ -282,6 +356,18 @@ def record(
         world=world_description(scenario),
         meta=meta,
     )
+
+
+def _show_run(scenario: Scenario) -> LiveConsumer:
+    """The GUI of a recording without a consumer of its own: a live view of the truth and the observations."""
+
+    def start(world: World) -> Callable[[RecordedStep], None]:
+        from sim.live import LiveView
+
+        view = LiveView(world, scenario.bounds(), ray_height=scenario.landmark_sensor.height)
+        return lambda step: view.show(step.t, step.truth, step.z, step.ids, final=step.final)
+
+    return start
 
 
 def render_scenario(scenario: Scenario, width: int = 960, height: int = 640) -> NDArray[np.uint8]:

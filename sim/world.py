@@ -3,7 +3,12 @@
 A :class:`World` owns one PyBullet physics client (``DIRECT`` by default,
 ``GUI`` on request) and disconnects it on :meth:`World.close` or at the end of
 a ``with`` block. Every PyBullet call passes that client's id, so several
-worlds can live in one process (only one of them with a GUI).
+worlds can live in one process (only one of them with a GUI). A GUI window
+shows the 3D view alone, at the size asked for; PyBullet's console messages
+are kept out of the terminal while the GUI is open (Python's output still
+shows), and
+neither the mouse nor PyBullet's own keyboard shortcuts can change the run
+(:mod:`sim.live` draws into the view and reads the keys).
 
 Static geometry is built for fast simulation with thousands of landmarks:
 cylinders are grouped into static compound bodies of up to
@@ -37,7 +42,6 @@ import ctypes
 import math
 import os
 import sys
-import time
 import weakref
 from dataclasses import dataclass
 from types import ModuleType
@@ -59,6 +63,9 @@ __all__ = [
     "RayHits",
     "MAX_COMPOUND",
     "ROBOT_GROUP",
+    "DEFAULT_WINDOW",
+    "GUI_FOV",
+    "check_window",
 ]
 
 #: PyBullet accepts at most this many shapes in one compound collision shape.
@@ -68,10 +75,36 @@ ROBOT_GROUP = 4
 _RAY_MASK = -1 ^ ROBOT_GROUP
 #: PyBullet's rayTestBatch accepts at most this many rays per call.
 _MAX_RAYS = 16384
+#: Size [px] of the GUI window unless asked otherwise (16:9, as projectors are).
+DEFAULT_WINDOW = (1280, 720)
+#: Smallest and largest GUI window side [px] accepted.
+WINDOW_LIMITS = (200, 8192)
+#: Vertical field of view [deg] of PyBullet's GUI camera (fixed by PyBullet; the
+#: horizontal one follows from the window's aspect ratio).
+GUI_FOV = 90.0
 
 
 class WorldError(RuntimeError):
     """The PyBullet world cannot be created or used as asked."""
+
+
+def check_window(window: tuple[int, int]) -> tuple[int, int]:
+    """``window = (width, height)`` [px] of a GUI window, checked against :data:`WINDOW_LIMITS`.
+
+    Raises
+    ------
+    ValueError
+        Not two integers within the limits.
+    """
+    lo, hi = WINDOW_LIMITS
+    try:
+        width, height = window
+    except (TypeError, ValueError):
+        raise ValueError(f"a window size is (width, height), got {window!r}") from None
+    for side in (width, height):
+        if isinstance(side, bool) or not isinstance(side, (int, np.integer)) or not lo <= side <= hi:
+            raise ValueError(f"window sides must be integers in {lo}..{hi} px, got {window!r}")
+    return int(width), int(height)
 
 
 # --------------------------------------------------------------- quiet import
@@ -127,9 +160,68 @@ def _data_path() -> str:
     return pybullet_data.getDataPath()
 
 
-def _disconnect(p: ModuleType, client: int) -> None:
-    with contextlib.suppress(Exception):
-        p.disconnect(physicsClientId=client)
+class _SilencedConsole:
+    """While a GUI is open: C-level output to descriptors 1 and 2 goes nowhere, Python's still shows.
+
+    PyBullet's GUI threads print at any time (a dozen lines when its window is
+    closed), so a scoped :func:`_quiet_fds` cannot catch them. Instead the
+    descriptors point at ``os.devnull`` until :meth:`restore`, and
+    ``sys.stdout`` / ``sys.stderr``, where they are the streams of those
+    descriptors, are swapped for streams on duplicates of the originals
+    (elsewhere, e.g. under a test runner's capture, they are left alone). If
+    the descriptors cannot be duplicated (no console), nothing changes.
+    """
+
+    def __init__(self) -> None:
+        self.saved: tuple[int, int] | None = None
+        self.swapped: dict[str, tuple[object, object]] = {}
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        try:
+            self.saved = (os.dup(1), os.dup(2))
+        except OSError:
+            return
+        for name, fd, saved in (("stdout", 1, self.saved[0]), ("stderr", 2, self.saved[1])):
+            old = getattr(sys, name)
+            try:
+                same = old.fileno() == fd
+            except (AttributeError, OSError, ValueError):
+                same = False
+            if same:
+                new = open(saved, "w", buffering=1, encoding=old.encoding, errors=old.errors, closefd=False)
+                setattr(sys, name, new)
+                self.swapped[name] = (old, new)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+
+    def restore(self) -> None:
+        """Point the descriptors and streams back at the console (idempotent)."""
+        if self.saved is None:
+            return
+        for name, (old, new) in self.swapped.items():
+            with contextlib.suppress(Exception):
+                new.flush()  # type: ignore[attr-defined]
+            if getattr(sys, name) is new:
+                setattr(sys, name, old)
+        with contextlib.suppress(OSError, AttributeError, TypeError):
+            ctypes.CDLL(None).fflush(None)
+        os.dup2(self.saved[0], 1)
+        os.dup2(self.saved[1], 2)
+        for fd in self.saved:
+            os.close(fd)
+        self.saved = None
+
+
+def _disconnect(p: ModuleType, client: int, console: _SilencedConsole | None = None) -> None:
+    try:
+        with contextlib.suppress(Exception), _quiet_fds():  # the GUI says goodbye in a dozen lines
+            p.disconnect(physicsClientId=client)
+    finally:
+        if console is not None:
+            console.restore()
 
 
 def _has_display() -> bool:
@@ -486,6 +578,8 @@ class World:
         Rate of the physics steps (the fixed time step is its inverse).
     solver_iterations : int
         Constraint solver iterations per step.
+    window : (int, int), [px]
+        Width and height of the GUI window (see :func:`check_window`).
 
     Examples
     --------
@@ -497,20 +591,37 @@ class World:
     ...     world.step(200)
     """
 
-    def __init__(self, *, gui: bool = False, physics_rate: float = 200.0, solver_iterations: int = 50) -> None:
+    def __init__(
+        self,
+        *,
+        gui: bool = False,
+        physics_rate: float = 200.0,
+        solver_iterations: int = 50,
+        window: tuple[int, int] = DEFAULT_WINDOW,
+    ) -> None:
         if not physics_rate > 0:
             raise ValueError(f"physics_rate must be positive, got {physics_rate}")
+        width, height = check_window(window)
         self.p = _import_pybullet()
         self.gui = bool(gui)
         if self.gui and not _has_display():
             raise WorldError("the PyBullet GUI needs a display (DISPLAY is not set); record without --gui")
+        console = _SilencedConsole() if self.gui else None
         with _quiet_fds():
-            self.client = self.p.connect(self.p.GUI if self.gui else self.p.DIRECT)
+            if self.gui:
+                self.client = self.p.connect(self.p.GUI, options=f"--width={width} --height={height}")
+                if self.client >= 0:
+                    self._setup_gui()
+            else:
+                self.client = self.p.connect(self.p.DIRECT)
         if self.client < 0:
+            if console is not None:
+                console.restore()
             raise WorldError("could not connect to PyBullet" + (" (is another GUI open?)" if self.gui else ""))
         # disconnect even if the world is dropped without close() (e.g. a re-run notebook cell)
-        self._finalizer = weakref.finalize(self, _disconnect, self.p, self.client)
+        self._finalizer = weakref.finalize(self, _disconnect, self.p, self.client, console)
         self.physics_rate = float(physics_rate)
+        self._window = (width, height)
         self.dt = 1.0 / self.physics_rate
         self.time = 0.0
         self.ground = -1
@@ -528,8 +639,19 @@ class World:
             deterministicOverlappingPairs=1,
             physicsClientId=cid,
         )
-        if self.gui:
-            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
+
+    def _setup_gui(self) -> None:
+        """Set up a new GUI (called while its console output is silenced)."""
+        p, cid = self.p, self.client
+        # The 3D view fills the window (no side panels, whose previews slow every debug
+        # drawing call), and neither the mouse nor PyBullet's own keys can change the run.
+        for flag in (p.COV_ENABLE_GUI, p.COV_ENABLE_MOUSE_PICKING, p.COV_ENABLE_KEYBOARD_SHORTCUTS):
+            p.configureDebugVisualizer(flag, 0, physicsClientId=cid)
+        # The GUI's render thread prints while it renders its first frames; each debug item
+        # made and removed waits for one of its frames.
+        for _ in range(3):
+            p.removeUserDebugItem(p.addUserDebugLine([0, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=cid),
+                                  physicsClientId=cid)
 
     # ----------------------------------------------------------- life
     def close(self) -> None:
@@ -801,16 +923,31 @@ class World:
         rgba = np.asarray(img[2], dtype=np.uint8).reshape(int(height), int(width), 4)
         return rgba[:, :, :3].copy()
 
-    def follow_camera(self, pose: ArrayLike, distance: float = 12.0) -> None:
-        """Point the GUI camera at ``pose`` (no effect without a GUI)."""
-        if self.gui:
-            x, y, theta = np.asarray(pose, dtype=float).reshape(3)
-            self.p.resetDebugVisualizerCamera(
-                distance, math.degrees(theta) - 90.0, -35.0, [x, y, 0.3], physicsClientId=self.client
-            )
+    def set_camera(self, target: ArrayLike, distance: float, yaw: float, pitch: float) -> None:
+        """Point the GUI camera (no effect without a GUI).
 
-    def pace(self, t_wall0: float, t_sim: float) -> None:
-        """Sleep so that ``t_sim`` seconds of simulation take as long on the wall clock (GUI demos)."""
-        lag = t_sim - (time.perf_counter() - t_wall0)
-        if lag > 0:
-            time.sleep(lag)
+        Parameters
+        ----------
+        target : (3,) array_like, [m]
+            The point the camera looks at.
+        distance : float, [m]
+            From the camera to ``target``.
+        yaw, pitch : float, [deg]
+            PyBullet's camera angles: ``yaw = theta - 90`` looks along heading
+            ``theta``; ``pitch = -90`` looks straight down.
+        """
+        if self.gui:
+            x, y, z = (float(v) for v in np.asarray(target, dtype=float).reshape(3))
+            self.p.resetDebugVisualizerCamera(float(distance), float(yaw), float(pitch), [x, y, z], physicsClientId=self.client)
+
+    def window_size(self) -> tuple[int, int]:
+        """Width and height [px] of the GUI's 3D view (the requested window size without a GUI)."""
+        if self.gui and self.connected:
+            width, height = self.p.getDebugVisualizerCamera(physicsClientId=self.client)[:2]
+            return int(width), int(height)
+        return self._window
+
+    @property
+    def window_open(self) -> bool:
+        """Whether the world is connected and, with a GUI, its window has not been closed."""
+        return self.connected and bool(self.p.isConnected(physicsClientId=self.client))

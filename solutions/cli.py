@@ -63,7 +63,18 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="seed of the recording and of the filter (default: 0)")
     d.add_argument("--out", default="fastslam-demo", type=_nonempty, help="output folder (default: ./fastslam-demo)")
     d.add_argument("--force", action="store_true", help="write into an existing folder the demo did not make (only the demo's own files are replaced)")
-    d.add_argument("--gui", action="store_true", help="show the PyBullet GUI while recording (needs a display)")
+    d.add_argument("--gui", action="store_true",
+                   help="run the filter live in the PyBullet GUI while recording: rays, particles, landmark estimates, paths "
+                   "(needs a display; keys in the window: space pause, +/- speed, c camera)")
+    d.add_argument("--window", type=_window_size, default=None, metavar="WxH",
+                   help="size of the GUI window in pixels (default: 1280x720); with --gui")
+    d.add_argument("--speed", type=_speed, default=None,
+                   help="speed factor at the start: 0.25, 0.5, 1, 2, 4, 8, 16 or max (default: 1, real time); with --gui")
+    d.add_argument("--camera", choices=["follow", "above", "top", "free"], default=None,
+                   help="camera at the start: close behind the robot, straight down on the robot, top-down on the "
+                   "whole world, or free (default: follow); with --gui")
+    d.add_argument("--no-hold", dest="hold", action="store_false",
+                   help="close the GUI as soon as the recording ends (default: keep the final view until space is pressed)")
     d.add_argument("--no-animation", dest="animation", action="store_false", help="skip the animation")
     d.add_argument("--frames", type=_int_in(1, MAX_FRAMES), default=None, help=f"frames of the animation, 1-{MAX_FRAMES} (default: 150)")
     d.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
@@ -100,6 +111,32 @@ def _int_in(lo: int, hi: int):
     return parse
 
 
+def _window_size(text: str) -> tuple[int, int]:
+    from sim.world import check_window
+
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels like 1280x720, got {text!r}") from None
+    try:
+        return check_window((width, height))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _speed(text: str) -> float:
+    from sim.live import SPEEDS
+
+    try:
+        value = float("inf") if text.strip().lower() == "max" else float(text)
+    except ValueError:
+        value = float("nan")
+    if value not in SPEEDS:
+        allowed = ", ".join("max" if v == float("inf") else f"{v:g}" for v in SPEEDS)
+        raise argparse.ArgumentTypeError(f"expected one of {allowed}, got {text!r}")
+    return value
+
+
 def _nonempty(text: str) -> str:
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a folder name, got an empty string")
@@ -118,6 +155,11 @@ def _demo_options(args: argparse.Namespace) -> dict:
         demo.error("--data-root applies only to --dataset")
     if args.gui and (args.log is not None or args.dataset is not None):
         demo.error("--gui shows a recording; it does nothing with --log or --dataset")
+    if not args.gui:
+        for flag, given in (("--window", args.window is not None), ("--speed", args.speed is not None),
+                            ("--camera", args.camera is not None), ("--no-hold", not args.hold)):
+            if given:
+                demo.error(f"{flag} sets the live GUI; it does nothing without --gui")
     if args.frames is not None and not args.animation:
         demo.error("--frames sets the animation's frames; it does nothing with --no-animation")
     values = {
@@ -128,6 +170,9 @@ def _demo_options(args: argparse.Namespace) -> dict:
     }
     for name in ("command", "func", "demo_parser"):
         values.pop(name, None)
+    for name in ("window", "speed", "camera"):  # not given: the demo's defaults
+        if values[name] is None:
+            del values[name]
     return values
 
 

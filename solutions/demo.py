@@ -4,6 +4,13 @@
 the filter with a progress bar, prints the metrics next to dead reckoning, and
 writes a plot, an animation, the log and the metrics to an output folder.
 
+With ``--gui`` the reference filter also runs live while the world is
+recorded: each step's odometry and observations go to the filter as soon as
+they are recorded, and a :class:`sim.live.LiveView` draws its particles,
+landmark estimates and path into the PyBullet window. That live filter has
+the seed and configuration of the run made on the finished log for the
+metrics and figures, which are therefore the same as without ``--gui``.
+
 Nothing is half-written: the output folder is checked (and a file written in
 its place) before any long work, the memory the run needs is estimated and
 refused if it cannot fit, every file is written into a staging folder, and
@@ -22,18 +29,26 @@ import os
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
 
 from sim.cli import CommandError, Interrupted, check_writable_folder, deferred_interrupts, display_problem
 from sim.log import Log, format_bytes, load_log, memory_available, save_log
+from sim.world import DEFAULT_WINDOW
 from solutions.association import chi2_gate
 from solutions.cli import kept_message
 from solutions.evaluate import RunScore, format_score, score_run
 from solutions.fastslam import FastSLAM, FastSLAMConfig, FastSLAMResult, run_fastslam
+from solutions.models import effective_sample_size
 
-__all__ = ["DemoError", "DemoOptions", "OutputFolder", "load_source", "run_demo", "demo_memory", "check_log", "main_demo", "MARKER", "KIT_FILES"]
+if TYPE_CHECKING:
+    from sim.record import RecordedStep
+    from sim.scenario import Scenario
+    from sim.world import World
+
+__all__ = ["DemoError", "DemoOptions", "OutputFolder", "load_source", "run_demo", "demo_memory", "check_log", "main_demo",
+           "filter_config", "LiveFilter", "live_filter", "MARKER", "KIT_FILES"]
 
 #: The demo's manifest in its output folder: written last, it lists the files of a complete run.
 MARKER = ".fastslam-demo"
@@ -47,7 +62,12 @@ class DemoError(CommandError):
 
 @dataclass(frozen=True)
 class DemoOptions:
-    """What the demo runs and where it writes."""
+    """What the demo runs and where it writes.
+
+    ``gui`` shows the recording and the filter live; ``window`` [px],
+    ``speed`` and ``camera`` (see :mod:`sim.live`) set its window and its
+    start, and ``hold`` keeps the final view until space is pressed.
+    """
 
     scenario: str = "loop"
     log: str | None = None
@@ -63,6 +83,10 @@ class DemoOptions:
     out: str = "fastslam-demo"
     force: bool = False
     gui: bool = False
+    window: tuple[int, int] = DEFAULT_WINDOW
+    speed: float = 1.0
+    camera: str = "follow"
+    hold: bool = True
     animation: bool = True
     frames: int = 150
     progress: bool = True
@@ -313,9 +337,71 @@ def load_source(opts: DemoOptions, say: Callable[[str], None] = print) -> Log:
     T = int(np.floor(scenario.duration * scenario.sensing_rate + 1e-9)) + 1
     _check_memory(opts, T, scenario.n_landmarks, scenario.n_landmarks, f"scenario '{scenario.name}'")
     say(f"recording scenario '{scenario.name}' (seed {opts.seed}) in PyBullet ...")
-    log = record(scenario, seed=opts.seed, gui=opts.gui, progress=opts.progress)
+    live = live_filter(scenario, filter_config(opts, real=False), opts) if opts.gui else None
+    log = record(scenario, seed=opts.seed, gui=opts.gui, window=opts.window, progress=opts.progress, live=live)
     check_log(log, opts, f"the recording of '{scenario.name}'", say)
     return log
+
+
+def filter_config(opts: DemoOptions, real: bool) -> FastSLAMConfig:
+    """The filter the demo runs; on ``real`` data a chi-square gate drops outlying sightings."""
+    return FastSLAMConfig(
+        n_particles=opts.particles,
+        variant=opts.variant,
+        gate=chi2_gate(0.999) if real else None,
+        map_backend=opts.map_backend,
+        association=opts.association,
+    )
+
+
+class LiveFilter:
+    """The reference filter run on each step as it is recorded, its state shown in a :class:`sim.live.LiveView`.
+
+    The filter has the demo's seed and makes the same calls as
+    :func:`solutions.fastslam.run_fastslam` (an update, then resampling if
+    needed, except after the final step), so that it goes through the same
+    states as the run on the finished log.
+
+    Attributes
+    ----------
+    n_eff : list of float
+        The effective sample size of every step so far.
+    slam : FastSLAM or None
+        The filter (made at the first step, from its true pose).
+    """
+
+    def __init__(self, world: "World", scenario: "Scenario", config: FastSLAMConfig, opts: DemoOptions) -> None:
+        from sim.live import LiveView
+
+        sensor = scenario.landmark_sensor
+        self.scenario, self.config = scenario, config
+        self.rng = np.random.default_rng(opts.seed)
+        self.view = LiveView(world, scenario.bounds(), ray_height=sensor.height, speed=opts.speed, camera=opts.camera,
+                             hold=opts.hold)
+        self.slam: FastSLAM | None = None
+        self.n_eff: list[float] = []
+
+    def __call__(self, step: "RecordedStep") -> None:
+        from sim.live import FilterState
+
+        sensor = self.scenario.landmark_sensor
+        if self.slam is None:
+            self.slam = FastSLAM(self.config, step.truth, self.scenario.alpha, sensor.Q, self.rng,
+                                 max_range=sensor.max_range, fov=sensor.fov)
+        slam = self.slam
+        slam.update(step.u, step.z, step.ids)
+        self.n_eff.append(effective_sample_size(slam.log_w))
+        _, mu, Sigma = slam.landmarks(slam.best())
+        state = FilterState(pose=slam.pose, weight=np.exp(slam.log_w), landmark_mu=mu, landmark_Sigma=Sigma,
+                            estimate=slam.mean_and_cov()[0], n_eff=self.n_eff[-1])
+        self.view.show(step.t, step.truth, step.z, step.ids, state, final=step.final)
+        if not step.final:
+            slam.resample_if_needed()
+
+
+def live_filter(scenario: "Scenario", config: FastSLAMConfig, opts: DemoOptions) -> Callable[["World"], LiveFilter]:
+    """The live consumer of :func:`sim.record.record` that runs ``config`` as the robot drives and shows it."""
+    return lambda world: LiveFilter(world, scenario, config, opts)
 
 
 # --------------------------------------------------------------------- run
@@ -353,14 +439,7 @@ def _run_into(stage: Path, opts: DemoOptions, say: Callable[[str], None]) -> tup
     if opts.log is None:
         save_log(log, stage / "log.npz", overwrite=True)
     say(f"log: {log.source}, {log.n_steps} steps, {log.n_observations} observations, {len(log.landmark_id)} true landmarks")
-    real = not log.source.startswith(("sim", "synthetic"))
-    config = FastSLAMConfig(
-        n_particles=opts.particles,
-        variant=opts.variant,
-        gate=chi2_gate(0.999) if real else None,
-        map_backend=opts.map_backend,
-        association=opts.association,
-    )
+    config = filter_config(opts, real=not log.source.startswith(("sim", "synthetic")))
     frames = []
     every = max(1, log.n_steps // max(opts.frames, 1)) if opts.animation else 0
 
