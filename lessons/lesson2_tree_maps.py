@@ -32,10 +32,11 @@
 # tree, check that it keeps its promises, plug it into your lesson 1 filter, and **measure** the
 # difference.
 #
-# **Time: about 100 minutes for the graded part** (five functions of 2 to 18 lines, about 55 lines of
-# code in all, and two short questions); steps 6 and 7 run provided code on your functions and take a
-# few minutes. The "Going further" part at the end is optional. A plain Python loop (over particles,
-# over the entries of a lookup) is as good as array operations everywhere: the checks accept both.
+# **Time: about 80 minutes for the graded part** (four functions of 2 to 17 lines, about 40 lines of
+# code in all, and two short questions); step 5 gives you `compact` to read, and steps 6 and 7 run
+# provided code on your functions and take a few minutes. The "Going further" part at the end is
+# optional. A plain Python loop (over particles, over the entries of a lookup) is as good as array
+# operations everywhere: the checks accept both.
 #
 # ### The tree in arrays
 # Nodes are not Python objects but rows of arrays, shared by all particles:
@@ -313,26 +314,21 @@ with demo("resample_roots and path_copy", resample_roots, path_copy):
 # the roots, level by level, keep each reachable node **once** (a node shared by several particles is
 # still one node), and copy the kept nodes and leaves into fresh arrays, renumbered.
 #
-# Level by level: `level` holds the distinct nodes of the current level (`np.unique`, without node 0).
-# Their rows `child[level]` name the next level's nodes; `np.unique` of those (without 0) gives the next
-# level's distinct nodes, and with `return_inverse=True` also the position of each old index among them,
-# i.e. its new index (plus the offset where that level starts). The children of the bottom level are
-# leaves: number them from 1 in the new leaf arrays. Node 0 and leaf 0 stay the empty node and leaf.
-# Any other numbering is fine too (e.g. a depth-first walk with a dictionary from old to new indices),
-# as long as every tree holds the same landmarks and each kept node and leaf is there once.
-#
-# **Task 5.** Implement `compact`.
+# **Provided.** `compact` below does this; the filter of step 6 calls it. Read how it walks level by
+# level: `level` holds the distinct nodes of the current level (`np.unique`, without node 0), their rows
+# `child[level]` name the next level's nodes, and `np.unique(..., return_inverse=True)` of those gives
+# the next level's distinct nodes *and* the position of each old index among them, i.e. its new index
+# (plus the offset `n` where that level starts in the new arrays). The children of the bottom level are
+# leaves, numbered from 1 in the new leaf arrays; node 0 and leaf 0 stay the empty node and leaf. It
+# writes nothing into its inputs: the old arrays stay valid for any version that still uses them.
 
-# %% kind="solution" grade_id="compact" source="solutions.tree.compact"
-# filled in at build time
-
-# %% kind="selfcheck"
-checks.run(checks2.check_compact, compact)
+# %% kind="provided" grade_id="provided_compact" source="solutions.tree.compact"
+# Compaction: the nodes and leaves the trees still use, in fresh arrays (provided).
 
 # %% [markdown]
 # **Garbage and its collection.** 50 particles share one map of 1000 landmarks, then update random
 # landmarks for 30 steps (5 per step), resampling every step. Without compaction the arrays grow
-# without bound; your `compact` keeps only what the particles still use.
+# without bound; `compact` keeps only what the particles still use.
 
 # %%
 with demo("path_copy, resample_roots and compact", path_copy, resample_roots, compact):
@@ -353,17 +349,11 @@ with demo("path_copy, resample_roots and compact", path_copy, resample_roots, co
         live.append(len(child_c))
     fig, ax = new_figure(figsize=(6, 3.5))
     ax.plot(stored, label="nodes stored (no compaction)")
-    ax.plot(live, label="nodes reachable (after your compact)")
+    ax.plot(live, label="nodes reachable (after compact)")
     ax.set_xlabel("step")
     ax.set_ylabel("internal nodes")
     ax.legend(fontsize="small")
     plt.show()
-
-# %% kind="tests" grade_id="compact_maps" points=1
-# Graded: after compaction every particle's map holds the same landmarks (nothing reachable is lost), and the old arrays are unchanged (1 point).
-
-# %% kind="tests" grade_id="compact_reclaims" points=1
-# Graded: exactly the reachable nodes and leaves are kept, shared ones once (1 point).
 
 # %% [markdown]
 # ## Does your tree keep its promises?
@@ -500,7 +490,7 @@ if l1 is not None and not grading():
 # a map of $N$ landmarks (all particles start with the same map: one tree, or $M$ dense copies), then
 # runs 10 steps of 10 observations each, resampling every step (the worst case for dense maps), with
 # your lesson 1 `fastslam_step` on dense maps and `tree_fastslam_step` on your trees. Memory is what
-# the maps occupy after the 10 steps (the tree store after your `compact`).
+# the maps occupy after the 10 steps (the tree store after `compact`).
 
 # %%
 def measure_step(N, M=100, K=10, steps=10, seed=0):
@@ -588,6 +578,11 @@ if l1 is not None and not grading():
 # %% [markdown]
 # ## Going further (optional, not graded)
 #
+# * Write `compact` yourself, as `my_compact(child, leaf_mu, leaf_Sigma, roots, depth)`, for instance
+#   with a depth-first walk from each root and a dictionary from old to new indices (any numbering is
+#   fine, as long as every tree holds the same landmarks and each kept node and leaf is there once).
+#   `checks.run(checks2.check_compact, my_compact)` checks it on two small trees with garbage; then
+#   run the garbage demo of step 5 with it.
 # * If you wrote a loop anywhere, write the function again with array operations over all particles
 #   at once and time both on 1000 particles (`%timeit`).
 # * `tree_fastslam_step` calls `path_copy` once per observed landmark, so the top levels of the $K$

@@ -34,6 +34,7 @@ from autograder.checks.lesson2 import REFERENCE, TASKS
 from autograder.lessons import get_lesson
 from autograder.notebooks import build_notebook
 from mistakes.lesson2 import HARNESS, MISTAKES
+from sim.course.checks import CheckFailed
 from sim.course.checks import lesson2 as tree_checks
 from sim.course.lesson_code import load_functions
 from sim.course.tree_plots import plot_shared_trees, tree_layout
@@ -45,13 +46,17 @@ LESSON2 = "lesson2"
 NOTEBOOK2 = "lesson2_tree_maps"
 AUTO = {c for cells in TASKS.values() for c in cells}
 MANUAL = {"q1_persistence", "q2_measurement"}
+#: Points of the hidden tests (one per test cell), and the provided (locked) cells: ``compact`` is to read.
+POINTS = 8
+PROVIDED = {"provided_compact": tree.compact}
 
 #: Submissions graded through nbgrader: one mistake of every task each (each loses only its own cells).
 COMBINED = {
     "mix-a": ["lookup_zip_loop_does_not_broadcast", "path_copy_in_place", "insert_checks_the_first_tree_only",
-              "resample_aliasing", "compact_shared_nodes_kept_twice"],
-    "mix-b": ["lookup_least_significant_bit_first", "path_copy_copies_the_whole_tree", "insert_grows_on_the_right",
-              "resample_returns_idx", "compact_leaves_numbered_like_nodes"],
+              "resample_aliasing"],
+    # (Not path_copy_copies_the_whole_tree: its copies make the garbage demo run close to the tests' 30 s cell limit.)
+    "mix-b": ["lookup_least_significant_bit_first", "path_copy_sibling_not_copied", "insert_grows_on_the_right",
+              "resample_returns_idx"],
 }
 register_lesson(LESSON2, NOTEBOOK2, {name: ([e for m in ms for e in MISTAKES[m].edits], set().union(*(MISTAKES[m].loses for m in ms)))
                                      for name, ms in COMBINED.items()}, prefix="l2-")
@@ -99,8 +104,17 @@ def test_the_public_self_checks_pass_the_reference():
     tree_checks.check_path_copy(tree.path_copy)
     tree_checks.check_tree_insert(tree.tree_insert)
     tree_checks.check_resample_roots(tree.resample_roots)
-    tree_checks.check_compact(tree.compact)
+    tree_checks.check_compact(tree.compact)  # for the provided compact, and a student's own ("Going further")
     tree_checks.check_persistence_and_sharing(tree.tree_lookup, tree.path_copy, tree.tree_insert, tree.resample_roots)
+
+
+def test_the_check_of_ones_own_compact_rejects_a_compact_that_reclaims_nothing():
+    """"Going further" offers ``check_compact`` for a student's own ``compact``: it must see garbage that is kept."""
+    def keeps_everything(child, leaf_mu, leaf_Sigma, roots, depth):
+        return np.array(child), np.array(leaf_mu), np.array(leaf_Sigma), np.array(roots)
+
+    with pytest.raises(CheckFailed, match="exactly what the trees use"):
+        tree_checks.check_compact(keeps_everything)
 
 
 def test_shared_nodes_are_drawn_once():
@@ -312,9 +326,13 @@ def test_solution_cells_are_the_reference_functions():
     cells = {c.metadata["nbgrader"]["grade_id"]: c for c in nb.cells if "nbgrader" in c.metadata}
     for name, fn in REFERENCE.items():
         assert function_body(fn) in cells[name].source, name
+    for gid, fn in PROVIDED.items():
+        meta = cells[gid].metadata["nbgrader"]
+        assert function_body(fn) in cells[gid].source and meta["locked"] and not meta["solution"] and not meta["grade"]
+    assert {gid for gid, c in cells.items() if c.metadata["nbgrader"]["solution"] and c.cell_type == "code"} == set(REFERENCE)
     tests = {gid for gid, c in cells.items() if c.metadata["nbgrader"]["grade"] and c.cell_type == "code"}
     assert tests == AUTO
-    assert sum(cells[g].metadata["nbgrader"]["points"] for g in AUTO) == 10
+    assert sum(cells[g].metadata["nbgrader"]["points"] for g in AUTO) == POINTS
     assert {gid for gid, c in cells.items() if c.metadata["nbgrader"]["grade"] and c.cell_type == "markdown"} == MANUAL
 
 
@@ -325,7 +343,8 @@ def test_release_has_stubs_data_and_no_solution(course):
     for fn in REFERENCE.values():
         assert function_body(fn) not in text
     stubs = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("solution") and c.cell_type == "code"]
-    assert len(stubs) == 5 and all("raise NotImplementedError()" in c.source for c in stubs)
+    assert len(stubs) == len(REFERENCE) and all("raise NotImplementedError()" in c.source for c in stubs)
+    assert "def compact(" in text  # provided, to read
     assert (course / "release" / LESSON2 / "data" / "park.npz").is_file()
 
 
@@ -333,7 +352,7 @@ def test_instructor_notebook_runs_top_to_bottom(course):
     nb, seconds = execute_notebook(course / "source" / LESSON2 / f"{NOTEBOOK2}.ipynb")
     assert notebook_problems(nb) == []
     out = _stdout(nb)
-    assert out.count("[ok]") == 7 and "[not yet]" not in out, out  # 6 self-checks and the lesson 1 functions
+    assert out.count("[ok]") == 6 and "[not yet]" not in out, out  # 5 self-checks and the lesson 1 functions
     # The tree-backed filter gives exactly the dense filter's estimate (same seed, same draws).
     assert re.search(r"largest difference between the two estimates: 0\.00e\+00", out), out
     rows = re.findall(r"N =\s*(\d+): dense\s+([\d.]+) ms\s+([\d.]+) MB\s+trees\s+([\d.]+) ms\s+([\d.]+) MB", out)
@@ -348,12 +367,12 @@ def test_instructor_notebook_runs_top_to_bottom(course):
 def test_released_notebook_runs_without_any_error(course):
     nb, _ = execute_notebook(course / "release" / LESSON2 / f"{NOTEBOOK2}.ipynb")
     assert notebook_problems(nb) == []
-    assert _stdout(nb).count("[not yet]") >= 6
+    assert _stdout(nb).count("[not yet]") >= 5  # the self-checks (and the demos, and the lesson 1 functions)
 
 
 # ------------------------------------------------------------- grading
 def test_reference_submissions_score_full_marks(graded):
-    assert_full_marks(graded[1], ("l2-instructor", "l2-good-student"), AUTO, MANUAL, 10)
+    assert_full_marks(graded[1], ("l2-instructor", "l2-good-student"), AUTO, MANUAL, POINTS)
 
 
 def test_unchanged_release_scores_zero_on_every_graded_task(graded):

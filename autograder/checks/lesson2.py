@@ -2,11 +2,11 @@
 
 Every check tests one property on randomised (seeded) trees: lookups against a
 dense map of leaf indices, broadcasting, persistence of every earlier version
-after long random sequences, the number of new nodes per update, what
-compaction keeps. The trees a check needs are built with the reference
-functions, and only the function under test is the student's, so one mistake
-costs the points of its own task only, and within the task the cells of the
-properties it breaks. The public self-checks test the same properties on
+after long random sequences, the number of new nodes per update. The trees
+a check needs are built with the reference functions, and only the function
+under test is the student's, so one mistake costs the points of its own task
+only, and within the task the cells of the properties it breaks. (``compact``
+is provided, not graded.) The public self-checks test the same properties on
 small hand-made trees; the checks here do not run them (a self-check tests
 several properties at once).
 """
@@ -35,7 +35,6 @@ REFERENCE = {
     "path_copy": ref.path_copy,
     "tree_insert": ref.tree_insert,
     "resample_roots": ref.resample_roots,
-    "compact": ref.compact,
 }
 
 
@@ -355,71 +354,6 @@ def resample(ns: dict) -> None:
         got = np.asarray(call(f, h.roots, idx), dtype=np.int64)
         if not np.array_equal(_walk(h.child, got, h.depth, h.width()), h.dense[idx, : h.width()]):
             _fail("after resample_roots, particle i should hold the map of particle idx[i]")
-
-
-# ------------------------------------------------------ compaction (2 points)
-def _compact_case(seed: int, M: int = 6, n_slots: int = 60):
-    h = _History(seed, M=M, n_slots=n_slots, n_ops=150, p_resample=0.25)
-    rng = np.random.default_rng(seed)
-    mu = rng.normal(size=(h.store.n_leaves, 2))
-    Sigma = rng.normal(size=(h.store.n_leaves, 2, 2))
-    mu[0], Sigma[0] = 0.0, 0.0
-    return h, mu, Sigma
-
-
-def _compact_out(f, child, mu, Sigma, roots, depth, pure: bool = False):
-    out = call(f, child, mu, Sigma, roots, depth, pure=pure and (
-        "compact changed its input arrays: the old store must stay valid for the versions that still use it"))
-    if not (isinstance(out, tuple) and len(out) == 4):
-        _fail("compact should return four arrays: child, leaf_mu, leaf_Sigma and roots")
-    c, m, S, r = map(np.asarray, out)
-    if c.ndim != 2 or c.shape[1:] != (2,) or c.dtype.kind not in "iu" or m.shape[1:] != (2,) or S.shape[1:] != (2, 2) or r.shape != roots.shape:
-        _fail("compact's results should be child (P, 2) integers, leaf_mu (L, 2), leaf_Sigma (L, 2, 2) and roots of the input's shape")
-    return c.astype(np.int64), m, S, r.astype(np.int64)
-
-
-@tests.of("compact")
-def compact_maps(ns: dict) -> None:
-    f, iso = _get(ns, "compact")
-    with iso:
-        for seed in (71, 72, 73):
-            h, mu, Sigma = _compact_case(seed)
-            for roots in (h.roots, h.roots[[0, 3]]):  # all particles' maps, or only some of them
-                c, m, S, r = _compact_out(f, h.child, mu, Sigma, roots, h.depth, pure=True)
-                old = _walk(h.child, roots, h.depth)
-                new = _walk(c, r, h.depth)
-                if new.max(initial=0) >= len(m):
-                    _fail("after compact, a tree points to a leaf beyond the new leaf arrays")
-                if np.any((new == 0) != (old == 0)):
-                    _fail("compact lost landmarks: a particle's map has empty slots where it held a landmark (were nodes "
-                          "that some particle still reaches dropped?)")
-                if not (np.array_equal(m[new], mu[old]) and np.array_equal(S[new], Sigma[old])):
-                    _fail("after compact, some particle's map holds other landmark estimates (mu, Sigma) than before")
-
-
-@tests.of("compact")
-def compact_reclaims(ns: dict) -> None:
-    f, iso = _get(ns, "compact")
-    with iso:
-        for seed in (81, 82):
-            h, mu, Sigma = _compact_case(seed)
-            c, m, S, r = _compact_out(f, h.child, mu, Sigma, h.roots, h.depth)
-            nodes = set().union(*(_nodes_of(h.child, int(x), h.depth) for x in h.roots))
-            leaves = np.unique(_walk(h.child, h.roots, h.depth))
-            n_leaves = int(np.count_nonzero(leaves))
-            if len(c) != 1 + len(nodes) or len(m) != 1 + n_leaves:
-                _fail(f"compact should keep node 0, leaf 0 and each node and leaf the trees reach once (here {len(nodes)} "
-                      f"nodes and {n_leaves} leaves, of {len(h.child) - 1} and {len(mu) - 1} stored), got {len(c) - 1} "
-                      f"and {len(m) - 1}")
-            if not (np.all(c[0] == 0) and np.all(m[0] == 0) and np.all(S[0] == 0)):
-                _fail("compact: node 0 must stay the empty subtree and leaf 0 the empty leaf")
-            compact_store = ref.compact(h.child, mu, Sigma, h.roots, h.depth)  # nothing to reclaim in it
-            c2, m2, _, _ = _compact_out(f, *compact_store, h.depth)
-            if len(c2) != len(compact_store[0]) or len(m2) != len(compact_store[1]):
-                _fail("compacting an already compact store should keep everything")
-            c3, m3, _, _ = _compact_out(f, h.child, mu, Sigma, np.zeros(3, np.int64), h.depth)
-            if len(c3) != 1 or len(m3) != 1:
-                _fail("compact with only empty maps (all roots 0) should keep just node 0 and leaf 0")
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.

@@ -1,8 +1,9 @@
 """Lesson 2 (the landmark map as a persistent shared tree): realistic mistakes and correct alternatives.
 
 Every student function has correct alternatives written as a plain loop
-(over the looked-up entries, over particles, over a tree's nodes) or as a
-recursion: the checks accept them at full marks.
+(over the looked-up entries, over particles, over the chosen indices) or as a
+recursion: the checks accept them at full marks. ``compact`` is provided (not
+a student function): it has no mistakes here.
 """
 
 from __future__ import annotations
@@ -27,8 +28,6 @@ _INSERT_CHECKS = """    if slot < 2**depth and np.any(tree_lookup(child, roots, 
         raise ValueError(f"slot {slot} already holds a landmark: update it with path_copy")
 """
 _RESAMPLE_BODY = "    return roots[np.asarray(idx, dtype=np.intp)]  # a gather makes a new array"
-_COMPACT_RETURN = "    return np.concatenate(rows), leaf_mu[keep], leaf_Sigma[keep], new_roots"
-_COMPACT_BODY = _body("compact", "    level, index = np.unique(roots[roots != 0]", _COMPACT_RETURN)
 
 MISTAKES = {
     # ---------------------------------------------------------------- tree_lookup
@@ -169,45 +168,6 @@ MISTAKES = {
         "returns the indices instead of the roots they pick",
         (("resample_roots", _RESAMPLE_BODY, "    return np.asarray(idx, dtype=np.int64)"),),
         {"resample"}, says=r"resample_roots\(\[1, 5, 9\], idx=\[2, 2, 0\]\) should be"),
-    # -------------------------------------------------------------------- compact
-    "compact_keeps_the_first_tree_only": Mistake(
-        "keeps only the first root's tree: nodes other particles reach are dropped",
-        (("compact", "    n = 1 + len(level)  # the next free index of the new arena",
-          "    level = level[:1]  # only the first root's tree\n    n = 1 + len(level)"),),
-        {"compact_maps", "compact_reclaims"}, says=r"compact changed a particle's map"),
-    "compact_shared_nodes_kept_twice": Mistake(
-        "no np.unique below the roots: a node shared by several trees is kept once per parent",
-        (("compact", "below, index = np.unique(kids[kids != 0], return_inverse=True)",
-          "below = kids[kids != 0]\n        index = np.arange(len(below))"),),
-        {"compact_reclaims"}, says=r"compact should keep node 0, leaf 0 and exactly what the trees use"),
-    "compact_leaves_numbered_like_nodes": Mistake(
-        "the leaves are numbered on from the nodes' index instead of from 1",
-        (("compact", "first = 1 if l == depth - 1 else n", "first = n"),),
-        {"compact_maps"}, says=r"compact's trees point to leaves that do not exist"),
-    "compact_drops_leaf_zero": Mistake(
-        "the new leaf arrays start with the first reachable leaf, not the empty leaf 0",
-        (("compact", "keep = np.concatenate([[0], level])", "keep = level"),),
-        {"compact_maps", "compact_reclaims"}, says=r"compact('s trees point to leaves that do not exist| changed a particle's map)"),
-    "compact_returns_the_old_roots": Mistake(
-        "returns the old roots with the renumbered arrays",
-        (("compact", _COMPACT_RETURN, "    return np.concatenate(rows), leaf_mu[keep], leaf_Sigma[keep], roots"),),
-        {"compact_maps"}, says=r"compact('s (new arrays|trees) point to (nodes|leaves) that do not exist| changed a particle's map)"),
-    "compact_roots_off_by_one": Mistake(
-        "the new roots numbered from 0, forgetting that node 0 is the empty subtree",
-        (("compact", "new_roots[roots != 0] = 1 + index", "new_roots[roots != 0] = index"),),
-        {"compact_maps"}, says=r"compact changed a particle's map"),
-    "compact_covariances_not_gathered": Mistake(
-        "gathers leaf_mu[keep] but returns leaf_Sigma as it was",
-        (("compact", "leaf_Sigma[keep], new_roots", "leaf_Sigma, new_roots"),),
-        {"compact_maps"}, says=r"compact changed a particle's map"),
-    "compact_offset_not_advanced": Mistake(
-        "does not move the next free index on after a level: deeper levels reuse the indices of the level above",
-        (("compact", "            n += len(below)\n", "            pass\n"),),
-        {"compact_maps"}, says=r"compact (changed a particle's map|'s (new arrays|trees) point)"),
-    "compact_renumbers_in_place": Mistake(
-        "writes the renumbered children into the input child array",
-        (("compact", "        rows.append(new_kids)\n", "        rows.append(new_kids)\n        child[level] = new_kids\n"),),
-        {"compact_maps"}, says=r"compact changed its input arrays"),
 }
 
 _LOOKUP_LOOP = """    roots, slots = np.broadcast_arrays(np.asarray(roots), np.asarray(slots))
@@ -275,50 +235,6 @@ _INSERT_RECURSIVE = """    roots = np.asarray(roots)
     new_roots, rows = path_copy(child, roots, slot, leaves, depth, n_nodes)
     return new_roots, rows, depth"""
 
-_COMPACT_RECURSIVE = """    new_node, new_leaf = {0: 0}, {0: 0}  # old index -> new index
-    rows, keep = [[0, 0]], [0]
-
-    def visit(node, level):
-        if level == depth:  # a leaf
-            if node not in new_leaf:
-                new_leaf[node] = len(keep)
-                keep.append(node)
-            return new_leaf[node]
-        if node not in new_node:
-            new_node[node] = len(rows)
-            rows.append([0, 0])
-            rows[new_node[node]] = [visit(child[node, 0], level + 1), visit(child[node, 1], level + 1)]
-        return new_node[node]
-
-    new_roots = np.array([visit(r, 0) for r in roots], dtype=np.int64)
-    return np.array(rows, dtype=np.int64), leaf_mu[keep], leaf_Sigma[keep], new_roots"""
-
-_COMPACT_LOOP = """    roots = np.asarray(roots)
-    new_child = [[0, 0]]
-    new_index = [{0: 0} for _ in range(depth + 1)]  # per level: old index -> new index
-    keep = [0]
-    for m in range(len(roots)):  # each particle's tree, level by level
-        level = [int(roots[m])]
-        for l in range(depth + 1):
-            below = []
-            for node in level:
-                if node in new_index[l]:
-                    continue  # kept already (shared with an earlier tree), and so is everything below it
-                if l == depth:
-                    new_index[l][node] = len(keep)
-                    keep.append(node)
-                else:
-                    new_index[l][node] = len(new_child)
-                    new_child.append(list(child[node]))
-                    below += list(child[node])
-            level = below
-    for l in range(depth):  # renumber the children of the kept nodes
-        for new in new_index[l].values():
-            if new:
-                new_child[new] = [new_index[l + 1][int(c)] for c in new_child[new]]
-    new_roots = np.array([new_index[0][int(r)] for r in roots], dtype=np.int64)
-    return np.array(new_child, dtype=np.int64), leaf_mu[keep], leaf_Sigma[keep], new_roots"""
-
 _ALT_EDITS = {
     "lookup_loop_over_entries": ("tree_lookup written as a loop over the broadcast entries, one walk each",
                                  (("tree_lookup", _LOOKUP_BODY, _LOOKUP_LOOP),)),
@@ -337,13 +253,9 @@ _ALT_EDITS = {
     "resample_list": ("resample_roots as a list comprehension",
                       (("resample_roots", "    roots = np.asarray(roots, dtype=np.int64)\n" + _RESAMPLE_BODY,
                         "    return np.array([roots[i] for i in idx])"),)),
-    "compact_recursive": ("compact as a depth-first recursion with dictionaries (another numbering)",
-                          (("compact", _COMPACT_BODY, _COMPACT_RECURSIVE),)),
-    "compact_loop_over_particles": ("compact as loops over particles, levels and nodes with one dictionary per level",
-                                    (("compact", _COMPACT_BODY, _COMPACT_LOOP),)),
 }
 ALTERNATIVES = {name: Alternative(what, edits) for name, (what, edits) in _ALT_EDITS.items()}
 ALTERNATIVES["all_loops"] = Alternative(
     "every function written with loops at once (their self-checks run them together)",
     tuple(e for n in ("lookup_loop_over_entries", "path_copy_loop_over_particles", "insert_loop_over_particles",
-                      "resample_loop", "compact_loop_over_particles") for e in _ALT_EDITS[n][1]))
+                      "resample_loop") for e in _ALT_EDITS[n][1]))

@@ -173,6 +173,7 @@ def check_resample_roots(resample_roots: Callable) -> None:
 
 
 def check_compact(compact: Callable) -> None:
+    """``compact`` (the lesson provides one; "Going further" invites writing it) on two small trees with garbage."""
     child, root, depth = small_tree()
     # Two versions: the small tree, and one with slot 3 -> leaf 4 (nodes 4, 5). Garbage: node 6, leaf 5.
     child = np.concatenate([child, [[2, 5], [0, 4], [3, 3]]])
