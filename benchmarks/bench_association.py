@@ -1,4 +1,4 @@
-"""Benchmark of unknown data association (lesson 3) on the ambiguous world and on Victoria Park.
+"""Benchmark of unknown data association (lesson 3) on the ambiguous world.
 
 Usage::
 
@@ -13,12 +13,11 @@ Usage::
     python benchmarks/bench_association.py --seeds 20 --filter-seeds 3   # 60 runs: 3 filter seeds per world
     python benchmarks/bench_association.py --no-clutter   # the same runs without their false detections
     python benchmarks/bench_association.py --part lesson3 --seeds 6   # lesson 3's filter, as the notebook runs it
-    python benchmarks/bench_association.py --part victoria   # Victoria Park, whole run, M=100
-    python benchmarks/bench_association.py --part victoria --filter-seeds 3 --confirmed-margin 2
     python benchmarks/bench_association.py --part all
 
 Each part writes its section of ``benchmarks/RESULTS.md`` (``association.ambiguous``,
-``association.lesson3``, ``association.victoria``), stamped with the command.
+``association.lesson3``), stamped with the command. Victoria Park has a benchmark of
+its own (``benchmarks/bench_victoria.py``).
 
 Part ``ambiguous`` (the default): for each seed the ambiguous scenario is
 recorded (recording seed = filter seed, unless ``--filter-seeds`` asks for
@@ -57,15 +56,6 @@ likelihood) on the ambiguous world as the lesson uses it: the first 70 s with
 M=20 (what the hidden checks grade, on other seeds) and the whole log with
 M=30 (the notebook's run). The reported map is the landmarks at
 ``ExistenceConfig.confirm`` or above. ``--confirm`` applies here too.
-
-Part ``victoria``: FastSLAM 1.0 (or 2.0) with maximum-likelihood association on the
-whole Victoria Park run (``../shared/data/victoria_park``; skipped with a
-message when absent), with the loader's noise model and range cut-off and
-the demo's gate; reports the best particle's path RMSE against the GPS (also
-after rigid alignment), dead reckoning's, the run time and the number of
-landmarks in the reported map. ``--filter-seeds K`` runs it K times (filter
-seeds 0, 1000, ...) and ``--confirmed-margin`` applies here too, so that a
-change of the association can be weighed on both worlds.
 """
 
 from __future__ import annotations
@@ -81,41 +71,9 @@ from sim.log import UNKNOWN_ID
 from sim.metrics import association_metrics, ate, format_table, map_error, summarize_runs
 from sim.record import record as record_log
 from sim.scenario import load_scenario
-from solutions.association import AssociationConfig, ExistenceConfig, chi2_gate
+from solutions.association import AssociationConfig, ExistenceConfig
 from solutions.fastslam import FastSLAMConfig, run_fastslam
 from solutions.lesson3 import run_filter
-
-
-def victoria(particles: int, seeds: range, da: AssociationConfig, existence: ExistenceConfig, variant: str) -> str | None:
-    """The whole Victoria Park run with unknown association: path RMSE vs GPS, time, landmarks (Markdown)."""
-    from sim.datasets import MissingDataError, load_dataset
-    from solutions.evaluate import score_run
-
-    try:
-        log = load_dataset("victoria_park")
-    except MissingDataError as e:
-        print(f"Victoria Park skipped: {e}")
-        return None
-    head = (f"Victoria Park, FastSLAM {variant} with ML association, M={particles}, confirmed_margin={da.confirmed_margin}, "
-            f"confirmed at {existence.confirm:g} (capped at {existence.max_odds:g}): {log.n_steps} steps, "
-            f"{log.n_observations} detections within {log.max_range:g} m")
-    print(head, flush=True)
-    lines = ["| filter seed | path RMSE vs GPS [m] | aligned [m] | final [m] | dead reckoning [m] (aligned) | time [s] | landmarks |",
-             "|---|---|---|---|---|---|---|"]
-    rmse = []
-    for seed in seeds:
-        t0 = time.perf_counter()
-        res = run_fastslam(log, FastSLAMConfig(particles, variant, gate=chi2_gate(0.999), association="ml", da=da,
-                                               existence=existence), rng=seed)
-        secs = time.perf_counter() - t0
-        s = score_run(log, res)
-        rmse.append(s.path_rmse)
-        lines.append(f"| {seed} | {s.path_rmse:.2f} | {s.path_rmse_aligned:.2f} | {s.path_final:.2f} | {s.dr_rmse:.2f} "
-                     f"({s.dr_rmse_aligned:.2f}) | {secs:.0f} | {len(res.landmark_mu)} |")
-        print(lines[-1], flush=True)
-    lines.append(f"\npath RMSE vs GPS over {len(rmse)} run(s): {np.mean(rmse):.2f} +- {np.std(rmse):.2f} m")
-    print(lines[-1])
-    return head + "\n\n" + "\n".join(lines)
 
 
 def _margin(text: str) -> float | None:
@@ -132,7 +90,7 @@ def _margin(text: str) -> float | None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--part", choices=["ambiguous", "lesson3", "victoria", "all"], default="ambiguous")
+    p.add_argument("--part", choices=["ambiguous", "lesson3", "all"], default="ambiguous")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("-M", "--particles", type=int, default=100)
     p.add_argument("--variant", choices=["1.0", "2.0"], default="1.0", help="FastSLAM 1.0 or 2.0, for both filters (default: 1.0)")
@@ -174,11 +132,6 @@ def main() -> None:
         body = lesson3(a.scenario, seeds, existence)
         record(f"association.lesson3{suffix}", "Lesson 3's filter on the ambiguous world"
                + (f", {', '.join(changed)} changed" if changed else ""), body)
-    if a.part in ("victoria", "all"):
-        body = victoria(a.particles, range(0, 1000 * a.filter_seeds, 1000), da, existence, a.variant)
-        if body is not None:
-            record(f"association.victoria{suffix}", "Unknown data association on the whole Victoria Park run"
-                   + (f", {', '.join(changed)} changed" if changed else ""), body)
 
 
 def revisit(truth: np.ndarray, near: float = 3.0, away: float = 10.0, seconds_steps: int = 100) -> slice:

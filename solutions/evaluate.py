@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.log import Log
-from sim.metrics import ate, map_error, nees
+from sim.metrics import ate, map_error, nees, nees_summary
 from solutions.fastslam import FastSLAMResult
 
 __all__ = ["RunScore", "score_run", "format_score"]
@@ -34,6 +34,9 @@ class RunScore:
     n_mapped, n_true : int
     mean_nees : float
         Average 3-dof NEES of the weighted mean (about 3 if consistent).
+    nees_inside : float
+        Fraction of steps whose NEES is inside the two-sided 99 % chi-square
+        interval (about 0.99 if consistent).
     seconds, us_per_update : float
         Filter wall time, and per particle-observation update.
     resample_fraction : float
@@ -52,6 +55,7 @@ class RunScore:
     n_mapped: int
     n_true: int
     mean_nees: float
+    nees_inside: float
     seconds: float
     us_per_update: float
     resample_fraction: float
@@ -68,17 +72,19 @@ def score_run(log: Log, result: FastSLAMResult) -> RunScore:
         full = np.isfinite(log.truth).all(axis=1)
         if full.any():
             cov = result.cov[full] + 1e-12 * np.eye(3)
-            mean_nees = float(np.mean(nees(result.mean[full], cov, log.truth[full])))
+            v = nees(result.mean[full], cov, log.truth[full])
+            mean_nees, nees_inside = float(np.mean(v)), nees_summary(v, 3, 0.99).inside
         else:
-            mean_nees = nan
+            mean_nees = nees_inside = nan
         scores = dict(
             path_rmse=path.rmse_xy, path_rmse_aligned=path_al.rmse_xy, mean_rmse=mean_e.rmse_xy,
             dr_rmse=dr_e.rmse_xy, dr_rmse_aligned=dr_al.rmse_xy, path_final=path.final_xy,
             dr_final=dr_e.final_xy, heading_rmse=path.rmse_theta, mean_nees=mean_nees,
+            nees_inside=nees_inside,
         )
     else:
         scores = dict.fromkeys(
-            ["path_rmse", "path_rmse_aligned", "mean_rmse", "dr_rmse", "dr_rmse_aligned", "path_final", "dr_final", "heading_rmse", "mean_nees"], nan
+            ["path_rmse", "path_rmse_aligned", "mean_rmse", "dr_rmse", "dr_rmse_aligned", "path_final", "dr_final", "heading_rmse", "mean_nees", "nees_inside"], nan
         )
     map_rmse = nan
     if len(log.landmark_id) and len(result.landmark_id):
@@ -114,6 +120,8 @@ def format_score(score: RunScore, label: str = "FastSLAM") -> str:
         ("map RMSE", f(score.map_rmse), ""),
         ("landmarks mapped / true", f"{score.n_mapped} / {score.n_true}", ""),
         ("mean pose NEES (3 = consistent)", "-" if not np.isfinite(score.mean_nees) else f"{score.mean_nees:.2f}", ""),
+        ("steps inside the 99 % NEES bound", "-" if not np.isfinite(score.nees_inside) else f"{100 * score.nees_inside:.0f} %",
+         "(99 % = consistent)"),
         ("filter time", f"{score.seconds:.2f} s ({score.us_per_update:.2f} us/update)", ""),
     ]
     w0 = max(len(r[0]) for r in rows)

@@ -24,6 +24,7 @@ from sim.datasets import (
     load_mrclam,
     load_victoria_park,
 )
+from sim.datasets.victoria import STEERING, STEERING_FIT_TIME, SteeringCalibration, car_poses, fit_steering
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, relative_motion, to_world, wrap_angle
 from sim.log import Log, LogError, load_log, save_log
 
@@ -254,6 +255,31 @@ def test_mrclam_calibration_options(tmp_path):
     with pytest.raises(DatasetError, match=r"Measurement.dat, line 5: bearing beyond"):
         load_mrclam(mrclam_folder(tmp_path / "d", **{"Robot1_Measurement.dat": behind}), range_is_depth=True)
 
+def test_mrclam_calibration_is_fitted_on_the_robots_given(tmp_path):
+    from sim.datasets.mrclam import MrclamCalibration, calibrate_mrclam
+
+    # commands that overstate the motion (v by 1/0.9, omega by 1/0.8) and are stamped 0.2 s before they act
+    t_odo = 100.0 + 0.1 * np.arange(101)
+    w = np.where(t_odo < T_SWITCH - 1e-9, W1, W2)
+    odo = HEADER + "".join(f"{t - 0.2:.3f} \t {V / 0.9} \t {wi / 0.8}\n" for t, wi in zip(t_odo, w))
+    folder = mrclam_folder(tmp_path, robot=2, **{"Robot2_Odometry.dat": odo})
+    mrclam_folder(tmp_path / "other", robot=3)  # another robot elsewhere: not read
+    cal = calibrate_mrclam(folder, [2])
+    assert isinstance(cal, MrclamCalibration) and cal.fitted_on == "MRCLAM_Dataset9 robot 2"
+    assert cal.command_delay == pytest.approx(0.2)
+    np.testing.assert_allclose(cal.odometry_scale, (0.9, 0.8), rtol=0.02)
+    assert cal.range_is_depth is False and cal.range_scale == pytest.approx(1.0, abs=1e-3)  # the ranges are exact
+    log = load_mrclam(folder, 2, **cal.loader_options())
+    np.testing.assert_allclose(log.dead_reckoning()[:, :2], log.truth[:, :2], atol=0.05)  # the calibration undoes the distortion
+    assert log.meta["noise"]["alpha_source"] == "given" and log.meta["noise"]["Q_source"] == "given"
+    with pytest.raises(ValueError, match="robots"):
+        calibrate_mrclam(folder, [])
+    with pytest.raises(ValueError, match="robots"):
+        calibrate_mrclam(folder, [2, 2])
+    with pytest.raises(DatasetError, match="Robot1_Odometry.dat"):
+        calibrate_mrclam(folder, [1])
+
+
 def test_mrclam_estimates_noise_from_residuals(tmp_path):
     # 40 sightings with known noise: the estimated Q must be near it
     rng = np.random.default_rng(3)
@@ -347,7 +373,7 @@ def victoria_folder(tmp_path: Path, **replace: str) -> Path:
 
 
 def test_victoria_steps_observations_and_increments(tmp_path):
-    log = load_victoria_park(victoria_folder(tmp_path), align_to_gps=False)
+    log = load_victoria_park(victoria_folder(tmp_path), align_to_gps=False, steering=SteeringCalibration())
     assert log.source == "victoria_park"
     np.testing.assert_allclose(log.t, [1.0, 1.2, 1.4, 1.6, 2.0, 2.4, 2.8, 3.0, 3.2, 3.6, 4.0, 4.2, 4.6, 5.0], atol=1e-9)
     assert log.meta["dropped"]["outside_time_span"] == 1  # the scan at 0.9 s precedes the inputs
@@ -367,7 +393,7 @@ def test_victoria_steps_observations_and_increments(tmp_path):
 
 
 def test_victoria_gps_truth_and_alignment(tmp_path):
-    log = load_victoria_park(victoria_folder(tmp_path))
+    log = load_victoria_park(victoria_folder(tmp_path), steering=SteeringCalibration())
     laser = victoria_laser_pose(log.t)
     has = np.isfinite(log.truth[:, 0])
     # steps between two fixes at most 0.5 s apart have truth; 2.4 and 2.8 lie in the GPS gap
@@ -378,6 +404,34 @@ def test_victoria_gps_truth_and_alignment(tmp_path):
     np.testing.assert_allclose(log.initial_pose[:2], to_gps_frame(laser[:1, :2])[0], atol=5e-3)
     assert log.initial_pose[2] == pytest.approx(GPS_ANGLE, abs=1e-3)
     np.testing.assert_allclose(log.dead_reckoning()[has, :2], log.truth[has, :2], atol=5e-3)
+
+
+def test_victoria_steering_calibration_applies_to_the_readings(tmp_path):
+    folder = victoria_folder(tmp_path)
+    cal = SteeringCalibration(gain=1.1, offset=0.01)
+    log = load_victoria_park(folder, align_to_gps=False, steering=cal)
+    inp = np.loadtxt(folder / "inputs.dat")
+    expected = car_poses(inp[:, 0], inp[:, 1], 1.1 * inp[:, 2] + 0.01, log.t)
+    np.testing.assert_allclose(log.u[1:], relative_motion(expected[:-1], expected[1:]), atol=1e-9)
+    assert log.meta["steering"] == {"gain": 1.1, "offset": 0.01}
+    assert load_victoria_park(folder).meta["steering"] == {"gain": STEERING.gain, "offset": STEERING.offset}
+    with pytest.raises(ValueError, match="gain"):
+        SteeringCalibration(gain=0.0)
+
+
+def test_fit_steering_recovers_a_known_calibration():
+    """GPS positions of the laser, from readings with a known gain and offset and 5 cm of noise, over 10 minutes."""
+    rng = np.random.default_rng(3)
+    t_in = np.arange(0.0, 600.0, 0.025)
+    speed = np.full(len(t_in), 4.0)
+    steer = np.repeat(rng.uniform(-0.15, 0.15, len(t_in) // 200 + 1), 200)[: len(t_in)]  # a new angle every 5 s
+    true = SteeringCalibration(gain=1.06, offset=0.006)
+    t_gps = np.arange(0.0, 599.0, 0.2)
+    xy = car_poses(t_in, speed, steer, t_gps, calibration=true)[:, :2] + 0.05 * rng.standard_normal((len(t_gps), 2))
+    fit = fit_steering(t_in, speed, steer, np.column_stack([t_gps, xy]), (0.0, 600.0))
+    assert fit.gain == pytest.approx(1.06, abs=0.015) and fit.offset == pytest.approx(0.006, abs=7e-4)
+    with pytest.raises(DatasetError, match="too few GPS"):
+        fit_steering(t_in, speed, steer, np.column_stack([t_gps, xy])[:20], (0.0, 600.0))
 
 
 def test_victoria_errors_name_file_and_line(tmp_path):
@@ -495,6 +549,29 @@ def test_real_mrclam_drift_and_residuals():
 
 
 @pytest.mark.data
+def test_real_mrclam_calibration_held_apart():
+    from sim.datasets.mrclam import calibrate_mrclam
+
+    folder = real_folder("mrclam", "MRCLAM_Dataset6")
+    cal = calibrate_mrclam(folder, [2])
+    assert cal.fitted_on == "MRCLAM_Dataset6 robot 2"
+    # the commands act late and overstate the motion; the ranges read best as camera depths, a few % long
+    assert 0.1 <= cal.command_delay <= 0.3
+    assert all(0.85 < k < 1.0 for k in cal.odometry_scale)
+    assert cal.range_is_depth and 1.0 < cal.range_scale < 1.1
+    # robot 1 loaded with robot 2's calibration: its own truth is not used, and dead reckoning improves
+    held = load_mrclam(folder, 1, **cal.loader_options())
+    plain = load_mrclam(folder, 1)
+    assert held.meta["noise"]["alpha_source"] == "given" and held.meta["noise"]["Q_source"] == "given"
+    np.testing.assert_allclose(held.Q, cal.Q)
+
+    def drift(log):
+        return np.sqrt(np.nanmean(np.sum((log.dead_reckoning()[:, :2] - log.truth[:, :2]) ** 2, axis=1)))
+
+    assert drift(held) < drift(plain)
+
+
+@pytest.mark.data
 def test_real_victoria_park():
     log = load_victoria_park(real_folder("victoria_park"))
     assert 6000 < log.n_steps < 8000 and 40000 < log.n_observations < 70000
@@ -515,21 +592,31 @@ def test_real_victoria_park():
 def test_real_victoria_park_fastslam_prefix_follows_gps():
     """FastSLAM with unknown association on the first 1500 steps (about 320 s of driving) stays near the GPS.
 
-    With the loader's former noise model (Q of 0.1 m, 0.5 degrees; 80 m range)
-    the whole run ended 118 m RMSE from the GPS. Measured with the current
-    defaults (confirmed landmarks first, confirmed at 6 log-odds), M=50:
-    1.8 m (seed 0), 2.5 m (seed 1); confirmed at 3, 3.2 and 2.7 m, and in
-    one round 2.7 and 3.1 m; dead reckoning 102 m.
+    The calibrated steering drifts far less than the readings as they are, and
+    the filter stays within a few metres of the GPS where dead reckoning does not.
     """
     from solutions.association import chi2_gate
     from solutions.evaluate import score_run
     from solutions.fastslam import FastSLAMConfig, run_fastslam
 
     log = load_victoria_park(real_folder("victoria_park")).head(1500)
+    raw = load_victoria_park(real_folder("victoria_park"), steering=SteeringCalibration()).head(1500)
     result = run_fastslam(log, FastSLAMConfig(n_particles=50, gate=chi2_gate(0.999), association="ml"), rng=0)
     score = score_run(log, result)
-    assert score.dr_rmse > 50.0
-    assert score.path_rmse < 8.0
+    assert score_run(raw, result).dr_rmse > 4.0 * score.dr_rmse
+    assert score.path_rmse < min(3.0, score.dr_rmse)
+
+
+@pytest.mark.data
+def test_real_victoria_park_steering_fit_is_held_apart():
+    """``STEERING`` is the fit on the first ``STEERING_FIT_TIME`` s; the fit on the rest of the run is close to it."""
+    folder = real_folder("victoria_park")
+    inp, gps = np.loadtxt(folder / "inputs.dat"), np.loadtxt(folder / "gps.dat")
+    first = fit_steering(inp[:, 0], inp[:, 1], inp[:, 2], gps, (0.0, STEERING_FIT_TIME))
+    assert first.gain == pytest.approx(STEERING.gain, abs=5e-4) and first.offset == pytest.approx(STEERING.offset, abs=5e-5)
+    rest = fit_steering(inp[:, 0], inp[:, 1], inp[:, 2], gps, (STEERING_FIT_TIME, np.inf))
+    assert rest.gain == pytest.approx(first.gain, abs=0.05) and rest.offset == pytest.approx(first.offset, abs=1e-3)
+    assert rest.gain > 1.02 and rest.offset > 0.003  # the readings as they are (gain 1, offset 0) are off
 
 
 @pytest.mark.data

@@ -1,5 +1,7 @@
 """The reference FastSLAM filters (known data association)."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -261,7 +263,7 @@ def _mrclam_log(robot, **kw):
     return load_mrclam(folder, robot, **kw)
 
 
-#: The calibration of benchmarks/bench_fastslam.py (MRCLAM_CALIBRATION).
+#: The Dataset 6 calibration (``calibrate_mrclam`` on robots 2-5 gives 0.2 s, (0.956, 0.952), depth, 1.039).
 _MRCLAM_CALIBRATION = dict(command_delay=0.2, odometry_scale=(0.95, 0.95), range_is_depth=True, range_scale=1.039)
 
 
@@ -288,3 +290,14 @@ def test_real_mrclam_robot1_fastslam2_under_0_3_m():
     s = score_run(log, run_fastslam(log, cfg, rng=0))
     assert s.path_rmse < 0.27  # benchmarks/RESULTS.md, section fastslam.real (robot 1, calibrated, 2.0 M=20 Qx4)
     assert s.path_rmse < 0.2 * s.dr_rmse
+
+
+def test_the_score_reports_the_steps_inside_the_nees_bound(log):
+    from solutions.evaluate import format_score, score_run
+    from sim.metrics import nees, nees_summary
+
+    result = run_fastslam(log, FastSLAMConfig(n_particles=20), 0)
+    score = score_run(log, result)
+    v = nees(result.mean, result.cov + 1e-12 * np.eye(3), log.truth)
+    assert score.nees_inside == nees_summary(v, 3, 0.99).inside and 0.0 <= score.nees_inside <= 1.0
+    assert re.search(rf"steps inside the 99 % NEES bound +{100 * score.nees_inside:.0f} %", format_score(score))

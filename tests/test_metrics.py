@@ -14,10 +14,12 @@ from sim.metrics import (
     RunSummary,
     apply_transform,
     ate,
+    distinct_ancestors,
     format_table,
     map_error,
     nees,
     nees_bounds,
+    nees_summary,
     particle_mean_cov,
     rigid_alignment,
     rpe,
@@ -373,3 +375,72 @@ def test_metrics_do_not_import_matplotlib():
     code = "import sys, sim.metrics; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_nees_summary_of_chi_square_values():
+    rng = np.random.default_rng(3)
+    v = rng.chisquare(3, size=20000)
+    v[::10] = np.nan  # steps without truth are left out
+    s = nees_summary(v, n_dof=3, p=0.99)
+    assert s.n == 18000 and s.n_dof == 3 and s.p == 0.99
+    assert s.bounds == pytest.approx((chi2.ppf(0.005, 3), chi2.ppf(0.995, 3)))
+    assert s.inside == pytest.approx(0.99, abs=0.003)
+    assert s.above == pytest.approx(0.005, abs=0.002)
+    assert s.mean == pytest.approx(3.0, abs=0.06) and s.median == pytest.approx(chi2.ppf(0.5, 3), abs=0.06)
+    over = nees_summary(100.0 * v, n_dof=3)  # an overconfident filter: almost every step above the bound
+    assert over.inside < 0.2 and over.above > 0.8
+    empty = nees_summary([np.nan, np.nan])
+    assert empty.n == 0 and np.isnan(empty.inside)
+    with pytest.raises(ValueError, match="non-negative"):
+        nees_summary([1.0, -0.5])
+    with pytest.raises(ValueError, match="p must be"):
+        nees_summary([1.0], p=1.0)
+
+
+def brute_force_ancestors(parents: np.ndarray, k: int, j: int) -> int:
+    """Distinct step-j ancestors of the particles of step k, walking back one particle at a time."""
+    out = set()
+    for i in range(parents.shape[1]):
+        a = i
+        for s in range(k - 1, j - 1, -1):
+            a = parents[s, a]
+        out.add(a)
+    return len(out)
+
+
+def test_distinct_ancestors_matches_brute_force():
+    rng = np.random.default_rng(0)
+    T, M = 60, 12
+    parents = np.where(rng.random((T, 1)) < 0.5, np.arange(M), np.sort(rng.integers(0, M, (T, M)), axis=1))
+    t = np.cumsum(rng.uniform(0.1, 0.5, T)) - 0.3
+    lags = [0.0, 1.0, 4.0, np.inf]
+    out = distinct_ancestors(parents, t, lags)
+    assert out.shape == (4, T)
+    assert (out[0] == M).all()
+    for li, lag in enumerate(lags):
+        for k in range(T):
+            j = 0 if np.isinf(lag) else int(np.searchsorted(t, t[k] - lag, side="right") - 1)
+            if j < 0:
+                assert np.isnan(out[li, k])
+            else:
+                assert out[li, k] == brute_force_ancestors(parents, k, j)
+    # coalescence: going further back never gives more ancestors
+    assert np.all(np.nan_to_num(out[1], nan=M) >= np.nan_to_num(out[2], nan=0))
+
+
+def test_distinct_ancestors_no_resampling_and_collapse():
+    T, M = 10, 5
+    t = np.arange(T, dtype=float)
+    same = np.tile(np.arange(M), (T, 1))
+    assert (distinct_ancestors(same, t, [np.inf])[0] == M).all()
+    collapse = same.copy()
+    collapse[3] = 2  # every particle of step 4 descends from particle 2 of step 3
+    out = distinct_ancestors(collapse, t, [1.0, np.inf])
+    assert out[1].tolist() == [M] * 4 + [1] * 6
+    assert np.isnan(out[0, 0]) and out[0, 4] == 1 and out[0, 5] == M
+    with pytest.raises(ValueError, match="indices"):
+        distinct_ancestors(same + 1, t, [1.0])
+    with pytest.raises(ValueError, match="non-decreasing"):
+        distinct_ancestors(same, t[::-1], [1.0])
+    with pytest.raises(ValueError, match="non-negative"):
+        distinct_ancestors(same, t, [-1.0])

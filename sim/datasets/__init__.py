@@ -29,7 +29,7 @@ from typing import Any
 
 from sim.datasets._common import DatasetError, MissingDataError
 from sim.datasets.freiburg import load_freiburg
-from sim.datasets.mrclam import load_mrclam
+from sim.datasets.mrclam import MrclamCalibration, calibrate_mrclam, load_mrclam
 from sim.datasets.victoria import load_victoria_park
 from sim.log import Log
 
@@ -44,6 +44,8 @@ __all__ = [
     "load_dataset",
     "load_freiburg",
     "load_mrclam",
+    "calibrate_mrclam",
+    "MrclamCalibration",
     "load_victoria_park",
 ]
 

@@ -71,6 +71,14 @@ Noise (``alpha=None``, ``Q=None``: estimated from this robot's own data)
     and 5 %), and the commands act about 0.2 s after their time stamps
     (see ``command_delay``; with 0.2 s the fit gives
     ``alpha = (0.040, 0.11, 0.0064, 0.015)``).
+Calibration held apart
+    The noise estimates above, and the corrections ``command_delay``,
+    ``odometry_scale``, ``range_is_depth`` and ``range_scale``, fitted to the
+    truth of the run that a filter is then scored on, are fitted to the
+    answer. :func:`calibrate_mrclam` fits all of them to the truth of other
+    robots; ``load_mrclam(folder, r, **calibrate_mrclam(folder, others).loader_options())``
+    loads robot ``r`` with them (``benchmarks/bench_fastslam.py real`` reports
+    both, in sample and held apart).
 Drift
     Dead reckoning of Dataset6 Robot1 ends 8.3 m from the Vicon truth after
     760 s (Robot2: 3.6 m, Robot3: 4.9 m, Robot4: 3.2 m, Robot5: 2.2 m after
@@ -79,8 +87,9 @@ Drift
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -103,7 +112,7 @@ from sim.datasets._common import (
 from sim.geometry import range_bearing, wrap_angle
 from sim.log import Log, make_log
 
-__all__ = ["load_mrclam", "CITATION", "ROBOT_SUBJECTS"]
+__all__ = ["load_mrclam", "calibrate_mrclam", "MrclamCalibration", "CITATION", "ROBOT_SUBJECTS"]
 
 CITATION = (
     "K. Y. K. Leung, Y. Halpern, T. D. Barfoot, H. H. T. Liu, 'The UTIAS multi-robot cooperative "
@@ -180,9 +189,10 @@ def load_mrclam(
         conversion, if any). Dataset6: 1.039 (fitted on robots 2-5 with
         ``range_is_depth``; the robots' own values are 1.02-1.06).
     alpha : (4,) array_like or None
-        Motion noise; ``None`` estimates it against the Vicon truth.
+        Motion noise; ``None`` estimates it against this robot's Vicon truth
+        (in sample; :func:`calibrate_mrclam` fits it on other robots).
     Q : (2, 2) array_like or None, [m^2, rad^2]
-        Measurement noise; ``None`` estimates it against the truth.
+        Measurement noise; ``None`` estimates it against this robot's truth.
 
     Returns
     -------
@@ -414,3 +424,169 @@ _FALLBACK_ALPHA = (0.12, 0.26, 0.013, 0.015)
 #: Floors of the estimated standard deviations (keep Q positive definite on noise-free input).
 _MIN_Q_STD = (1e-3, 1e-4)
 
+
+
+# ------------------------------------------------------------------ calibration
+@dataclass(frozen=True)
+class MrclamCalibration:
+    """Loader settings fitted to the Vicon truth of some robots, to load *other* robots with.
+
+    Attributes
+    ----------
+    command_delay : float, [s]
+    odometry_scale : (k_v, k_omega)
+    range_is_depth : bool
+    range_scale : float
+    alpha : (4,) float
+    Q : ((2, 2)) float, [m^2, rad^2]
+    fitted_on : str
+        The data set and robots whose truth was used, e.g. ``"MRCLAM_Dataset6 robots 2, 3, 4, 5"``.
+    """
+
+    command_delay: float
+    odometry_scale: tuple[float, float]
+    range_is_depth: bool
+    range_scale: float
+    alpha: tuple[float, float, float, float]
+    Q: tuple[tuple[float, float], tuple[float, float]]
+    fitted_on: str
+
+    def loader_options(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`load_mrclam` that apply this calibration."""
+        return dict(command_delay=self.command_delay, odometry_scale=self.odometry_scale, range_is_depth=self.range_is_depth,
+                    range_scale=self.range_scale, alpha=self.alpha, Q=self.Q)
+
+
+def calibrate_mrclam(
+    folder: str | Path,
+    robots: Sequence[int],
+    *,
+    delays: ArrayLike = tuple(0.05 * np.arange(9)),
+    window: float = 2.0,
+    trim: float = 0.05,
+) -> MrclamCalibration:
+    """Fit the loader's corrections and noise to the Vicon truth of ``robots``.
+
+    Score a filter on a robot that is *not* among ``robots`` (leave one out):
+    settings fitted to the truth of the run being scored are fitted to the
+    answer. Each quantity is pooled over the robots, in this order:
+
+    1. ``command_delay``: the candidate of ``delays`` that minimises the squared
+       residuals of the true heading change over ``window`` against the
+       commanded one (with its least-squares scale).
+    2. ``odometry_scale``: least-squares slopes (through zero) of the true
+       heading change and distance travelled over ``window`` on the commanded
+       ones, after dropping the ``trim`` fraction of largest residuals (Vicon
+       dropouts and glitches).
+    3. ``range_is_depth`` and ``range_scale``: the reading of the logged ranges
+       (as ranges or as camera depths) whose relative residuals against the
+       range predicted from Vicon and the landmark truth have the smaller robust
+       spread; the scale is the median ratio of logged to predicted range.
+    4. ``alpha`` and ``Q``: the loader's own estimates (see the module
+       docstring) with these settings, averaged over the robots (``Q`` as root
+       mean square standard deviations).
+
+    Parameters
+    ----------
+    folder : str or Path
+        An ``MRCLAM_DatasetN`` folder.
+    robots : sequence of int
+        The robots whose truth is used (1..5, at least one).
+    delays : (n,) array_like, [s]
+        Candidate command delays.
+    window : float, [s]
+        Length of the windows over which motion is compared.
+    trim : float
+        Fraction of the largest residuals dropped in the scale fits.
+
+    Returns
+    -------
+    MrclamCalibration
+    """
+    folder = Path(folder)
+    robots = tuple(int(r) for r in robots)
+    if not robots or any(r not in ROBOT_SUBJECTS for r in robots) or len(set(robots)) != len(robots):
+        raise ValueError(f"robots must be distinct robot numbers from {ROBOT_SUBJECTS}, got {robots!r}")
+    cand = np.asarray(delays, dtype=float).reshape(-1)
+    if not cand.size or not np.isfinite(cand).all():
+        raise ValueError(f"delays must be finite candidate delays, got {delays!r}")
+    if not window > 0 or not 0.0 <= trim < 0.5:
+        raise ValueError(f"window must be positive and trim in [0, 0.5), got {window!r} and {trim!r}")
+
+    def windows(d: float) -> list[NDArray[np.float64]]:
+        """Per robot, ``(n, 4)``: commanded and true heading change and distance over each window."""
+        out = []
+        for r in robots:
+            log = load_mrclam(folder, r, command_delay=d)
+            out.append(_window_motion(log.t, log.dead_reckoning(), log.truth, window))
+        return out
+
+    def slope(c: NDArray[np.float64], g: NDArray[np.float64]) -> tuple[float, float]:
+        """Least-squares slope of ``g`` on ``c`` through zero, refitted without the largest residuals; and the residual sum."""
+        k = float(c @ g / max(c @ c, 1e-12))
+        e = np.abs(g - k * c)
+        keep = e <= np.quantile(e, 1.0 - trim) if len(e) else e.astype(bool)
+        k = float(c[keep] @ g[keep] / max(c[keep] @ c[keep], 1e-12))
+        return k, float(np.sum((g[keep] - k * c[keep]) ** 2))
+
+    cost = []
+    for d in cand:
+        w = np.concatenate(windows(float(d)))
+        cost.append(slope(w[:, 0], w[:, 1])[1])
+    delay = float(cand[int(np.argmin(cost))])
+    w = np.concatenate(windows(delay))
+    k_omega = slope(w[:, 0], w[:, 1])[0]
+    k_v = slope(w[:, 2], w[:, 3])[0]
+
+    # range reading: ratios of logged to predicted ranges, as logged and as depths
+    spread, scale = {}, {}
+    for as_depth in (False, True):
+        ratios = []
+        for r in robots:
+            log = load_mrclam(folder, r, command_delay=delay, odometry_scale=(k_v, k_omega), range_is_depth=as_depth)
+            ratios.append(_range_ratios(log))
+        q = np.concatenate(ratios)
+        scale[as_depth] = float(np.median(q))
+        spread[as_depth] = robust_std(q / scale[as_depth])
+    depth = bool(spread[True] < spread[False])
+
+    alphas, q_std = [], []
+    for r in robots:
+        log = load_mrclam(folder, r, command_delay=delay, odometry_scale=(k_v, k_omega), range_is_depth=depth, range_scale=scale[depth])
+        alphas.append(log.meta["noise"]["alpha"])
+        q_std.append(log.meta["noise"]["Q_std"])
+    a1, a2, a3, a4 = (float(a) for a in np.mean(alphas, axis=0))
+    s_r, s_b = (float(s) for s in np.sqrt(np.mean(np.square(q_std), axis=0)))
+    return MrclamCalibration(
+        command_delay=delay, odometry_scale=(float(k_v), float(k_omega)), range_is_depth=depth, range_scale=scale[depth],
+        alpha=(a1, a2, a3, a4), Q=((s_r**2, 0.0), (0.0, s_b**2)),
+        fitted_on=f"{folder.resolve().name} robot{'s' if len(robots) > 1 else ''} {', '.join(map(str, robots))}",
+    )
+
+
+def _window_motion(t: NDArray[np.float64], odo: NDArray[np.float64], truth: NDArray[np.float64], window: float) -> NDArray[np.float64]:
+    """Commanded and true heading change and distance over consecutive windows, ``(n, 4)``.
+
+    Columns: commanded heading change [rad], true heading change [rad],
+    commanded distance [m], true distance [m] (straight-line displacement over
+    the window). Windows whose ends have no truth are left out.
+    """
+    k = np.searchsorted(t, np.arange(t[0], t[-1], window))
+    a, b = k[:-1], k[1:]
+    ok = np.isfinite(truth[a]).all(axis=1) & np.isfinite(truth[b]).all(axis=1) & (b > a)
+    a, b = a[ok], b[ok]
+    return np.column_stack([
+        wrap_angle(odo[b, 2] - odo[a, 2]), wrap_angle(truth[b, 2] - truth[a, 2]),
+        np.hypot(*(odo[b, :2] - odo[a, :2]).T), np.hypot(*(truth[b, :2] - truth[a, :2]).T),
+    ])
+
+
+def _range_ratios(log: Log) -> NDArray[np.float64]:
+    """Logged range over the range predicted from the truth at the sighting's step, for the sightings with truth."""
+    xy = dict(zip(log.landmark_id.tolist(), log.landmark_xy))
+    pose = log.truth[log.obs_step()]
+    ok = np.isfinite(pose).all(axis=1) & np.isin(log.obs_id, log.landmark_id)
+    if not ok.any():
+        return np.zeros(0)
+    r_hat = range_bearing(pose[ok], np.array([xy[int(i)] for i in log.obs_id[ok]]))[:, 0]
+    return log.obs_z[ok, 0] / np.maximum(r_hat, 1e-6)

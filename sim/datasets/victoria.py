@@ -41,6 +41,23 @@ Car model (``info.txt``)
     The speed needs no scale: over 77 nearly straight 5 s stretches the GPS
     chord over the dead-reckoned one has a median of 1.003 (quartiles 0.984,
     1.010).
+Steering calibration
+    The steering readings are not the wheels' angle: the dead reckoning
+    turns too little in curves and drifts steadily to the right of the GPS
+    course. Both errors are systematic, and the motion noise of a particle
+    filter cannot stand in for them: where few trees are in view (the
+    northern excursions) the filter follows the odometry's heading, and the
+    map it builds there is bent. The wheels' angle is taken as
+    ``gain * steering + offset`` (:class:`SteeringCalibration`), fitted by
+    :func:`fit_steering` to the GPS course changes of the first
+    ``STEERING_FIT_TIME`` seconds only (``STEERING``), so that the rest of
+    the run is held out from the fit, over lags of seconds: the turns are
+    what the filter has to take from the odometry where it sees few trees,
+    while the trees correct a slow drift (lags of minutes fit a smaller gain,
+    and FastSLAM's path on the first ``STEERING_FIT_TIME`` seconds came out
+    worse with it). ``benchmarks/bench_victoria.py --part odometry`` reports
+    the fits and the dead reckoning's drift with and without the
+    calibration (``benchmarks/RESULTS.md``, section ``victoria.odometry``).
 Pose
     The log's pose is the LASER pose: position of the laser, heading of the
     car. Observations are then plain range-bearing from the pose:
@@ -81,36 +98,33 @@ Range cut-off
     other trunks, few beams on a far trunk) did not report counts as missed
     in every scan, so mapped trees are removed and mapped again as new
     ones, and the map never closes a loop. Among the cut-offs tried (30, 40,
-    50 and 80 m) 40 m gave FastSLAM's path the smallest error against the
-    GPS. How the kit's filter does on the whole run with these defaults:
-    ``benchmarks/bench_association.py --part victoria``
-    (``benchmarks/RESULTS.md``, section ``association.victoria``).
+    50 and 80 m, before the steering calibration) 40 m gave FastSLAM's path
+    the smallest error against the GPS. How the kit's filter does on the
+    whole run with these defaults: ``benchmarks/bench_victoria.py``
+    (``benchmarks/RESULTS.md``, section ``victoria.filter``).
 Noise
     No ground truth for the trees or the heading, so:
     ``Q``: trees were tracked from scan to scan (nearest neighbour, 1 m
-    gate) and each track's first 2 s were averaged, in the world frame of
-    the dead reckoning, to a tree position; the detections' range and
-    bearing residuals against it have standard deviations of 0.09 m and
-    0.0088 rad (robust: 0.06 m and 0.005 rad). These are short-term
-    errors: what stays constant while a tree is passed (the estimated
-    centre of an irregular trunk, which side of it the laser sees, the
-    detector's fit) is not in them, nor the error of the odometry between
-    scans. A filter with that ``Q`` (0.1 m, 0.5 degrees) is overconfident;
-    ``Q_STD = (0.5, 0.03)`` (0.5 m, 1.7 degrees) tracked the GPS better
-    than 0.3 m and 0.02 rad or 1 m and 0.05 rad, and lies in the range of
-    the values used in the FastSLAM literature for this data set (0.5-1 m,
-    1-3 degrees). ``Q = diag(0.5^2, 0.03^2)``.
-    ``alpha``: calibrated against the GPS. Over 60 windows of 30 s, the dead
-    reckoning was rigidly aligned to the GPS on the window's first 5 s; its
-    distance from the GPS at the end of the window has a median of 4.5 m
-    (90 %: 9.2 m). Sampling the motion model with
-    ``alpha = (0.001, 0.0003, 0.0005, 0)`` and repeating the procedure
-    (with 7 cm of GPS noise, the GPS's short-term scatter) gives 4.8 m
-    (90 %: 11 m). Most of the drift comes from ``a2``, the heading noise
-    per metre driven (0.017 rad/m): the steering angle is slightly biased,
-    so the dead reckoning's heading drifts by about 0.01 rad/s. Over the
-    whole run the dead reckoning ends about 200 m from the GPS. Doubling
-    ``alpha`` made FastSLAM's path worse, not better.
+    gate) in the world frame of the calibrated dead reckoning; the
+    detections' range and bearing residuals against each track's mean
+    position are short-term errors: what stays constant while a tree is
+    passed (the estimated centre of an irregular trunk, which side of it the
+    laser sees, the detector's fit) is not in them, and a filter with that
+    ``Q`` is overconfident. ``Q_STD`` inflates them (more in range, where
+    the trunk's radius enters, than in bearing). It was chosen among
+    (0.2 m, 0.01 rad), (0.3 m, 0.015 rad) and (0.5 m, 0.03 rad), with the
+    steering calibrated, by FastSLAM's error against the GPS of the first
+    ``STEERING_FIT_TIME`` seconds, so that the rest of the run stays held
+    out; the tighter
+    bearing is what holds the heading where the car explores new ground.
+    ``alpha``: calibrated against the GPS with the readings as they are:
+    over windows of 30 s, the dead reckoning was rigidly aligned to the GPS
+    on the window's first 5 s, and ``alpha`` sampled through the motion
+    model (with the GPS's short-term scatter) matches the distribution of
+    its distance from the GPS at the end of the window. Most of that drift
+    came from the steering's bias, now calibrated; ``alpha`` was kept as an
+    upper bound: a smaller heading noise per metre (``a2``) did not improve
+    FastSLAM's path in a trial run.
 """
 
 from __future__ import annotations
@@ -137,7 +151,7 @@ from sim.datasets._common import (
 from sim.geometry import to_world, wrap_angle
 from sim.log import UNKNOWN_ID, Log, make_log
 
-__all__ = ["load_victoria_park", "CarGeometry", "car_poses", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE", "LASER_RANGE"]
+__all__ = ["load_victoria_park", "CarGeometry", "SteeringCalibration", "STEERING", "STEERING_FIT_TIME", "car_poses", "fit_steering", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE", "LASER_RANGE"]
 
 CITATION = (
     "J. Guivant, E. Nebot, 'Optimization of the simultaneous localization and map-building algorithm "
@@ -150,7 +164,7 @@ _WHAT = "Victoria Park"
 #: Motion noise ``(a1, a2, a3, a4)``, calibrated against the GPS (see the module docstring).
 ALPHA = (0.001, 0.0003, 0.0005, 0.0)
 #: Standard deviations of range [m] and bearing [rad] (see the module docstring).
-Q_STD = (0.5, 0.03)
+Q_STD = (0.3, 0.015)
 #: The laser's own maximum range [m] (``info.txt``: ranges above 80 m mean no reflection).
 LASER_RANGE = 80.0
 #: Default range cut-off of the detections [m] and the log's ``max_range`` (see the module docstring).
@@ -184,12 +198,50 @@ class CarGeometry:
         return np.array([self.L + self.a, self.b])
 
 
+@dataclass(frozen=True)
+class SteeringCalibration:
+    """The steering sensor's scale and zero: the wheels' angle is ``gain * steering + offset``.
+
+    Attributes
+    ----------
+    gain : float
+    offset : float, [rad]
+        Positive turns the car to the left.
+    """
+
+    gain: float = 1.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gain) and self.gain > 0 and np.isfinite(self.offset)):
+            raise ValueError(f"steering gain must be positive and offset finite, got {self.gain}, {self.offset}")
+
+    def __call__(self, steering: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The wheels' steering angle [rad] for sensor readings ``steering`` [rad]."""
+        return self.gain * np.asarray(steering, dtype=float) + self.offset
+
+
+#: The steering calibration of the loader, fitted by :func:`fit_steering` to the GPS of the first
+#: ``STEERING_FIT_TIME`` seconds (see the module docstring).
+STEERING = SteeringCalibration(gain=1.055, offset=0.0063)
+#: The end [s] of the stretch that ``STEERING`` was fitted on; later GPS fixes are held out.
+STEERING_FIT_TIME = 750.0
+
+
+def _ackermann(speed: NDArray[np.float64], steering: NDArray[np.float64], car: CarGeometry) -> tuple[NDArray, NDArray]:
+    """Rear-axle centre speed [m/s] and turn rate [rad/s] from the encoder speed and the wheels' angle."""
+    tan_s = np.tan(steering)
+    v_c = speed / (1.0 - tan_s * car.H / car.L)
+    return v_c, v_c * tan_s / car.L
+
+
 def car_poses(
     t_inputs: NDArray[np.float64],
     speed: NDArray[np.float64],
     steering: NDArray[np.float64],
     t: NDArray[np.float64],
     car: CarGeometry = CarGeometry(),
+    calibration: SteeringCalibration = SteeringCalibration(),
 ) -> NDArray[np.float64]:
     """Laser poses at times ``t`` by integrating the Ackermann model (start at the origin).
 
@@ -199,17 +251,103 @@ def car_poses(
     speed : (n,) float, [m/s]
         Rear left wheel speed.
     steering : (n,) float, [rad]
+        Steering sensor readings.
     t : (q,) float, [s], within the inputs' time span.
     car : CarGeometry
+    calibration : SteeringCalibration
+        Maps the readings to the wheels' angle (default: as read).
 
     Returns
     -------
     (q, 3) ndarray, laser poses [m, m, rad]; the rear axle starts at ``(0, 0, 0)``.
     """
-    tan_s = np.tan(steering)
-    v_c = speed / (1.0 - tan_s * car.H / car.L)
-    rear = integrate_unicycle(t_inputs, v_c, v_c * tan_s / car.L, t)
+    v_c, omega = _ackermann(speed, calibration(steering), car)
+    rear = integrate_unicycle(t_inputs, v_c, omega, t)
     return np.column_stack([to_world(rear, car.laser_offset), rear[:, 2]])
+
+
+def fit_steering(
+    t_inputs: NDArray[np.float64],
+    speed: NDArray[np.float64],
+    steering: NDArray[np.float64],
+    gps: NDArray[np.float64],
+    t_span: tuple[float, float],
+    car: CarGeometry = CarGeometry(),
+    *,
+    chord: float = 2.0,
+    min_chord: float = 5.0,
+    lags: tuple[float, ...] = (10.0, 20.0),
+    dt: float = 0.2,
+) -> SteeringCalibration:
+    """Fit the steering sensor's gain and offset to the GPS: its course changes against the dead reckoning's.
+
+    The GPS is interpolated every ``dt`` seconds within ``t_span``; its course
+    is the direction of each chord of ``chord`` seconds that is at least
+    ``min_chord`` long (shorter ones are dominated by the GPS noise). For pairs
+    of chords ``lags`` seconds apart, the change of course is the change of
+    the car's heading between the chords' midpoints (unwrapped next to the
+    dead reckoning's), which near a calibration is linear in a correction of
+    it: ``gain * A + offset * B``, with ``A`` the dead reckoning's heading
+    change and ``B`` the integral of ``v_c / L``. The
+    least-squares correction, refitted without the pairs beyond three robust
+    standard deviations (GPS jumps), is applied and the fit repeated until the
+    correction is the identity.
+
+    Parameters
+    ----------
+    t_inputs, speed, steering : (n,) float
+        The input records (``inputs.dat``), [s], [m/s], [rad].
+    gps : (g, 3) float
+        GPS fixes ``(time [s], x [m], y [m])``.
+    t_span : (float, float), [s]
+        The stretch of time to fit on.
+    car : CarGeometry
+    chord, min_chord, dt : float, [s], [m], [s]
+    lags : tuple of float, [s]
+        Lags of seconds fit the turns, where a filter that sees few trees has
+        to take its heading from the odometry; lags of minutes fit the slow
+        drift better and the turns worse (a smaller gain).
+
+    Returns
+    -------
+    SteeringCalibration
+    """
+    t = np.arange(max(t_span[0], t_inputs[0]), min(t_span[1], t_inputs[-1]) - chord, dt)
+    n = int(round(chord / dt))
+    xy = interpolate_points(gps[:, 0], gps[:, 1:3], t, 0.5)
+    d = xy[n:] - xy[:-n]
+    ok = np.isfinite(d[:, 0]) & (np.hypot(d[:, 0], d[:, 1]) >= min_chord)
+    course = np.arctan2(d[:, 1], d[:, 0])
+    mid = np.arange(len(d)) + n // 2
+    pairs = []
+    for lag in lags:
+        m = int(round(lag / dt))
+        i = np.flatnonzero(ok[:-m] & ok[m:])
+        pairs.append(np.column_stack([i, i + m]))
+    first, second = np.concatenate(pairs).T
+    if len(first) < 10:
+        raise DatasetError(f"{_WHAT}: too few GPS course pairs in {t_span} s to fit the steering")
+    turned = wrap_angle(course[second] - course[first])
+    held = np.diff(t_inputs)  # each record holds until the next: the heading integrals are piecewise linear
+    cal = SteeringCalibration()
+    for _ in range(50):
+        v_c, omega = _ackermann(speed, cal(steering), car)
+        A = np.interp(t, t_inputs, np.concatenate([[0.0], np.cumsum(omega[:-1] * held)]))
+        B = np.interp(t, t_inputs, np.concatenate([[0.0], np.cumsum(v_c[:-1] / car.L * held)]))
+        X = np.column_stack([A[mid[second]] - A[mid[first]], B[mid[second]] - B[mid[first]]])
+        y = X[:, 0] + wrap_angle(turned - X[:, 0])  # the GPS's turn, unwrapped next to the dead reckoning's
+        keep = np.ones(len(X), dtype=bool)
+        for _ in range(20):
+            gain, offset = np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]
+            res = np.abs(y - X @ (gain, offset))
+            new = res <= 3.0 * 1.4826 * np.median(res[keep])
+            if (new == keep).all():
+                break
+            keep = new
+        cal = SteeringCalibration(gain=float(gain * cal.gain), offset=float(gain * cal.offset + offset))
+        if abs(gain - 1.0) < 1e-6 and abs(offset) < 1e-8:
+            break
+    return cal
 
 
 def _rigid_fit(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
@@ -262,6 +400,7 @@ def load_victoria_park(
     gps_align_time: float = 30.0,
     max_range: float = MAX_RANGE,
     car: CarGeometry = CarGeometry(),
+    steering: SteeringCalibration = STEERING,
 ) -> Log:
     """Load the Victoria Park ASCII export (``measurements.dat``, ``inputs.dat``, ``gps.dat``).
 
@@ -282,6 +421,10 @@ def load_victoria_park(
         Detections farther away are dropped; the log's ``max_range``. At most
         ``LASER_RANGE`` (80 m).
     car : CarGeometry
+    steering : SteeringCalibration
+        The steering sensor's calibration (default: ``STEERING``, fitted to the
+        GPS of the first ``STEERING_FIT_TIME`` seconds);
+        ``SteeringCalibration()`` takes the readings as they are.
 
     Returns
     -------
@@ -321,7 +464,7 @@ def load_victoria_park(
     obs_step = np.searchsorted(t, m[:, 0], side="right") - 1
     obs_z = np.column_stack([m[:, 1], wrap_angle(m[:, 2] - np.pi / 2.0)])
 
-    poses = car_poses(inp[:, 0], inp[:, 1], inp[:, 2], t, car)
+    poses = car_poses(inp[:, 0], inp[:, 1], inp[:, 2], t, car, steering)
     u = increments(poses)
 
     truth = np.full((len(t), 3), np.nan)
@@ -334,6 +477,7 @@ def load_victoria_park(
         "time": "seconds from the first GPS fix (20.967 s on the vehicle clock), shared by all files",
         "pose": "laser pose (laser position, car heading); truth is the GPS antenna position",
         "car": {"L": car.L, "a": car.a, "b": car.b, "H": car.H},
+        "steering": {"gain": steering.gain, "offset": steering.offset},
         "max_gap": max_gap,
         "gps_max_gap": gps_max_gap,
         "n_measurement_records": int(meas.shape[0]),

@@ -8,7 +8,9 @@ All functions are pure and take plain arrays (a pose is ``(x, y, theta)`` in
 - :func:`rpe`: relative pose error over a fixed step offset.
 - :func:`map_error`: landmark map error, matched by id or by optimal assignment.
 - :func:`nees`, :func:`nees_bounds`, :func:`particle_mean_cov`: filter
-  consistency (normalised estimation error squared) and the chi-square test.
+  consistency (normalised estimation error squared) and the chi-square test;
+  :func:`nees_summary`: a run's NEES against the per-step chi-square interval;
+  :func:`distinct_ancestors`: path degeneracy of a particle filter.
 - :func:`association_metrics`: data association against the true ids.
 - :func:`detection_metrics`, :func:`log_detection_metrics`: a landmark detector against the lidar's hit ids.
 - :func:`summarize_runs`, :func:`format_table`: statistics of a metric over
@@ -30,7 +32,7 @@ from __future__ import annotations
 
 from sim.metrics.alignment import rigid_alignment, apply_transform
 from sim.metrics.association import AssociationMetrics, association_metrics
-from sim.metrics.consistency import nees, nees_bounds, particle_mean_cov
+from sim.metrics.consistency import NeesSummary, distinct_ancestors, nees, nees_bounds, nees_summary, particle_mean_cov
 from sim.metrics.detection import DetectionMetrics, DETECTION_RANGE_BINS, NOT_SCORED, detection_metrics, log_detection_metrics, format_detection_table
 from sim.metrics.map import MapError, map_error
 from sim.metrics.runs import RunSummary, summarize_runs, format_table
@@ -48,6 +50,9 @@ __all__ = [
     "map_error",
     "nees",
     "nees_bounds",
+    "nees_summary",
+    "NeesSummary",
+    "distinct_ancestors",
     "particle_mean_cov",
     "summarize_runs",
     "format_table",

@@ -1,6 +1,8 @@
-"""Filter consistency: the weighted particle mean and covariance, NEES and its chi-square bounds."""
+"""Filter consistency: the weighted particle mean and covariance, NEES and its chi-square bounds, path degeneracy."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -168,3 +170,148 @@ def particle_mean_cov(pose: ArrayLike, log_w: ArrayLike | None = None) -> tuple[
     cov = np.einsum("...m,...mi,...mj->...ij", w, d, d)
     cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
     return mean, cov
+
+
+# ------------------------------------------------------- NEES over a run
+@dataclass(frozen=True)
+class NeesSummary:
+    """NEES values of a run (or of several) against the chi-square distribution (see :func:`nees_summary`).
+
+    Attributes
+    ----------
+    mean, median : float
+        Of the finite NEES values (about ``n_dof`` and ``chi2(0.5, n_dof)`` if consistent).
+    inside : float
+        Fraction of the values inside the two-sided ``p`` interval of one NEES value
+        (``bounds``); about ``p`` if consistent.
+    above : float
+        Fraction above the interval (the filter is overconfident there).
+    bounds : (float, float)
+        The interval, :func:`nees_bounds` ``(n_dof, 1, p)``.
+    p : float
+    n_dof : int
+    n : int
+        Number of finite values used.
+    """
+
+    mean: float
+    median: float
+    inside: float
+    above: float
+    bounds: tuple[float, float]
+    p: float
+    n_dof: int
+    n: int
+
+
+def nees_summary(values: ArrayLike, n_dof: int = 3, p: float = 0.99) -> NeesSummary:
+    """Mean, median and the fraction of NEES values inside the chi-square ``p`` interval of one value.
+
+    Each value is tested on its own (not their average, as :func:`nees_bounds` with
+    ``n_samples > 1`` does): for a consistent filter a fraction ``p`` of the steps lies
+    inside ``[chi2((1-p)/2), chi2((1+p)/2)]`` with ``n_dof`` degrees of freedom.
+
+    Parameters
+    ----------
+    values : (...,) array_like
+        NEES values, e.g. from :func:`nees`; ``nan`` (no truth) are left out.
+    n_dof : int
+        3 for a planar pose, 2 for a position.
+    p : float
+        Probability mass of the interval, in ``(0, 1)``.
+
+    Returns
+    -------
+    NeesSummary
+        ``nan`` statistics and ``n = 0`` if no value is finite.
+
+    Raises
+    ------
+    ValueError
+        On a negative or infinite value, or invalid ``n_dof`` or ``p``.
+    """
+    v = np.asarray(values, dtype=float).reshape(-1)
+    v = v[~np.isnan(v)]
+    if np.any(v < 0) or not np.isfinite(v).all():
+        raise ValueError("nees_summary: NEES values must be finite and non-negative (nan for no truth)")
+    lo, hi = nees_bounds(n_dof, 1, p)
+    if not v.size:
+        nan = float("nan")
+        return NeesSummary(nan, nan, nan, nan, (lo, hi), float(p), int(n_dof), 0)
+    return NeesSummary(
+        mean=float(np.mean(v)), median=float(np.median(v)),
+        inside=float(np.mean((v >= lo) & (v <= hi))), above=float(np.mean(v > hi)),
+        bounds=(lo, hi), p=float(p), n_dof=int(n_dof), n=int(v.size),
+    )
+
+
+# ------------------------------------------------------- path degeneracy
+def distinct_ancestors(parents: ArrayLike, t: ArrayLike, lags: ArrayLike) -> NDArray[np.float64]:
+    """Path degeneracy: how many distinct ancestors the particles of each step have ``lag`` seconds earlier.
+
+    Resampling makes the particles' histories coalesce: going back in time, the
+    particles of step ``k`` descend from fewer and fewer particles, and beyond
+    some lag from a single one. All their maps then share that ancestor's
+    estimates of the landmarks seen before it (Bailey, Nieto, Nebot, "Consistency
+    of the FastSLAM algorithm", ICRA 2006).
+
+    Parameters
+    ----------
+    parents : (T, M) array_like of int
+        ``parents[k, i]``: the step-``k`` particle that particle ``i`` of step
+        ``k + 1`` descends from (:attr:`solutions.fastslam.FastSLAMResult.parents`;
+        the identity where a step did not resample). The last row is not used.
+    t : (T,) array_like, [s]
+        Step times, non-decreasing.
+    lags : (L,) array_like, [s]
+        Non-negative; ``inf`` counts the ancestors at step 0 (the start).
+
+    Returns
+    -------
+    (L, T) ndarray
+        ``out[l, k]``: the number of distinct particles of the last step ``j``
+        with ``t[j] <= t[k] - lags[l]`` that the particles of step ``k``
+        descend from (``M`` at lag 0); ``nan`` where no step is that early
+        (for ``inf``: every step has the start).
+    """
+    par = np.asarray(parents)
+    if par.ndim != 2 or par.shape[0] == 0 or par.shape[1] == 0:
+        raise ValueError(f"parents must have shape (T, M) with T, M >= 1, got {par.shape}")
+    if not np.issubdtype(par.dtype, np.integer):
+        raise ValueError(f"parents must hold integer particle indices, got dtype {par.dtype}")
+    T, M = par.shape
+    if par.min() < 0 or par.max() >= M:
+        raise ValueError(f"parents must be particle indices in 0..{M - 1}")
+    tt = np.asarray(t, dtype=float)
+    if tt.shape != (T,) or not np.isfinite(tt).all() or np.any(np.diff(tt) < 0):
+        raise ValueError(f"t must be ({T},) finite, non-decreasing step times, got shape {tt.shape}")
+    lag = np.asarray(lags, dtype=float).reshape(-1)
+    if np.isnan(lag).any() or np.any(lag < 0):
+        raise ValueError("lags must be non-negative seconds (inf for the start)")
+    par = par.astype(np.intp)
+    out = np.full((len(lag), T), np.nan)
+    for li, L in enumerate(lag):
+        if np.isinf(L):
+            root = np.arange(M)  # each particle's step-0 ancestor, carried forward
+            for k in range(T):
+                out[li, k] = _n_distinct(root[None])[0]
+                root = root[par[k]]
+            continue
+        target = np.searchsorted(tt, tt - L, side="right") - 1  # (T,): the step to count the ancestors at
+        rows = np.flatnonzero(target >= 0)
+        anc = np.broadcast_to(np.arange(M), (len(rows), M)).copy()
+        cur = rows.copy()
+        active = cur > target[rows]
+        while active.any():  # walk every row back one step until it reaches its target step
+            a = np.flatnonzero(active)
+            anc[a] = np.take_along_axis(par[cur[a] - 1], anc[a], axis=1)
+            cur[a] -= 1
+            active[a] = cur[a] > target[rows[a]]
+        out[li, rows] = _n_distinct(anc)
+    return out
+
+
+def _n_distinct(a: NDArray[np.intp]) -> NDArray[np.int64]:
+    """Number of distinct values in each row of ``a (R, M)``."""
+    s = np.sort(a, axis=1)
+    return 1 + np.count_nonzero(np.diff(s, axis=1), axis=1)
