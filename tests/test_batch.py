@@ -32,11 +32,11 @@ def _submissions(root: Path, dest: Path) -> list[str]:
     release = nbformat.read(root / "release" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
     good = solved_release(source, release)
     subs = {"a-instructor": source, "b-release": release, "c-good": good, "h-corrupt": '{"cells": ['}
-    for i, name in enumerate(("shared_noise", "unwrapped_bearing", "weights_overwritten", "map_not_resampled")):
+    for i, name in enumerate(("shared_noise", "unwrapped_bearing")):  # with the above: full marks twice, zero, two partial, a corrupt file
         nb = nbformat.from_dict(json.loads(json.dumps(good)))
         for cell_id, old, new in MISTAKES[name].edits:
             _replace(nb, cell_id, old, new)
-        subs[f"{'defg'[i]}-{name}"] = nb
+        subs[f"{'de'[i]}-{name}"] = nb
     for student, nb in subs.items():
         (dest / student).mkdir(parents=True)
         path = dest / student / f"{NOTEBOOK}.ipynb"

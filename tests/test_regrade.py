@@ -9,10 +9,12 @@ import json
 import shutil
 from pathlib import Path
 
+import nbformat
 import pytest
 
 from _course_fixtures import course_copy, run_cli
 from autograder.batch import DONE_FILE, grading_inputs
+from autograder.checks.lesson1 import TASKS
 from autograder.lessons import get_lesson
 from autograder.sandbox import Limits, confinement_available
 
@@ -66,9 +68,13 @@ def test_export_lists_released_lessons_only_and_leaves_missing_scores_blank(cour
     # Only lesson 1 (it has submissions): the lessons never handed out have no rows of zeros.
     assert {a for a, _ in rows} == {LESSON}
     assert "left out lesson2, lesson3, lesson4: never released" in out
-    assert rows[(LESSON, "instructor")]["score"] == "23.0" and rows[(LESSON, "release")]["score"] == "0.0"
+    source = nbformat.read(course / "source" / LESSON / f"{NOTEBOOK}.ipynb", as_version=4)
+    graded = [c.metadata["nbgrader"] for c in source.cells if c.metadata.get("nbgrader", {}).get("grade")]
+    auto = sum(m["points"] for m in graded if m["grade_id"] in {t for ts in TASKS.values() for t in ts})
+    total = sum(m["points"] for m in graded)
+    assert rows[(LESSON, "instructor")]["score"] == f"{auto:.1f}" and rows[(LESSON, "release")]["score"] == "0.0"
     late = rows[(LESSON, "late")]  # collected, not graded: blank, not 0
-    assert late["score"] == late["raw_score"] == late["timestamp"] == "" and late["max_score"] == "26.0"
+    assert late["score"] == late["raw_score"] == late["timestamp"] == "" and late["max_score"] == f"{total:.1f}"
     assert "blank scores, not 0, for 1 student(s) without a graded submission: late" in out and "collected but not graded: late" in out
     with open(tmp_path / "grades_by_task.csv", newline="") as f:
         assert sorted((r["lesson"], r["student_id"]) for r in csv.DictReader(f)) == [(LESSON, "instructor"), (LESSON, "release")]

@@ -262,7 +262,7 @@ LOG = "--log {tmp}/bad.npz"
 # ======================================================== the command line (2)
 add("cli-no-command", "fastslam", 2, r"required: COMMAND")
 add("cli-unknown-command", "fastslam frobnicate", 2, r"invalid choice: 'frobnicate'")
-add("cli-demo-unknown-option", "fastslam demo --speed 5", 2, r"unrecognized arguments: --speed")
+add("cli-demo-unknown-option", "fastslam demo --velocity 5", 2, r"unrecognized arguments: --velocity")
 for value, why in (("0", "zero"), ("-5", "negative"), ("nan", "nan"), ("1e3", "float-text"), ("", "empty"), ("ten", "word")):
     add(f"demo-M-{why}", ("fastslam", "demo", "-M", value), 2, r"-M/--particles: expected a positive integer")
 add("demo-M-missing-value", "fastslam demo -M", 2, r"-M/--particles: expected one argument")
