@@ -120,8 +120,8 @@ def format_score(score: RunScore, label: str = "FastSLAM") -> str:
         ("map RMSE", f(score.map_rmse), ""),
         ("landmarks mapped / true", f"{score.n_mapped} / {score.n_true}", ""),
         ("mean pose NEES (3 = consistent)", "-" if not np.isfinite(score.mean_nees) else f"{score.mean_nees:.2f}", ""),
-        ("steps inside the 99 % NEES bound", "-" if not np.isfinite(score.nees_inside) else f"{100 * score.nees_inside:.0f} %",
-         "(99 % = consistent)"),
+        ("steps in the 99 % NEES bound (99 % = consistent)",
+         "-" if not np.isfinite(score.nees_inside) else f"{100 * score.nees_inside:.0f} %", ""),
         ("filter time", f"{score.seconds:.2f} s ({score.us_per_update:.2f} us/update)", ""),
     ]
     w0 = max(len(r[0]) for r in rows)

@@ -300,4 +300,4 @@ def test_the_score_reports_the_steps_inside_the_nees_bound(log):
     score = score_run(log, result)
     v = nees(result.mean, result.cov + 1e-12 * np.eye(3), log.truth)
     assert score.nees_inside == nees_summary(v, 3, 0.99).inside and 0.0 <= score.nees_inside <= 1.0
-    assert re.search(rf"steps inside the 99 % NEES bound +{100 * score.nees_inside:.0f} %", format_score(score))
+    assert re.search(rf"steps in the 99 % NEES bound \(99 % = consistent\) +{100 * score.nees_inside:.0f} %", format_score(score))
