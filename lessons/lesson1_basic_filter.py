@@ -27,7 +27,7 @@
 #
 # In this lesson the **data association is known**: every measurement says which landmark it belongs to.
 #
-# **Time: about 90 minutes for the graded part** (five functions, about 50 lines of code in all), plus
+# **Time: about 90 minutes for the graded part** (five functions, about 55 lines of code in all), plus
 # 15 minutes for the three questions at the end. The "Going further" part is optional.
 #
 # ### How this notebook works
