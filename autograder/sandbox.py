@@ -594,7 +594,7 @@ def _blind(value: Any) -> Any:
 
         scans = value.scans
         if scans is not None:
-            scans = dataclasses.replace(scans, hit_id=np.full_like(scans.hit_id, HIT_NOTHING))
+            scans = dataclasses.replace(scans, hit_id=None if scans.hit_id is None else np.full_like(scans.hit_id, HIT_NOTHING))
         return dataclasses.replace(value, truth=np.full_like(value.truth, np.nan), landmark_xy=np.zeros_like(value.landmark_xy),
                                    scans=scans, world={})
     return value

@@ -8,6 +8,7 @@ Usage::
     python benchmarks/bench_victoria.py --part filter --raw-steering   # the steering readings as they are
     python benchmarks/bench_victoria.py --part filter --variant 2.0 -M 30
     python benchmarks/bench_victoria.py --part filter --weigh-tentative   # tentative trees weigh by their likelihood
+    python benchmarks/bench_victoria.py --part filter --seeds 1 --tum out/    # also the paths as TUM files, for evo
 
 Each part writes its section of ``benchmarks/RESULTS.md`` (``victoria.odometry``,
 ``victoria.filter``; runs with other settings than the defaults get sections of
@@ -34,6 +35,9 @@ map; then mean, spread and worst over the runs. ``--weigh-tentative`` sets
 a tree not yet confirmed then weighs the particle by its likelihood, not like a
 new landmark. Where the car explores new ground every tree is tentative for
 its first sightings, and without it they tell the particles nothing.
+``--tum DIR`` also writes each run's best path (``victoria_seed<S>.tum``) and
+the GPS (``victoria_gps.tum``, positions only) as TUM trajectories
+(:mod:`sim.trajectory_io`), e.g. for ``evo_ape tum victoria_gps.tum victoria_seed0.tum --align``.
 """
 
 from __future__ import annotations
@@ -41,15 +45,17 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from results import record
 from sim.datasets import MissingDataError, dataset_folder, load_victoria_park
-from sim.datasets._common import interpolate_points
+from sim.datasets.adapter import interpolate_points
 from sim.datasets.victoria import STEERING, STEERING_FIT_TIME, SteeringCalibration, car_poses, fit_steering
 from sim.log import Log
 from sim.metrics import ate
+from sim.trajectory_io import write_tum
 from solutions.association import ExistenceConfig, chi2_gate
 from solutions.fastslam import FastSLAMConfig, run_fastslam
 
@@ -97,8 +103,9 @@ def _drift(t, pose, xy, a, b, window):
     return np.array(drift)
 
 
-def filter_runs(log: Log, particles: int, variant: str, seeds: range, existence: ExistenceConfig = ExistenceConfig()) -> str:
-    """FastSLAM with ML association over the whole run, one row per filter seed (Markdown)."""
+def filter_runs(log: Log, particles: int, variant: str, seeds: range, existence: ExistenceConfig = ExistenceConfig(),
+                tum: Path | None = None) -> str:
+    """FastSLAM with ML association over the whole run, one row per filter seed (Markdown); the paths as TUM files into ``tum``."""
     held = log.t >= STEERING_FIT_TIME
     cal = log.meta["steering"]
     dr = log.dead_reckoning()
@@ -114,11 +121,16 @@ def filter_runs(log: Log, particles: int, variant: str, seeds: range, existence:
     print(lines[0])
     values: dict[str, list[float]] = {c: [] for c in cols}
     has = np.isfinite(log.truth[:, 0])
+    if tum is not None:
+        tum.mkdir(parents=True, exist_ok=True)
+        write_tum(tum / "victoria_gps.tum", log.t, log.truth, comment="Victoria Park GPS (antenna position)")
     for seed in seeds:
         t0 = time.perf_counter()
         config = FastSLAMConfig(particles, variant, gate=chi2_gate(0.999), association="ml", existence=existence)
         res = run_fastslam(log, config, rng=seed)
         secs = time.perf_counter() - t0
+        if tum is not None:
+            write_tum(tum / f"victoria_seed{seed}.tum", log.t, res.path, comment=f"FastSLAM {variant}, M={particles}, filter seed {seed}")
         err = np.hypot(*(res.path[:, :2] - log.truth[:, :2]).T)
         row = {"RMSE": ate(res.path, log.truth).rmse_xy, "held out": float(np.sqrt(np.mean(err[has & held] ** 2))),
                "aligned": ate(res.path, log.truth, align="rigid").rmse_xy, "max": float(err[has].max()), "time": secs}
@@ -142,6 +154,7 @@ def main() -> None:
     p.add_argument("--variant", choices=["1.0", "2.0"], default="1.0")
     p.add_argument("--raw-steering", action="store_true", help="load with the steering readings as they are")
     p.add_argument("--weigh-tentative", action="store_true", help="ExistenceConfig.weigh_tentative")
+    p.add_argument("--tum", type=Path, metavar="DIR", help="also write the GPS and each run's path as TUM trajectories into DIR")
     a = p.parse_args()
     if a.seeds < 1 or a.particles < 1:
         p.error("--seeds and --particles must be positive")
@@ -156,7 +169,7 @@ def main() -> None:
     if a.part in ("filter", "all"):
         changed = [f.replace("_", "-") for f in ("particles", "variant", "raw_steering", "weigh_tentative")
                    if getattr(a, f) != p.get_default(f)]
-        body = filter_runs(log, a.particles, a.variant, range(0, 1000 * a.seeds, 1000), ExistenceConfig(weigh_tentative=a.weigh_tentative))
+        body = filter_runs(log, a.particles, a.variant, range(0, 1000 * a.seeds, 1000), ExistenceConfig(weigh_tentative=a.weigh_tentative), a.tum)
         record("victoria.filter" + "".join(f".{c}" for c in changed), "Victoria Park: FastSLAM with unknown association "
                "against the GPS" + (f", {', '.join(changed)} changed" if changed else ""), body, argv=sys.argv)
 

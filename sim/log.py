@@ -64,23 +64,40 @@ class LidarScans:
     ranges : (S, B) float32, [m]
         Measured range of each beam; ``inf`` where nothing was hit within
         ``max_range``.
-    hit_id : (S, B) int32
+    hit_id : (S, B) int32 or None
         Ground truth: landmark id hit by the beam (``>= 0``),
         :data:`HIT_STRUCTURE` for a wall, box or other structure,
-        :data:`HIT_NOTHING` for nothing.
+        :data:`HIT_NOTHING` for nothing. ``None`` where the truth is not
+        known (real data).
     max_range : float, [m]
     min_range : float, [m]
     sigma : float, [m]
         Standard deviation of the range noise.
+    intensity : (S, B) float32 or None
+        Strength of each beam's return, non-negative, in the sensor's own
+        units (a SICK LMS's remission, a simulated reflectivity); ``0`` where
+        nothing returned (``ranges`` is ``inf``). ``None`` if the sensor
+        reports none.
     """
 
     step: NDArray[np.int64]
     angles: NDArray[np.float64]
     ranges: NDArray[np.float32]
-    hit_id: NDArray[np.int32]
+    hit_id: NDArray[np.int32] | None
     max_range: float
     min_range: float
     sigma: float
+    intensity: NDArray[np.float32] | None = None
+
+    def take(self, keep: NDArray[np.bool_]) -> "LidarScans":
+        """The scans where ``keep`` (``(S,)`` bool) is true (new scans; per-beam arrays sliced together)."""
+        return replace(
+            self,
+            step=self.step[keep],
+            ranges=self.ranges[keep],
+            hit_id=None if self.hit_id is None else self.hit_id[keep],
+            intensity=None if self.intensity is None else self.intensity[keep],
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,8 +211,7 @@ class Log:
         end = int(self.obs_index[n_steps])
         scans = self.scans
         if scans is not None:
-            keep = scans.step < n_steps
-            scans = replace(scans, step=scans.step[keep], ranges=scans.ranges[keep], hit_id=scans.hit_id[keep])
+            scans = scans.take(scans.step < n_steps)
         return replace(
             self,
             t=self.t[:n_steps],
@@ -322,14 +338,21 @@ def validate(log: Log) -> None:
     s = log.scans
     if s is not None:
         _numeric("scans.step", s.step, integer=True)
-        _numeric("scans.hit_id", s.hit_id, integer=True)
         _numeric("scans.angles", s.angles)
         _numeric("scans.ranges", s.ranges)
         S, B = s.ranges.shape if s.ranges.ndim == 2 else (-1, -1)
         _shape("scans.ranges", s.ranges, (None, None))
         _shape("scans.step", s.step, (S,))
         _shape("scans.angles", s.angles, (B,))
-        _shape("scans.hit_id", s.hit_id, (S, B))
+        if s.hit_id is not None:
+            _numeric("scans.hit_id", s.hit_id, integer=True)
+            _shape("scans.hit_id", s.hit_id, (S, B))
+        if s.intensity is not None:
+            _check(isinstance(s.intensity, np.ndarray) and s.intensity.dtype.kind == "f",
+                   f"field 'scans.intensity' must hold floats (float32), got dtype {getattr(s.intensity, 'dtype', type(s.intensity).__name__)}")
+            _shape("scans.intensity", s.intensity, (S, B))
+            _check(bool(np.isfinite(s.intensity).all()) and bool(np.all(s.intensity >= 0)),
+                   "scan intensities must be finite and non-negative (0 where nothing returned)")
         _check(bool(np.all((s.step >= 0) & (s.step < T))), "scan steps must index the log's steps")
         _check(bool(np.all(np.diff(s.step) > 0)), "scan steps must be increasing")
         _check(bool(np.isfinite(s.angles).all()), "field 'scans.angles' holds nan or inf values")
@@ -341,7 +364,10 @@ def validate(log: Log) -> None:
 
 # ---------------------------------------------------------------------- I/O
 _ARRAYS = ("t", "u", "initial_pose", "truth", "obs_index", "obs_z", "obs_id", "landmark_id", "landmark_xy", "alpha", "Q")
-_SCAN_ARRAYS = ("step", "angles", "ranges", "hit_id")
+_SCAN_ARRAYS = ("step", "angles", "ranges")
+#: Per-beam scan arrays that a log may lack, with whether a header that does not name them means
+#: they are there (logs written before they became optional always hold ``hit_id``).
+_SCAN_OPTIONAL = {"hit_id": True, "intensity": False}
 
 
 #: Upper bounds on what a log file may declare, checked from the array headers
@@ -423,6 +449,12 @@ def save_log(log: Log, path: str | Path, *, overwrite: bool = False) -> Path:
         header["scans"] = {"max_range": log.scans.max_range, "min_range": log.scans.min_range, "sigma": log.scans.sigma}
         for name in _SCAN_ARRAYS:
             arrays["scans." + name] = getattr(log.scans, name)
+        for name, default in _SCAN_OPTIONAL.items():  # the header names an optional array only where it differs from the default
+            a = getattr(log.scans, name)
+            if (a is not None) != default:
+                header["scans"][name] = a is not None
+            if a is not None:
+                arrays["scans." + name] = a
     for name, a in log.obs_extra.items():
         arrays["obs_extra." + name] = a
     arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
@@ -565,11 +597,20 @@ def load_log(path: str | Path) -> Log:
     try:
         scans = None
         if header.get("scans") is not None:
-            missing = [n for n in _SCAN_ARRAYS if "scans." + n not in data]
+            sh = header["scans"]
+            if not isinstance(sh, dict):
+                raise LogError("malformed log header ('scans' must be a JSON object)")
+            present = {}
+            for name, default in _SCAN_OPTIONAL.items():
+                present[name] = sh.get(name, default)
+                if not isinstance(present[name], bool):
+                    raise LogError(f"malformed log header (scans '{name}' must be true or false, got {json.dumps(present[name])})")
+            names = [*_SCAN_ARRAYS, *(n for n in _SCAN_OPTIONAL if present[n])]
+            missing = [n for n in names if "scans." + n not in data]
             if missing:
                 raise LogError(f"the lidar scans lack the fields {', '.join(missing)}")
-            sh = header["scans"]
-            scans = LidarScans(**{n: data["scans." + n] for n in _SCAN_ARRAYS}, **{k: float(sh[k]) for k in ("max_range", "min_range", "sigma")})
+            scans = LidarScans(**{n: data["scans." + n] if n in names else None for n in (*_SCAN_ARRAYS, *_SCAN_OPTIONAL)},
+                               **{k: float(sh[k]) for k in ("max_range", "min_range", "sigma")})
         extra_names = header.get("obs_extra") or []
         if not isinstance(extra_names, list) or not all(isinstance(n, str) for n in extra_names):
             raise LogError("malformed log header (obs_extra must list names)")

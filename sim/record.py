@@ -244,6 +244,7 @@ def record(
     scan_step: list[int] = []
     scan_ranges: list[NDArray[np.float32]] = []
     scan_hits: list[NDArray[np.int32]] = []
+    scan_intensity: list[NDArray[np.float32]] = []
 
     from tqdm.auto import tqdm
 
@@ -277,10 +278,12 @@ def record(
                 obs_z.append(z)
                 obs_id.append(ids)
                 if lidar is not None and k % lidar_every == 0:
-                    ranges, hit_id = lidar_scan(world, pose, lidar, rng_lidar, angles)
+                    ranges, hit_id, intensity = lidar_scan(world, pose, lidar, rng_lidar, angles)
                     scan_step.append(k)
                     scan_ranges.append(ranges)
                     scan_hits.append(hit_id)
+                    if intensity is not None:
+                        scan_intensity.append(intensity)
                 bar.update(1)
                 if on_step is not None:
                     u_k = relative_motion(odo_pose[k - 1], odo_pose[k]) if k > 0 else np.zeros(3)
@@ -313,6 +316,7 @@ def record(
             max_range=float(lidar.max_range),
             min_range=float(lidar.min_range),
             sigma=float(lidar.sigma),
+            intensity=np.vstack(scan_intensity).astype(np.float32) if lidar.intensity else None,
         )
     meta = {
         "scenario": scenario.name,

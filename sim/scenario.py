@@ -84,8 +84,10 @@ and :class:`sim.sensors.LidarConfig`, which the parser takes from them::
     occlusion = true, height = 0.6
 
     [lidar]                       # present: the robot carries a lidar
+    model = "ideal"               # or "sick_lms2xx": the other keys' defaults (LidarConfig.sick_lms2xx)
     beams = 360, fov_deg = 360.0, min_range = 0.1, max_range = 20.0, sigma = 0.02,
-    height = 0.6, rate = 10.0
+    height = 0.6, rate = 10.0, bias = 0.0, resolution = 0.0, intensity = false,
+    reflector_intensity = 0.8, surface_intensity = 0.2, intensity_sigma = 0.08
 """
 
 from __future__ import annotations
@@ -114,6 +116,10 @@ __all__ = [
     "scenario_dir",
     "path_points",
 ]
+
+
+#: ``[lidar] model``: the configuration the table's other keys start from.
+_LIDAR_MODELS = {"ideal": LidarConfig, "sick_lms2xx": LidarConfig.sick_lms2xx}
 
 
 class ScenarioError(ValueError):
@@ -744,7 +750,8 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
     lidar = None
     if top.has("lidar"):
         ld = top.table("lidar")
-        lc = LidarConfig()
+        model = ld.string("model", "ideal", choices=tuple(_LIDAR_MODELS))
+        lc = _LIDAR_MODELS[model]()
         lmax = ld.number("max_range", lc.max_range, lo=0.0, lo_open=True, hi=1000.0)
         lidar = LidarConfig(
             beams=ld.integer("beams", lc.beams, lo=1, hi=16384),
@@ -754,6 +761,12 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<dict>", text: st
             sigma=ld.number("sigma", lc.sigma, lo=0.0, hi=10.0),
             height=ld.number("height", lc.height, lo=0.05, hi=10.0),
             rate=ld.number("rate", lc.rate, lo=0.0, lo_open=True, hi=sensing_rate),
+            bias=ld.number("bias", lc.bias, lo=-10.0, hi=10.0),
+            resolution=ld.number("resolution", lc.resolution, lo=0.0, hi=10.0),
+            intensity=ld.boolean("intensity", lc.intensity),
+            reflector_intensity=ld.number("reflector_intensity", lc.reflector_intensity, lo=0.0, hi=1e6),
+            surface_intensity=ld.number("surface_intensity", lc.surface_intensity, lo=0.0, hi=1e6),
+            intensity_sigma=ld.number("intensity_sigma", lc.intensity_sigma, lo=0.0, hi=1e6),
         )
         if abs(sensing_rate / lidar.rate - round(sensing_rate / lidar.rate)) > 1e-9:
             raise ld.error("rate", f"must divide sensing_rate ({sensing_rate:g} Hz), got {lidar.rate:g} Hz")

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import range_bearing, wrap_angle
 from sim.log import HIT_NOTHING, UNKNOWN_ID
-from sim.world import HuskyConfig, World
+from sim.world import HuskyConfig, RayHits, World
 
 __all__ = [
     "OdometryConfig",
@@ -34,6 +34,7 @@ __all__ = [
     "observe_landmarks",
     "LidarConfig",
     "beam_angles",
+    "lidar_intensity",
     "lidar_scan",
 ]
 
@@ -299,6 +300,11 @@ def observe_landmarks(
 class LidarConfig:
     """A planar scanning lidar.
 
+    The defaults are the kit's idealised lidar (1 degree between beams, 2 cm
+    of noise, no bias, no intensity) that the lessons and the ``lidar``
+    scenario use; :meth:`sick_lms2xx` is a realistic one (the ``sick``
+    scenario).
+
     Attributes
     ----------
     beams : int
@@ -312,6 +318,21 @@ class LidarConfig:
         Height of the scan plane above the ground.
     rate : float, [Hz]
         Scans per second (a divisor of the sensing rate).
+    bias : float, [m]
+        Systematic range error added to every return (a calibration offset
+        of the time of flight).
+    resolution : float, [m]
+        Ranges are reported as multiples of this (the sensor's range unit);
+        0 for continuous ranges.
+    intensity : bool
+        The sensor reports the strength of each return
+        (:func:`lidar_intensity`); ``False``: it reports none.
+    reflector_intensity, surface_intensity : float, [-]
+        Mean intensity of a return from a landmark (a pole wrapped in
+        retro-reflective foil) and from anything else (walls, boxes: diffuse
+        surfaces), in the sensor's own units (see :func:`lidar_intensity`).
+    intensity_sigma : float, [-]
+        Standard deviation of the Gaussian intensity noise of one return.
     """
 
     beams: int = 360
@@ -321,6 +342,49 @@ class LidarConfig:
     sigma: float = 0.02
     height: float = 0.6
     rate: float = 10.0
+    bias: float = 0.0
+    resolution: float = 0.0
+    intensity: bool = False
+    reflector_intensity: float = 0.8
+    surface_intensity: float = 0.2
+    intensity_sigma: float = 0.08
+
+    def __post_init__(self) -> None:
+        if int(self.beams) != self.beams or self.beams < 1:
+            raise ValueError(f"LidarConfig.beams must be a positive integer, got {self.beams}")
+        if not 0 <= self.min_range < self.max_range:
+            raise ValueError(f"LidarConfig needs 0 <= min_range < max_range, got {self.min_range} and {self.max_range}")
+        for name in ("sigma", "resolution", "intensity_sigma", "reflector_intensity", "surface_intensity"):
+            if not float(getattr(self, name)) >= 0:
+                raise ValueError(f"LidarConfig.{name} must be non-negative, got {getattr(self, name)}")
+        if not (self.fov > 0 and self.rate > 0 and math.isfinite(self.bias)):
+            raise ValueError("LidarConfig.fov and rate must be positive and bias finite")
+
+    @classmethod
+    def sick_lms2xx(cls, **overrides: object) -> "LidarConfig":
+        """A SICK LMS 2xx (LMS 200 / 291) in its 80 m mode at 0.5 degree resolution.
+
+        From SICK's technical description of the LMS 200/211/221/291 laser
+        measurement systems: a 180 degree scan at 0.25, 0.5 or 1 degree
+        angular resolution (0.5 degree: 361 beams), 80 m maximum range in the
+        "cm" measuring mode with a range unit of 10 mm, a systematic error of
+        typically +-4 cm and a statistical error (1 sigma) of typically 1 cm
+        for ranges of 1 to 20 m; in its reflectivity modes it reports per beam
+        the energy returned, in which retro-reflective targets stand out.
+        Here ``bias`` is +3 cm (within the systematic error), ``sigma`` 1 cm,
+        ``resolution`` 1 cm, a scan every 0.2 s (about what a 38.4 kBd serial
+        link carries at this resolution), the scan plane 0.6 m above the ground,
+        and the intensity channel on (its figures are a model, see
+        :func:`lidar_intensity`, not datasheet values).
+
+        Parameters
+        ----------
+        **overrides
+            Fields to change (as for :func:`dataclasses.replace`).
+        """
+        base = dict(beams=361, fov=math.pi, min_range=0.1, max_range=80.0, sigma=0.01, height=0.6, rate=5.0,
+                    bias=0.03, resolution=0.01, intensity=True)
+        return cls(**{**base, **overrides})
 
 
 def beam_angles(config: LidarConfig) -> NDArray[np.float64]:
@@ -334,9 +398,52 @@ def beam_angles(config: LidarConfig) -> NDArray[np.float64]:
     return np.linspace(-0.5 * config.fov, 0.5 * config.fov, config.beams)
 
 
+def lidar_intensity(
+    hits: RayHits, origin: ArrayLike, world: World, config: LidarConfig, rng: np.random.Generator
+) -> NDArray[np.float32]:
+    """The intensity (strength) of each return of one scan.
+
+    A model of what a SICK LMS reports in its reflectivity modes: returns from
+    retro-reflective foil are several times stronger than those from diffuse
+    surfaces and barely depend on the angle of incidence, except where a beam
+    grazes the edge of a pole and only part of its spot falls on the foil.
+    So a landmark return has the mean ``reflector_intensity * sqrt(cos(a))``
+    (``a`` the angle between the beam and the pole's surface normal at the
+    hit), any other return ``surface_intensity``; both get Gaussian noise of
+    standard deviation ``intensity_sigma`` and are clipped at 0.
+
+    Parameters
+    ----------
+    hits : sim.world.RayHits
+        The scan's rays (:meth:`sim.world.World.cast_rays`).
+    origin : (3,) array_like, [m]
+        The sensor's position.
+    world : sim.world.World
+        For the landmarks' axes and radii.
+    config : LidarConfig
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (R,) float32
+        Non-negative; 0 where nothing was hit.
+    """
+    o = np.asarray(origin, dtype=float)[:2]
+    p = hits.point[:, :2]
+    on = hits.landmark_index >= 0
+    mean = np.where(hits.hit_id == HIT_NOTHING, 0.0, config.surface_intensity)
+    if on.any():
+        normal = p[on] - world.landmark_xy[hits.landmark_index[on]]
+        beam = p[on] - o
+        cos = np.abs(np.sum(normal * beam, axis=1)) / np.maximum(np.hypot(*normal.T) * np.hypot(*beam.T), 1e-12)
+        mean[on] = config.reflector_intensity * np.sqrt(np.clip(cos, 0.0, 1.0))
+    noisy = np.maximum(mean + config.intensity_sigma * rng.standard_normal(mean.shape), 0.0)
+    return np.where(hits.hit_id == HIT_NOTHING, 0.0, noisy).astype(np.float32)
+
+
 def lidar_scan(
     world: World, pose: ArrayLike, config: LidarConfig, rng: np.random.Generator, angles: ArrayLike | None = None
-) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
+) -> tuple[NDArray[np.float32], NDArray[np.int32], NDArray[np.float32] | None]:
     """One lidar scan in ``world`` from ``pose`` (robots are transparent to the beams).
 
     Parameters
@@ -351,11 +458,17 @@ def lidar_scan(
     Returns
     -------
     ranges : (B,) float32, [m]
-        Noisy ranges clipped to ``[min_range, max_range]``; ``inf`` for no
-        return (nothing within ``max_range``, or closer than ``min_range``).
+        True range plus ``bias`` and Gaussian noise, rounded to multiples of
+        ``resolution`` (if positive), clipped to ``[min_range, max_range]``;
+        ``inf`` for no return (nothing within ``max_range``, or closer than
+        ``min_range``).
     hit_id : (B,) int32
         Landmark id, :data:`sim.log.HIT_STRUCTURE` for a wall, box or other
         structure, :data:`sim.log.HIT_NOTHING` for no return.
+    intensity : (B,) float32 or None
+        :func:`lidar_intensity` (0 for no return) if ``config.intensity``, else ``None``.
+        Its noise is drawn after the range noise, so a sensor without
+        intensity draws the same ranges.
     """
     pose = np.asarray(pose, dtype=float)
     a = beam_angles(config) if angles is None else np.asarray(angles, dtype=float)
@@ -372,6 +485,13 @@ def lidar_scan(
     true_range = hits.fraction * config.max_range
     valid = (hits.hit_id != HIT_NOTHING) & (true_range >= config.min_range)
     noisy = true_range + config.sigma * rng.standard_normal(a.shape)
+    if config.bias:
+        noisy = noisy + config.bias
+    if config.resolution > 0:
+        noisy = np.round(noisy / config.resolution) * config.resolution
     ranges = np.where(valid, np.clip(noisy, config.min_range, config.max_range), np.inf).astype(np.float32)
     hit_id = np.where(valid, hits.hit_id, HIT_NOTHING).astype(np.int32)
-    return ranges, hit_id
+    intensity = None
+    if config.intensity:
+        intensity = np.where(valid, lidar_intensity(hits, origin, world, config, rng), 0.0).astype(np.float32)
+    return ranges, hit_id, intensity

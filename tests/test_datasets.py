@@ -491,6 +491,15 @@ def test_load_dataset_dispatch(tmp_path):
     assert log.source == "mrclam:MRCLAM_Dataset9/Robot2" and log.meta["step_dt"] == 0.5
     with pytest.raises(FileNotFoundError, match="victoria_park"):
         load_dataset("victoria_park", root=tmp_path)
+    with pytest.raises(MissingDataError, match="intel_lab"):
+        load_dataset("intel_lab", root=tmp_path)
+    (tmp_path / "intel_lab").mkdir()
+    (tmp_path / "intel_lab" / "intel-corrected.log.gz").write_text(
+        "FLASER 3 1 2 81.83 0 0 0 0 0 0 0.5 host 0.5\nODOM 0 0 0 0 0 0 0 host 0\nODOM 0.5 0 0 0 0 0 1.5 host 1.5\n"
+        "FLASER 3 1 2 3 0.4 0 0 0.4 0 0 1.5 host 1.5\n")  # a plain file under the gzip name: told apart by its bytes
+    log = load_dataset("intel_lab", root=tmp_path)
+    assert log.source == "intel_lab" and log.n_steps == 2 and log.scans.hit_id is None and np.isinf(log.scans.ranges[0, 2])
+    np.testing.assert_allclose(log.u[1], [0.0, 0.5, 0.0], atol=1e-12)  # the ODOM stream, not the corrected poses
     with pytest.raises(ValueError, match="unknown data set"):
         load_dataset("kitti", root=tmp_path)
 

@@ -18,7 +18,7 @@ from scipy.stats import chi2
 
 from sim.course.checks.lesson4 import ANGLES, SIGMA, box_sides, cast_scan, wall_segment
 from sim.geometry import range_bearing, wrap_angle
-from sim.log import UNKNOWN_ID, Log, load_log, save_log, validate
+from sim.log import HIT_STRUCTURE, UNKNOWN_ID, Log, load_log, save_log, validate
 from sim.metrics import (
     NOT_SCORED,
     detection_metrics,
@@ -28,16 +28,19 @@ from sim.metrics import (
 )
 from sim.record import record
 from sim.scenario import load_scenario
+from sim.sensors import LidarConfig
 from solutions.detection import (
     REJECTIONS,
     Detections,
     DetectorConfig,
     circle_measurement,
+    config_for_lidar,
     classify_segment,
     detect,
     detect_log,
     detect_scans,
     detection_covariances,
+    detection_noise,
     explain_segments,
     find_breaks,
     fit_circle,
@@ -48,6 +51,7 @@ from solutions.detection import (
     gather_segments,
     is_full_turn,
     refine_circle,
+    reflector_centre,
     scan_points,
     screen_segments,
     segment_scan,
@@ -733,3 +737,138 @@ def test_format_detection_table(detected):
     assert any(line.startswith("all") for line in lines)
     assert any(line.startswith("0-2") for line in lines) and any(line.startswith("8+") for line in lines)
     assert "NEES" in text
+
+
+# ------------------------------------------------------------------ a SICK-like lidar: thin reflector poles, intensity
+SICK = LidarConfig.sick_lms2xx()
+SICK_ANGLES = -0.5 * np.pi + np.pi * np.arange(361) / 360  # 0.5 degree over 180 degrees
+SICK_CFG = config_for_lidar(SICK, (0.05, 0.3))
+
+
+def test_config_for_lidar():
+    assert SICK_CFG.min_intensity == pytest.approx(0.5 * (SICK.reflector_intensity + SICK.surface_intensity))
+    assert SICK_CFG.radius_prior == pytest.approx((0.175, 0.0625)) and SICK_CFG.min_radius < 0.05 < 0.3 < SICK_CFG.max_radius
+    assert config_for_lidar(LidarConfig()).min_intensity is None and DetectorConfig().min_intensity is None
+    assert config_for_lidar(SICK, max_range=15.0).max_range == 15.0
+    with pytest.raises(ValueError):
+        config_for_lidar(SICK, (0.3, 0.1))
+    with pytest.raises(ValueError):
+        DetectorConfig(min_intensity=-1.0)
+
+
+def test_reflector_centre_is_unbiased_with_an_honest_covariance():
+    """Posts of radii drawn from the prior, beams at a random phase: the few that hit are measured consistently."""
+    rng = np.random.default_rng(5)
+    prior, step, sigma, N = (0.1, 0.04), np.radians(0.5), 0.01, 20000
+    R = np.maximum(prior[0] + prior[1] * rng.standard_normal(N), 0.01)
+    d = rng.uniform(3.0, 10.0, N)
+    off = (rng.uniform(-0.5, 0.5, N)[:, None] + np.arange(-30, 31)) * (d * step)[:, None]  # beams' offsets from the axis
+    on = np.abs(off) <= R[:, None]
+    for n_beams in (1, 2, 3):
+        rows = np.flatnonzero(on.sum(axis=1) == n_beams)[:1000]
+        o = off[rows][on[rows]].reshape(-1, n_beams)
+        bearing = -np.arcsin(o / d[rows, None])  # the beams' directions; the centre along bearing 0
+        hit = d[rows, None] * np.cos(bearing) - np.sqrt(R[rows, None] ** 2 - o**2) + sigma * rng.standard_normal(o.shape)
+        pts = np.stack([hit * np.cos(bearing), hit * np.sin(bearing)], axis=-1)
+        c, cov, radius = reflector_centre(pts, sigma=sigma, radius_prior=prior, beam_step=step)
+        z, Q = circle_measurement(c, cov)
+        nu = z - np.column_stack([d[rows], np.zeros(rows.size)])
+        assert rows.size == 1000 and np.all(np.linalg.eigvalsh(Q) > 0) and np.all((radius > 0) & (radius < 0.3))
+        assert abs(np.mean(nu[:, 0])) < 0.15 * np.sqrt(np.mean(Q[:, 0, 0]))  # unbiased in range
+        assert 0.8 < np.mean(nu[:, 0] ** 2 / Q[:, 0, 0]) < 1.2  # with the variance it claims
+        assert 0.8 < np.mean(nu[:, 1] ** 2 / Q[:, 1, 1]) < 1.2
+
+
+def sick_scene(rng, with_intensity=True):
+    """Thin reflector poles (one to three beams each), dull square posts and a wall, from the origin."""
+    poles = [(4.0, 1.0, 0.05), (7.0, -2.0, 0.05), (9.0, 2.5, 0.075), (5.0, -1.0, 0.15)]
+    posts = [box(6.0, 0.5, 0.15, 0.15, 0.3), box(3.0, -2.5, 0.2, 0.2, 0.7)]
+    r, hit = cast(poles, [side for b in posts for side in b] + wall(12.0, 0.0), SICK_ANGLES)
+    r = np.where(np.isfinite(r), r + 0.01 * rng.standard_normal(r.shape), np.inf)
+    mean = np.where(hit >= 0, SICK.reflector_intensity, np.where(np.isfinite(r), SICK.surface_intensity, 0.0))
+    intensity = np.maximum(mean + SICK.intensity_sigma * rng.standard_normal(r.shape), 0.0) * np.isfinite(r)
+    return np.array([(x, y) for x, y, _ in poles]), r, hit, intensity
+
+
+def test_intensity_finds_thin_reflector_poles_and_rejects_dull_clutter():
+    rng = np.random.default_rng(11)
+    for trial in range(10):
+        poles, r, hit, intensity = sick_scene(rng)
+        counts = np.bincount(hit[hit >= 0], minlength=len(poles))
+        d = detect_scans(SICK_ANGLES, r[None], SICK_CFG, sigma=0.01, intensity=intensity[None])[0]
+        err = np.hypot(*(d.centre[:, None, :] - poles[None]).T)  # (poles, detections)
+        assert len(d) == len(poles), (trial, counts)
+        assert np.all(err.min(axis=1) < 0.15)  # every pole once, nothing else
+        assert np.all(d.quality >= 0) and np.all(np.linalg.eigvalsh(d.Q) > 0)
+        # The shape alone misses the poles of one or two beams; without min_intensity the intensity is ignored.
+        shape = detect_scans(SICK_ANGLES, r[None], replace(SICK_CFG, min_intensity=None), sigma=0.01)[0]
+        same = detect_scans(SICK_ANGLES, r[None], replace(SICK_CFG, min_intensity=None), sigma=0.01, intensity=intensity[None])[0]
+        np.testing.assert_array_equal(shape.z, same.z)
+        thin = np.flatnonzero(counts <= 2)
+        assert thin.size and not np.any(np.hypot(*(shape.centre[:, None, :] - poles[thin][None]).T) < 0.3)
+    with pytest.raises(ValueError, match="intensity"):
+        detect_scans(SICK_ANGLES, r[None], SICK_CFG, sigma=0.01, intensity=intensity[None, :100])
+
+
+@pytest.fixture(scope="module")
+def sick_logs() -> tuple[Log, Log]:
+    """Short recordings of the sick scenario: one to score, one to measure the detector's error on."""
+    scenario = load_scenario("sick")
+    return record(scenario, seed=0, duration=12.0), record(scenario, seed=1, duration=12.0)
+
+
+def test_the_sick_recording_has_intensities(sick_logs, lidar_log):
+    s = sick_logs[0].scans
+    assert s.intensity is not None and s.intensity.dtype == np.float32 and s.intensity.shape == s.ranges.shape
+    assert s.angles.size == 361 and s.max_range == 80.0 and lidar_log.scans.intensity is None
+    assert np.all(s.intensity[~np.isfinite(s.ranges)] == 0)
+    assert np.median(s.intensity[s.hit_id >= 0]) > 2 * np.median(s.intensity[s.hit_id == HIT_STRUCTURE])
+
+
+def test_detection_figures_on_the_sick_world(sick_logs):
+    m = log_detection_metrics(detect_log(sick_logs[0], SICK_CFG), max_range=10.0, min_beams=1)
+    assert m.n_eligible_few > 50 and m.n_eligible > 3 * m.n_eligible_few
+    assert m.precision >= 0.95 and m.recall >= 0.8
+    assert m.precision_few >= 0.9 and m.recall_few >= 0.8
+    shape_only = log_detection_metrics(detect_log(sick_logs[0], replace(SICK_CFG, min_intensity=None)), max_range=10.0, min_beams=1)
+    assert shape_only.recall_few == 0.0 and shape_only.precision < m.precision - 0.2
+    assert "hit by at most 2 beams" in format_detection_table(m)
+
+
+def test_detect_log_error_model_and_view_range(sick_logs):
+    run, calibration = sick_logs
+    Q = detection_noise(detect_log(calibration, SICK_CFG))
+    assert Q.shape == (2, 2) and np.allclose(Q, Q.T) and np.all(np.linalg.eigvalsh(Q) > 0)
+    default = detect_log(run, SICK_CFG)
+    assert Q[0, 0] > 2 * default.Q[0, 0] and Q[1, 1] > 2 * default.Q[1, 1]  # the fits miss the bias and the prior's error
+    tuned = detect_log(run, SICK_CFG, Q=Q, view_range=7.0)
+    np.testing.assert_allclose(tuned.Q, Q)
+    assert tuned.max_range == 7.0 and default.max_range == SICK_CFG.max_range
+    np.testing.assert_array_equal(tuned.obs_z, default.obs_z)
+    for bad in ({"Q": np.diag([1.0, -1.0])}, {"Q": np.eye(3)}, {"view_range": 0.0}):
+        with pytest.raises(ValueError):
+            detect_log(run, SICK_CFG, **bad)
+    with pytest.raises(ValueError, match="at least 10"):
+        detection_noise(replace(default, obs_index=np.zeros_like(default.obs_index), obs_z=np.zeros((0, 2)),
+                                obs_id=np.zeros(0, np.int64), obs_extra={k: v[:0] for k, v in default.obs_extra.items()}))
+
+
+def test_detection_metrics_split_by_beam_count(lidar_log):
+    step, z, seg = _truth_detections(lidar_log, min_beams=1)
+    s = lidar_log.scans
+    lid = np.array([s.hit_id[np.searchsorted(s.step, k), b] for k, b in zip(step, seg[:, 0])])
+    n_hits = np.array([np.sum(s.hit_id[np.searchsorted(s.step, k)] == i) for k, i in zip(step, lid)])
+    few = n_hits <= 2
+    assert few.any() and (~few).any()
+    own = np.column_stack([seg[:, 0], seg[:, 0] + n_hits])  # each landmark's beams, where they are neighbours
+    whole = np.array([np.all(s.hit_id[np.searchsorted(s.step, k), a:b] == i) for k, (a, b), i in zip(step, own, lid)])
+    keep = ~few & whole
+    m = detection_metrics(lidar_log, step[keep], z[keep], segment=own[keep], min_beams=1)
+    assert m.recall_many == pytest.approx(keep.sum() / (~few).sum()) and m.recall_many > 0.9
+    assert m.recall_few == 0.0 and m.n_eligible_few == few.sum()
+    assert m.precision_many == 1.0 and np.isnan(m.precision_few) and m.n_detections_few == 0
+    m = detection_metrics(lidar_log, step, z, segment=seg, min_beams=1, few_beams=1)
+    assert m.recall == 1.0 and m.precision_few == 1.0 and m.n_detections_few == len(z)
+    assert np.isnan(detection_metrics(lidar_log, step, z, min_beams=1).precision_few)  # no segments: no split of detections
+    with pytest.raises(ValueError, match="few_beams"):
+        detection_metrics(lidar_log, step, z, few_beams=0)

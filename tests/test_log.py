@@ -262,3 +262,74 @@ def test_implausible_values_are_refused() -> None:
         replace(log, obs_id=log.obs_id - 5)
     with pytest.raises(LogError, match="world 'walls'"):
         replace(log, world={"walls": [[0, 1]]})
+
+
+def _scans_without_truth(log: Log, *, intensity: bool) -> Log:
+    from dataclasses import replace
+
+    s = log.scans
+    level = np.where(np.isfinite(s.ranges), np.random.default_rng(5).uniform(0.1, 250.0, s.ranges.shape), 0.0).astype(np.float32)
+    return replace(log, scans=replace(s, hit_id=None, intensity=level if intensity else None))
+
+
+@pytest.mark.parametrize("intensity", [True, False])
+def test_scans_without_hit_truth_and_with_intensity_round_trip(tmp_path: Path, intensity: bool) -> None:
+    log = _scans_without_truth(small_log(), intensity=intensity)
+    back = load_log(save_log(log, tmp_path / "real.npz"))
+    assert back.scans.hit_id is None
+    if intensity:
+        assert back.scans.intensity.dtype == np.float32
+        np.testing.assert_array_equal(back.scans.intensity, log.scans.intensity)
+    else:
+        assert back.scans.intensity is None
+    np.testing.assert_array_equal(back.scans.ranges, log.scans.ranges)
+    h = back.head(8).scans  # slicing keeps the per-beam arrays together
+    assert h.hit_id is None and h.ranges.shape[0] == int(np.sum(log.scans.step < 8))
+    assert (h.intensity is None) != intensity and (h.intensity is None or h.intensity.shape == h.ranges.shape)
+
+
+def test_logs_with_hit_truth_and_no_intensity_are_written_as_before(tmp_path: Path) -> None:
+    """The optional scan arrays leave the files of simulated logs as they were: same arrays, same header."""
+    path = save_log(small_log(), tmp_path / "sim.npz")
+    with np.load(path, allow_pickle=False) as npz:
+        names = set(npz.files)
+        header = json.loads(npz["__header__"].tobytes().decode())
+    assert {n for n in names if n.startswith("scans.")} == {"scans.step", "scans.angles", "scans.ranges", "scans.hit_id"}
+    assert list(header["scans"]) == ["max_range", "min_range", "sigma"]
+    both = _scans_without_truth(small_log(), intensity=True)
+    with np.load(save_log(both, tmp_path / "real.npz"), allow_pickle=False) as npz:
+        assert "scans.hit_id" not in npz.files and "scans.intensity" in npz.files
+        assert json.loads(npz["__header__"].tobytes().decode())["scans"] == {"max_range": 20.0, "min_range": 0.1, "sigma": 0.02,
+                                                                            "hit_id": False, "intensity": True}
+
+
+def test_an_old_log_without_the_optional_header_keys_still_loads(tmp_path: Path) -> None:
+    path = save_log(small_log(), tmp_path / "run.npz")
+    old = _rewrite(path, tmp_path / "old.npz", header={"scans": {"max_range": 20.0, "min_range": 0.1, "sigma": 0.02}})
+    back = load_log(old)
+    np.testing.assert_array_equal(back.scans.hit_id, small_log().scans.hit_id)
+    assert back.scans.intensity is None
+
+
+def test_bad_optional_scan_arrays_are_refused(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    log = small_log()
+    s = log.scans
+    with pytest.raises(LogError, match=r"'scans.intensity' has shape \(4, 7\), expected \(4, 8\)"):
+        replace(log, scans=replace(s, intensity=np.ones((4, 7), np.float32)))
+    with pytest.raises(LogError, match="scan intensities must be finite and non-negative"):
+        replace(log, scans=replace(s, intensity=np.full((4, 8), -1.0, np.float32)))
+    with pytest.raises(LogError, match="scan intensities must be finite"):
+        replace(log, scans=replace(s, intensity=np.full((4, 8), np.nan, np.float32)))
+    with pytest.raises(LogError, match=r"'scans.intensity' must hold floats"):
+        replace(log, scans=replace(s, intensity=np.ones((4, 8), np.int32)))
+    with pytest.raises(LogError, match=r"'scans.hit_id' has shape"):
+        replace(log, scans=replace(s, hit_id=s.hit_id[:, :3]))
+    path = save_log(log, tmp_path / "run.npz")
+    lying = _rewrite(path, tmp_path / "lying.npz", header={"scans": {"max_range": 20.0, "min_range": 0.1, "sigma": 0.02, "intensity": True}})
+    with pytest.raises(LogError, match="lying.npz: the lidar scans lack the fields intensity"):
+        load_log(lying)
+    odd = _rewrite(path, tmp_path / "odd.npz", header={"scans": {"max_range": 20.0, "min_range": 0.1, "sigma": 0.02, "hit_id": "yes"}})
+    with pytest.raises(LogError, match="scans 'hit_id' must be true or false"):
+        load_log(odd)

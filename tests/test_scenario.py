@@ -32,10 +32,10 @@ waypoints = [[0, 0], [10, 0], [10, 5], [0, 5]]
 
 
 def test_the_four_scenarios_are_shipped() -> None:
-    assert set(list_scenarios()) >= {"loop", "park", "ambiguous", "lidar"}
+    assert set(list_scenarios()) >= {"loop", "park", "ambiguous", "lidar", "sick"}
 
 
-@pytest.mark.parametrize("name", ["loop", "park", "ambiguous", "lidar"])
+@pytest.mark.parametrize("name", ["loop", "park", "ambiguous", "lidar", "sick"])
 def test_shipped_scenarios_parse_and_are_deterministic(name: str) -> None:
     a, b = load_scenario(name), load_scenario(name)
     assert a.name == name and a.text and a.source.endswith(f"{name}.toml")
@@ -81,6 +81,15 @@ def test_lidar_scenario() -> None:
     assert s.walls.shape[0] >= 4 and s.boxes.shape[0] >= 3
     radii = np.unique(s.landmark_radius)
     assert radii.size >= 3 and radii.min() >= 0.1 and radii.max() <= 0.3
+
+
+def test_sick_scenario_and_lidar_model() -> None:
+    s = load_scenario("sick")
+    assert s.lidar == LidarConfig.sick_lms2xx()
+    assert s.landmark_radius.min() == pytest.approx(0.05) and s.landmark_radius.max() == pytest.approx(0.3)
+    assert np.sum(np.max(s.boxes[:, 2:4], axis=1) <= 0.3) >= 20  # thin dull clutter posts among the poles
+    t = parse_scenario(MINIMAL + '[lidar]\nmodel = "sick_lms2xx"\nbias = -0.01\nintensity = false\nintensity_sigma = 0.2\n')
+    assert t.lidar == LidarConfig.sick_lms2xx(bias=-0.01, intensity=False, intensity_sigma=0.2)
 
 
 def test_minimal_scenario_defaults() -> None:
@@ -185,6 +194,9 @@ BAD = [
     (MINIMAL + "[lidar]\nbeams = 0\n", "key 'lidar.beams': must be in [1"),
     (MINIMAL + "[lidar]\nbeams = 90.5\n", "key 'lidar.beams': expected an integer"),
     (MINIMAL + "[lidar]\nrate = 3\n", "key 'lidar.rate': must divide sensing_rate"),
+    (MINIMAL + '[lidar]\nmodel = "lms"\n', "key 'lidar.model': must be one of 'ideal', 'sick_lms2xx'"),
+    (MINIMAL + "[lidar]\nresolution = -0.01\n", "key 'lidar.resolution': must be in [0"),
+    (MINIMAL + "[lidar]\nintensity = 1\n", "key 'lidar.intensity'"),
     (MINIMAL + "[robot]\nslip_velocity = 0.01\n", "key 'robot.slip_velocity': too stiff"),
     ("robot = 3\n" + MINIMAL, "table '[robot]' must be a table"),
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from sim.sensors import (
     beam_angles,
     integrate_diff_drive,
     landmark_candidates,
+    lidar_intensity,
     lidar_scan,
     measure_landmarks,
     observe_landmarks,
@@ -258,7 +260,8 @@ def test_lidar_hits_a_wall_at_the_analytic_distance_and_reports_cylinder_ids() -
         robot = w.add_husky([0.0, 0.0, 0.0])
         w.step(20)
         pose = np.array([0.0, 0.0, 0.0])
-        ranges, hit = lidar_scan(w, pose, cfg, np.random.default_rng(8))
+        ranges, hit, intensity = lidar_scan(w, pose, cfg, np.random.default_rng(8))
+        assert intensity is None  # the default lidar reports none
         a = beam_angles(cfg)
         assert ranges.dtype == np.float32 and hit.dtype == np.int32
         ahead = np.abs(a) < math.radians(30)
@@ -273,7 +276,7 @@ def test_lidar_hits_a_wall_at_the_analytic_distance_and_reports_cylinder_ids() -
         assert np.all(np.isinf(ranges[down])) and np.all(hit[down] == HIT_NOTHING)
         assert robot.body not in set(hit.tolist())
         # noise: sigma 2 cm on the wall beams
-        noisy, _ = lidar_scan(w, pose, LidarConfig(sigma=0.02, max_range=20.0), np.random.default_rng(9))
+        noisy, _, _ = lidar_scan(w, pose, LidarConfig(sigma=0.02, max_range=20.0), np.random.default_rng(9))
         err = noisy[ahead] - ranges[ahead]
         assert 0.01 < err.std() < 0.03
 
@@ -281,8 +284,46 @@ def test_lidar_hits_a_wall_at_the_analytic_distance_and_reports_cylinder_ids() -
 def test_lidar_min_range() -> None:
     cfg = LidarConfig(beams=4, fov=2 * PI, min_range=1.0, max_range=10.0, sigma=0.0)
     with _world_with([[0.5, 0.0], [0.0, 3.0]], radius=0.1) as w:
-        ranges, hit = lidar_scan(w, [0.0, 0.0, 0.0], cfg, np.random.default_rng(0))
+        ranges, hit, _ = lidar_scan(w, [0.0, 0.0, 0.0], cfg, np.random.default_rng(0))
         a = beam_angles(cfg)  # -pi, -pi/2, 0, pi/2
         assert np.isinf(ranges[2]) and hit[2] == HIT_NOTHING  # 0.4 m: closer than min_range
         assert ranges[3] == pytest.approx(2.9, abs=1e-4) and hit[3] == 1
         assert a.shape == (4,)
+
+
+def test_sick_lms2xx_preset_and_validation() -> None:
+    cfg = LidarConfig.sick_lms2xx()
+    a = beam_angles(cfg)
+    assert a.shape == (361,) and np.allclose(np.diff(a), math.radians(0.5))
+    assert cfg.max_range == 80.0 and cfg.intensity and cfg.bias != 0 and cfg.resolution > 0
+    assert LidarConfig.sick_lms2xx(rate=10.0).rate == 10.0
+    assert not LidarConfig().intensity and LidarConfig().bias == 0.0 and LidarConfig().resolution == 0.0
+    for bad in ({"beams": 0}, {"min_range": 5.0, "max_range": 4.0}, {"sigma": -0.1}, {"intensity_sigma": -1.0}):
+        with pytest.raises(ValueError):
+            LidarConfig(**bad)
+
+
+def test_lidar_bias_resolution_and_intensity() -> None:
+    """Bias and range unit shift and round the ranges; the intensity noise comes after the range noise;
+    reflector poles are bright, walls dull, no return 0."""
+    plain = LidarConfig(beams=720, fov=2 * PI, sigma=0.01, max_range=20.0)
+    sick = replace(plain, bias=0.03, resolution=0.01, intensity=True)
+    with World() as w:
+        w.add_wall((8.0, -10.0), (8.0, 10.0), thickness=0.2, height=1.5)
+        w.add_landmarks([[0.0, 5.0], [-4.0, 0.0]], [0.3, 0.1], 2.0, ids=[7, 9])
+        pose = np.array([0.0, 0.0, 0.0])
+        r0, hit0, i0 = lidar_scan(w, pose, plain, np.random.default_rng(3))
+        r1, hit1, i1 = lidar_scan(w, pose, sick, np.random.default_rng(3))
+        hits = w.cast_rays([0.0, 0.0, 0.6], np.column_stack([20 * np.cos(beam_angles(sick)), 20 * np.sin(beam_angles(sick)), np.full(720, 0.6)]))
+        again = lidar_intensity(hits, [0.0, 0.0, 0.6], w, sick, np.random.default_rng(4))
+    assert i0 is None and i1.dtype == np.float32 and i1.shape == r1.shape
+    np.testing.assert_array_equal(hit0, hit1)
+    ok = np.isfinite(r0)
+    np.testing.assert_allclose(r1[ok], np.round((r0[ok] + 0.03) / 0.01) * 0.01, atol=1e-5)  # same noise draws
+    assert np.all(i1[~ok] == 0) and np.all(i1 >= 0)
+    pole, wall = hit1 >= 0, hit1 == HIT_STRUCTURE
+    assert pole.sum() > 10 and wall.sum() > 100
+    assert np.median(i1[pole]) > 0.6 and np.median(i1[wall]) == pytest.approx(0.2, abs=0.03)
+    assert np.percentile(i1[wall], 99) < 0.5 < np.percentile(i1[pole], 50)
+    # grazing beams at a pole's edge return less than those at its centre
+    assert again[hits.hit_id == 7].min() < again[hits.hit_id == 7].max() - 0.3

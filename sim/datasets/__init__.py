@@ -13,8 +13,15 @@ wraps bearings, and records a citation and the counts of dropped records in
   sightings of barcoded landmarks, Vicon truth for robots and landmarks).
 - :func:`load_victoria_park`: the Victoria Park tree detections (real laser,
   unknown association, intermittent GPS truth).
+- :func:`load_carmen`: any CARMEN log (laser scans and odometry), and
+  :func:`load_intel_lab`: the Intel Research Lab log corrected by GMapping
+  (real laser scans, no landmarks, the corrected poses as truth).
 - :func:`load_dataset`: any of them by name, from the data root found by
   :func:`find_data_root`.
+
+Your own data: :mod:`sim.datasets.adapter` is the API these loaders are built
+from (odometry, lidar scans, landmark sightings, truth, noise), and
+``docs/bring-your-own-data.md`` a worked example.
 
 The data sets are not part of the kit; see :data:`DATA_SOURCES` for where
 they come from. Cite their authors (``log.meta["citation"]``) wherever you
@@ -28,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.datasets._common import DatasetError, MissingDataError
+from sim.datasets.carmen import load_carmen, load_intel_lab, read_carmen
 from sim.datasets.freiburg import load_freiburg
 from sim.datasets.mrclam import MrclamCalibration, calibrate_mrclam, load_mrclam
 from sim.datasets.victoria import load_victoria_park
@@ -47,13 +55,16 @@ __all__ = [
     "calibrate_mrclam",
     "MrclamCalibration",
     "load_victoria_park",
+    "load_carmen",
+    "read_carmen",
+    "load_intel_lab",
 ]
 
 #: Environment variable naming the folder that holds the data sets.
 ENV_VAR = "FASTSLAM_DATA"
 
 #: The names :func:`load_dataset` accepts.
-DATASETS = ("freiburg", "mrclam", "victoria_park")
+DATASETS = ("freiburg", "mrclam", "victoria_park", "intel_lab")
 
 #: Where each data set comes from, and the folder it is expected in under the data root.
 DATA_SOURCES = {
@@ -68,6 +79,11 @@ DATA_SOURCES = {
     "victoria_park": (
         "victoria_park",
         "Victoria Park (Guivant, Nebot, ACFR, Univ. of Sydney): http://www-personal.acfr.usyd.edu.au/nebot/victoria_park.htm",
+    ),
+    "intel_lab": (
+        "intel_lab",
+        "Intel Research Lab (D. Haehnel, through Radish), corrected by GMapping (Grisetti et al. 2007): "
+        "intel-corrected.log.gz, e.g. from the GitHub repository acschaefer/ple, data/carmen/",
     ),
 }
 
@@ -128,7 +144,7 @@ def dataset_folder(name: str, root: str | Path | None = None, *, dataset: int = 
 
     Parameters
     ----------
-    name : {"freiburg", "mrclam", "victoria_park"}
+    name : {"freiburg", "mrclam", "victoria_park", "intel_lab"}
     root : str, Path or None
         Data root; ``None`` uses :func:`find_data_root`.
     dataset : int
@@ -147,7 +163,7 @@ def load_dataset(name: str, root: str | Path | None = None, **kwargs: Any) -> Lo
 
     Parameters
     ----------
-    name : {"freiburg", "mrclam", "victoria_park"}
+    name : {"freiburg", "mrclam", "victoria_park", "intel_lab"}
     root : str, Path or None
         Data root; ``None`` uses :func:`find_data_root`.
     **kwargs
@@ -175,4 +191,6 @@ def load_dataset(name: str, root: str | Path | None = None, **kwargs: Any) -> Lo
     folder = dataset_folder(name, root)
     if name == "freiburg":
         return load_freiburg(folder, **kwargs)
+    if name == "intel_lab":
+        return load_intel_lab(folder, **kwargs)
     return load_victoria_park(folder, **kwargs)

@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from sim.datasets._common import DatasetError, data_line, read_table, require_file, require_folder
+from sim.datasets.adapter import landmark_observations
 from sim.geometry import wrap_angle
 from sim.log import Log, make_log
 
@@ -148,7 +149,7 @@ def load_freiburg(folder: str | Path) -> Log:
                     negative_ranges += 1
                 obs_step.append(len(u) - 1)
                 obs_id.append(int(a))
-                obs_z.append((b, float(wrap_angle(c))))
+                obs_z.append((b, c))
     if not u:
         raise DatasetError(f"{_WHAT}: {f_sensor} has no ODOMETRY line")
 
@@ -170,7 +171,7 @@ def load_freiburg(folder: str | Path) -> Log:
         u=np.asarray(u, dtype=float),
         initial_pose=np.zeros(3),
         obs_step=obs_step,
-        obs_z=np.asarray(obs_z, dtype=float).reshape(-1, 2),
+        obs_z=landmark_observations(*np.asarray(obs_z, dtype=float).reshape(-1, 2).T),
         obs_id=obs_id,
         alpha=np.array(ALPHA),
         Q=np.diag(np.square(Q_STD)),

@@ -39,7 +39,7 @@ Sensing steps with ``step_dt``
 Odometry
     Each velocity record holds until the next one (the robots execute the
     last command); the pieces are integrated exactly as circular arcs
-    (:func:`sim.datasets._common.integrate_unicycle`) and the increments are
+    (:func:`sim.datasets.adapter.integrate_unicycle`) and the increments are
     :func:`sim.geometry.relative_motion` of the integrated poses at the steps.
 Truth
     Vicon poses interpolated linearly at each step (heading on the circle),
@@ -59,7 +59,7 @@ Noise (``alpha=None``, ``Q=None``: estimated from this robot's own data)
     bearing residuals. ``alpha``: non-negative least-squares fit of the
     squared residuals of the odometry increments against the Vicon
     increments at the same steps to the model's variances
-    (:func:`sim.datasets._common.fit_alpha`). Both, with the residual
+    (:func:`sim.datasets.adapter.fit_alpha`). Both, with the residual
     statistics, are recorded in ``meta["noise"]``. Pass ``alpha`` or ``Q`` to
     override. The values depend on the step scheme (``alpha`` is per step).
     Dataset6 Robot1 with the default steps: ``Q`` standard deviations
@@ -94,18 +94,14 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.datasets._common import (
-    DatasetError,
-    check_time,
-    data_line,
+from sim.datasets._common import DatasetError, check_time, data_line, read_table, require_file, require_folder
+from sim.datasets.adapter import (
+    assign_steps,
     fit_alpha,
-    increments,
     integrate_unicycle,
     interpolate_poses,
-    nearest_step,
-    read_table,
-    require_file,
-    require_folder,
+    landmark_observations,
+    odometry_from_poses,
     robust_std,
     step_times,
 )
@@ -274,11 +270,11 @@ def load_mrclam(
         "outside_time_span": int(np.sum(~in_span)),
     }
     tm = meas[keep, 0]
-    obs_z = np.column_stack([meas[keep, 2], wrap_angle(meas[keep, 3])])
-    obs_id = subject[keep]
-    if np.any(obs_z[:, 0] < 0):
-        i = int(np.flatnonzero(keep)[np.flatnonzero(obs_z[:, 0] < 0)[0]])
+    if np.any(meas[keep, 2] < 0):
+        i = int(np.flatnonzero(keep)[np.flatnonzero(meas[keep, 2] < 0)[0]])
         raise DatasetError(f"{_WHAT}: {f_meas}, line {data_line(f_meas, i)}: negative range {float(meas[i, 2])}")
+    obs_z = landmark_observations(meas[keep, 2], meas[keep, 3])
+    obs_id = subject[keep]
     if range_is_depth:
         behind = np.abs(obs_z[:, 1]) >= 0.5 * np.pi
         if behind.any():
@@ -290,16 +286,16 @@ def load_mrclam(
     # sensing steps
     if step_dt is None:
         t = step_times(t_start, t_end, tm, merge_dt=merge_dt, max_gap=max_gap)
-        obs_step = np.searchsorted(t, tm, side="right") - 1  # the group each sighting joined
+        obs_step = assign_steps(t, tm)  # the group each sighting joined
     else:
         t = t_start + step_dt * np.arange(int(np.floor((t_end - t_start) / step_dt + 1e-9)) + 1)
-        obs_step = nearest_step(t, tm)
+        obs_step = assign_steps(t, tm, rule="nearest")
     order = np.argsort(obs_step, kind="stable")
     obs_step, obs_z, obs_id, tm = obs_step[order], obs_z[order], obs_id[order], tm[order]
 
     # odometry and truth at the steps
     poses = integrate_unicycle(odo[:, 0], odo[:, 1], odo[:, 2], t)
-    u = increments(poses)
+    u = odometry_from_poses(poses)
     truth = interpolate_poses(gt[:, 0], gt[:, 1:4], t, truth_max_gap)
     if not np.isfinite(truth[0]).all():
         raise DatasetError(f"{_WHAT}: {f_gt}: no ground truth at the start of the log (t = {t_start:.3f})")
@@ -407,7 +403,7 @@ def _estimate_noise(
     u_true = np.full_like(u, np.nan)
     valid = np.isfinite(truth).all(axis=1)
     both = valid[1:] & valid[:-1]
-    u_true[1:][both] = increments(truth)[1:][both]
+    u_true[1:][both] = odometry_from_poses(truth)[1:][both]
     if both.sum() >= 20:
         out["alpha"] = [float(a) for a in fit_alpha(u[1:], u_true[1:])]
         out["alpha_method"] = "non-negative least squares of squared increment residuals against Vicon increments"

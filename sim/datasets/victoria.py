@@ -136,19 +136,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.datasets._common import (
-    DatasetError,
-    check_time,
-    data_line_numbers,
-    increments,
+from sim.datasets._common import DatasetError, check_time, data_line_numbers, read_table, require_file, require_folder
+from sim.datasets.adapter import (
+    assign_steps,
     integrate_unicycle,
     interpolate_points,
-    read_table,
-    require_file,
-    require_folder,
+    landmark_observations,
+    odometry_from_poses,
+    sensor_poses,
     step_times,
 )
-from sim.geometry import to_world, wrap_angle
+from sim.geometry import wrap_angle
 from sim.log import UNKNOWN_ID, Log, make_log
 
 __all__ = ["load_victoria_park", "CarGeometry", "SteeringCalibration", "STEERING", "STEERING_FIT_TIME", "car_poses", "fit_steering", "gps_alignment", "CITATION", "ALPHA", "Q_STD", "MAX_RANGE", "LASER_RANGE"]
@@ -262,8 +260,7 @@ def car_poses(
     (q, 3) ndarray, laser poses [m, m, rad]; the rear axle starts at ``(0, 0, 0)``.
     """
     v_c, omega = _ackermann(speed, calibration(steering), car)
-    rear = integrate_unicycle(t_inputs, v_c, omega, t)
-    return np.column_stack([to_world(rear, car.laser_offset), rear[:, 2]])
+    return sensor_poses(integrate_unicycle(t_inputs, v_c, omega, t), car.laser_offset)
 
 
 def fit_steering(
@@ -461,11 +458,11 @@ def load_victoria_park(
     t = step_times(t_start, t_end, np.unique(m[:, 0]), merge_dt=0.0, max_gap=max_gap)
     near = m[:, 1] <= max_range  # steps come from every scan, observations only from near detections
     m = m[near]
-    obs_step = np.searchsorted(t, m[:, 0], side="right") - 1
-    obs_z = np.column_stack([m[:, 1], wrap_angle(m[:, 2] - np.pi / 2.0)])
+    obs_step = assign_steps(t, m[:, 0])
+    obs_z = landmark_observations(m[:, 1], m[:, 2], bearing_offset=-np.pi / 2.0)
 
     poses = car_poses(inp[:, 0], inp[:, 1], inp[:, 2], t, car, steering)
-    u = increments(poses)
+    u = odometry_from_poses(poses)
 
     truth = np.full((len(t), 3), np.nan)
     if len(gps):

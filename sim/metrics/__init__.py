@@ -33,7 +33,7 @@ from __future__ import annotations
 from sim.metrics.alignment import rigid_alignment, apply_transform
 from sim.metrics.association import AssociationMetrics, association_metrics
 from sim.metrics.consistency import NeesSummary, distinct_ancestors, nees, nees_bounds, nees_summary, particle_mean_cov
-from sim.metrics.detection import DetectionMetrics, DETECTION_RANGE_BINS, NOT_SCORED, detection_metrics, log_detection_metrics, format_detection_table
+from sim.metrics.detection import DetectionMetrics, DETECTION_RANGE_BINS, NOT_SCORED, detection_metrics, hit_id_from_geometry, log_detection_metrics, format_detection_table
 from sim.metrics.map import MapError, map_error
 from sim.metrics.runs import RunSummary, summarize_runs, format_table
 from sim.metrics.trajectory import TrajectoryError, RelativePoseError, ate, rpe
@@ -58,6 +58,7 @@ __all__ = [
     "format_table",
     "AssociationMetrics",
     "association_metrics",
+    "hit_id_from_geometry",
     "DetectionMetrics",
     "DETECTION_RANGE_BINS",
     "NOT_SCORED",

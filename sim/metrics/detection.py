@@ -1,6 +1,9 @@
 """Scoring a landmark detector (lesson 4) against the simulator's ground truth.
 
-The lidar scans record which landmark each beam hit (``LidarScans.hit_id``)."""
+The simulator's lidar scans record which landmark each beam hit
+(``LidarScans.hit_id``); for scans without that record (real data) the beams
+are labelled from the true poses and landmark positions instead
+(:func:`hit_id_from_geometry`), so scoring always needs ground truth."""
 
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim.geometry import point_from_range_bearing, range_bearing, wrap_angle
-from sim.log import Log
+from sim.log import HIT_NOTHING, HIT_STRUCTURE, Log
 from sim.metrics._common import _frozen, _rmse
 from sim.metrics.map import map_error
 
@@ -69,6 +72,16 @@ class DetectionMetrics:
         Per bin; detections are binned by their measured range, eligible
         landmarks by their true range. ``nan`` for an empty bin.
     bin_n_detections, bin_n_eligible : (nb,) ndarray of int
+    few_beams : int
+        The split between poles hit by few beams and by more (see below).
+    recall_few, recall_many : float
+        Recall over the eligible (scan, landmark) pairs whose landmark was hit
+        by at most ``few_beams`` beams of the scan, and by more.
+    precision_few, precision_many : float
+        Precision of the scored detections whose segment has at most
+        ``few_beams`` beams, and more (``nan`` without segments).
+    n_eligible_few, n_detections_few : int
+        Eligible pairs and scored detections of the few-beam class.
     method : str
         ``"hit_id"`` (detections labelled by the beams of their segments) or
         ``"nearest"`` (optimal assignment to the true landmarks within ``gate``).
@@ -101,10 +114,78 @@ class DetectionMetrics:
     max_range: float
     min_beams: int
     gate: float
+    few_beams: int = 2
+    recall_few: float = float("nan")
+    recall_many: float = float("nan")
+    precision_few: float = float("nan")
+    precision_many: float = float("nan")
+    n_eligible_few: int = 0
+    n_detections_few: int = 0
 
 
 def _ratio(a: float, b: float) -> float:
     return float(a) / float(b) if b else float("nan")
+
+
+def hit_id_from_geometry(log: Log, tolerance: float = 0.1) -> NDArray[np.int32]:
+    """What each beam of ``log.scans`` hit, worked out from the ground truth.
+
+    A beam's end point, placed with the true pose of its scan, that lies
+    within ``tolerance`` of a true landmark's surface (its centre plus the
+    world's ``landmark_radius``, 0 if not recorded) is labelled with that
+    landmark (the nearest, if several); any other return is
+    :data:`~sim.log.HIT_STRUCTURE`, and a beam without return (``inf``) or of
+    a scan without a true pose is :data:`~sim.log.HIT_NOTHING`. This stands in
+    for ``LidarScans.hit_id`` where the data has no per-beam truth.
+
+    Parameters
+    ----------
+    log : Log
+        With lidar scans, true landmarks and true poses (with headings) at
+        the scans' steps.
+    tolerance : float, [m]
+        Largest distance of an end point from a landmark's surface; cover the
+        range noise and the error of the true poses.
+
+    Returns
+    -------
+    (S, B) ndarray of int32
+        Labels as ``LidarScans.hit_id`` holds them.
+
+    Raises
+    ------
+    ValueError
+        If the log has no scans, no true landmarks, or no true pose with a
+        heading at any scan.
+    """
+    scans = log.scans
+    if scans is None:
+        raise ValueError("labelling beams needs a log with lidar scans")
+    if log.landmark_id.size == 0:
+        raise ValueError("labelling beams needs a log with true landmarks (landmark_id, landmark_xy)")
+    if not tolerance > 0:
+        raise ValueError(f"tolerance must be positive, got {tolerance}")
+    pose = log.truth[scans.step]
+    known = np.isfinite(pose).all(axis=1)
+    if not known.any():
+        raise ValueError("labelling beams needs true poses with headings at the scans' steps; this log has none")
+    r_world = log.world.get("landmark_radius") if isinstance(log.world, dict) else None
+    radius = np.broadcast_to(np.asarray(0.0 if r_world is None else r_world, dtype=float), log.landmark_id.shape)
+    S, B = scans.ranges.shape
+    N = log.landmark_id.size
+    labels = np.full((S, B), HIT_NOTHING, dtype=np.int32)
+    rows = np.flatnonzero(known)
+    chunk = max(1, 4_000_000 // max(B * N, 1))
+    for a in range(0, rows.size, chunk):
+        s = rows[a : a + chunk]
+        r = scans.ranges[s].astype(float)
+        ret = np.isfinite(r)
+        end = point_from_range_bearing(pose[s][:, None, :], np.stack([np.where(ret, r, 0.0), np.broadcast_to(scans.angles, r.shape)], axis=-1))
+        gap = np.linalg.norm(end[:, :, None, :] - log.landmark_xy[None, None], axis=-1) - radius
+        near = np.argmin(np.abs(gap), axis=-1)
+        on = ret & (np.take_along_axis(np.abs(gap), near[..., None], axis=-1)[..., 0] <= tolerance)
+        labels[s] = np.where(on, log.landmark_id[near], np.where(ret, HIT_STRUCTURE, HIT_NOTHING))
+    return labels
 
 
 def detection_metrics(
@@ -119,6 +200,8 @@ def detection_metrics(
     min_beams: int = 3,
     gate: float = 0.5,
     range_bins: Sequence[float] = DETECTION_RANGE_BINS,
+    few_beams: int = 2,
+    hit_tolerance: float = 0.1,
 ) -> DetectionMetrics:
     """Precision, recall and centre error of landmark detections in a log's scans.
 
@@ -126,8 +209,10 @@ def detection_metrics(
     that scan actually saw:
 
     - *Eligible* landmarks of a scan are those hit by at least ``min_beams``
-      of its beams (``log.scans.hit_id``) whose true range from the true pose
-      is at most ``max_range``; recall is the fraction of them found.
+      of its beams (``log.scans.hit_id``, or where the scans have none, beams
+      labelled by :func:`hit_id_from_geometry` with ``hit_tolerance``) whose
+      true range from the true pose is at most ``max_range``; recall is the
+      fraction of them found.
     - A detection is *scored* if its range is at most ``max_range`` (and the
       step has a true pose). With ``segment``, it is labelled with the most
       frequent ``hit_id`` of its segment's beams; a landmark label whose
@@ -162,6 +247,13 @@ def detection_metrics(
         Largest centre error of a match.
     range_bins : sequence of float, [m]
         Increasing bin edges starting at 0; a last bin up to ``inf`` is added.
+    hit_tolerance : float, [m]
+        Used only for scans without ``hit_id``: see :func:`hit_id_from_geometry`.
+    few_beams : int
+        Landmarks hit by at most this many beams of a scan (thin or far poles),
+        and detections from segments of at most this many beams, are scored
+        apart as well (``recall_few``, ``precision_few``; use ``min_beams=1``
+        to count them at all).
 
     Returns
     -------
@@ -178,6 +270,10 @@ def detection_metrics(
         raise ValueError("detection_metrics needs a log with lidar scans (the ground truth is in scans.hit_id)")
     if log.landmark_id.size == 0:
         raise ValueError("detection_metrics needs a log with true landmarks")
+    if scans.hit_id is None and not np.isfinite(log.truth[scans.step]).all(axis=1).any():
+        raise ValueError("detection_metrics needs ground truth: these scans have no hit_id (real data), so their beams are "
+                         "labelled from the true poses and landmarks, and the log has no true pose with a heading at any scan")
+    hit_id = scans.hit_id if scans.hit_id is not None else hit_id_from_geometry(log, hit_tolerance)
     step = np.asarray(step, dtype=np.int64).reshape(-1)
     K = step.shape[0]
     z = np.asarray(z, dtype=float).reshape(-1, 2) if K else np.zeros((0, 2))
@@ -203,6 +299,8 @@ def detection_metrics(
     edges = np.concatenate([edges, [np.inf]])
     if not (max_range > 0 and gate > 0 and int(min_beams) == min_beams and min_beams >= 1):
         raise ValueError("max_range and gate must be positive and min_beams a positive integer")
+    if not (int(few_beams) == few_beams and few_beams >= 1):
+        raise ValueError(f"few_beams must be a positive integer, got {few_beams!r}")
     scan_of = np.searchsorted(scans.step, step)
     if K and (np.any(scan_of >= scans.step.size) or np.any(scans.step[np.minimum(scan_of, scans.step.size - 1)] != step)):
         raise ValueError("every detection's step must be a step with a lidar scan")
@@ -229,7 +327,7 @@ def detection_metrics(
     truth_ok = np.isfinite(pose_s[:, :2]).all(axis=1)
     if np.any(truth_ok & ~np.isfinite(pose_s[:, 2])):
         raise ValueError("detection_metrics needs true headings at the scans' steps")
-    hit_row = np.where(scans.hit_id >= 0, row_of(scans.hit_id.astype(np.int64)), -1)
+    hit_row = np.where(hit_id >= 0, row_of(hit_id.astype(np.int64)), -1)
     s_idx = np.broadcast_to(np.arange(S)[:, None], hit_row.shape)
     counts = np.bincount((s_idx * N + hit_row)[hit_row >= 0], minlength=S * N).reshape(S, N)
     true_r = np.full((S, N), np.inf)
@@ -274,6 +372,10 @@ def detection_metrics(
     found &= eligible
     elig_r = true_r[eligible]
     found_r = true_r[found]
+    few = eligible & (counts <= few_beams)
+    n_seg = segment[:, 1] - segment[:, 0] if segment is not None else np.zeros(K, np.int64)
+    det_few = scored & (n_seg <= few_beams)
+    det_many = scored & (n_seg > few_beams)
 
     errors = dist[tp]
     nees_tp = np.full(int(tp.sum()), np.nan)
@@ -314,6 +416,13 @@ def detection_metrics(
         max_range=float(max_range),
         min_beams=int(min_beams),
         gate=float(gate),
+        few_beams=int(few_beams),
+        recall_few=_ratio((found & few).sum(), few.sum()),
+        recall_many=_ratio((found & ~few).sum(), (eligible & ~few).sum()),
+        precision_few=_ratio((tp & det_few).sum(), det_few.sum()) if segment is not None else float("nan"),
+        precision_many=_ratio((tp & det_many).sum(), det_many.sum()) if segment is not None else float("nan"),
+        n_eligible_few=int(few.sum()),
+        n_detections_few=int(det_few.sum()) if segment is not None else 0,
     )
 
 
@@ -324,6 +433,8 @@ def log_detection_metrics(
     min_beams: int = 3,
     gate: float = 0.5,
     range_bins: Sequence[float] = DETECTION_RANGE_BINS,
+    hit_tolerance: float = 0.1,
+    few_beams: int = 2,
 ) -> DetectionMetrics:
     """:func:`detection_metrics` of a log whose observations are detections.
 
@@ -353,6 +464,8 @@ def log_detection_metrics(
         min_beams=min_beams,
         gate=gate,
         range_bins=range_bins,
+        hit_tolerance=hit_tolerance,
+        few_beams=few_beams,
     )
 
 
@@ -401,6 +514,12 @@ def format_detection_table(m: DetectionMetrics, *, title: str | None = None) -> 
     if not np.isnan(m.median_radius_error):
         extra += f"; median radius error {cm(m.median_radius_error)} cm"
     out.append(extra)
+    if m.n_eligible_few or m.n_detections_few:
+        out.append(
+            f"hit by at most {m.few_beams} beams: {m.n_eligible_few} eligible, recall {pct(m.recall_few)}; "
+            f"{m.n_detections_few} detections, precision {pct(m.precision_few)}. "
+            f"More beams: recall {pct(m.recall_many)}, precision {pct(m.precision_many)}"
+        )
     out.append(
         f"eligible: hit by >= {m.min_beams} beams within {m.max_range:g} m; "
         f"matched by {'segment hit ids' if m.method == 'hit_id' else 'nearest landmark'} within {m.gate:g} m"

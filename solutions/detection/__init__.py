@@ -18,8 +18,10 @@ points; ``None`` for one segment):
    algebraic fit, Taubin's :func:`fit_circle_taubin` or lesson 4's simpler
    Kasa :func:`fit_circle_kasa`, refined by Gauss-Newton on the geometric
    distances, :func:`refine_circle`, with an optional prior on, or a known
-   value of, the radius), and :func:`circle_measurement`: the centre as a
-   range-bearing measurement with its ``2 x 2`` covariance.
+   value of, the radius), :func:`reflector_centre` (the centre of a post hit
+   by too few beams for a circle, from how many hit it) and
+   :func:`circle_measurement`: the centre as a range-bearing measurement with
+   its ``2 x 2`` covariance.
 3. :mod:`~solutions.detection.rules`: the rejection rules of
    :class:`DetectorConfig`, in the order of :data:`REJECTIONS`; those decided
    from the scan alone (:func:`screen_segments`) and those that need the
@@ -29,7 +31,17 @@ points; ``None`` for one segment):
    pass) and :func:`explain_segments` (which rule rejected each segment).
 5. :mod:`~solutions.detection.logs`: :func:`detect_log` turns a
    :class:`~sim.log.Log` with scans into a log whose observations are the
-   detections, ready for FastSLAM with unknown data association.
+   detections, ready for FastSLAM with unknown data association (with a
+   measurement noise measured by :func:`detection_noise`, if given, and a
+   view range of its own).
+
+Real sensors. :class:`DetectorConfig`'s defaults suit the simulator's
+idealised lidar (1 degree, 2 cm) and posts of 0.1 to 0.3 m.
+:func:`config_for_lidar` derives settings for another lidar and range of
+radii; for a lidar with an intensity channel (a SICK LMS) and posts wrapped in
+reflective foil its ``min_intensity`` makes the reflector returns decide which
+segments are posts, so that thin or far posts hit by a single beam are found
+and dull clutter of the same shape is not.
 
 Why a radius prior. A post far away is hit by three or four beams; with 2 cm
 of noise their curvature, and hence the radius, is barely determined, and a
@@ -45,7 +57,7 @@ public name is importable from ``solutions.detection``.
 
 from __future__ import annotations
 
-from solutions.detection.config import DetectorConfig
+from solutions.detection.config import DetectorConfig, config_for_lidar
 from solutions.detection.detector import Detections, SegmentReport, detect, detect_scans, explain_segments, fit_segment
 from solutions.detection.fits import (
     CircleFit,
@@ -55,14 +67,16 @@ from solutions.detection.fits import (
     fit_circle_taubin,
     fit_corner,
     fit_line,
+    reflector_centre,
     refine_circle,
 )
-from solutions.detection.logs import detect_log, detection_covariances
+from solutions.detection.logs import detect_log, detection_covariances, detection_noise
 from solutions.detection.rules import REJECTIONS, classify_segment, screen_segments
 from solutions.detection.segments import find_breaks, gather_segments, is_full_turn, scan_points, segment_scan, segment_scans
 
 __all__ = [
     "DetectorConfig",
+    "config_for_lidar",
     "CircleFit",
     "Detections",
     "SegmentReport",
@@ -79,6 +93,7 @@ __all__ = [
     "fit_circle_taubin",
     "refine_circle",
     "fit_circle",
+    "reflector_centre",
     "circle_measurement",
     "screen_segments",
     "classify_segment",
@@ -88,4 +103,5 @@ __all__ = [
     "explain_segments",
     "detect_log",
     "detection_covariances",
+    "detection_noise",
 ]

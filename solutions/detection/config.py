@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DetectorConfig", "check_prior"]
+from sim.sensors import LidarConfig
+
+__all__ = ["DetectorConfig", "check_prior", "config_for_lidar"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,12 @@ class DetectorConfig:
     cos2_floor : float
         See :func:`~solutions.detection.fits.fit_circle` (the covariance of
         short, grazing arcs).
+    min_intensity : float or None
+        For a lidar that reports the strength of its returns and posts that
+        reflect strongly (retro-reflective foil): beams at least this bright
+        are reflector returns, and only runs of them are posts (see
+        :func:`~solutions.detection.detector.detect_scans`). ``None``, or
+        scans without intensity: the shape alone decides.
     """
 
     jump_abs: float = 0.25
@@ -94,6 +102,7 @@ class DetectorConfig:
     reject_hidden: bool = True
     iterations: int = 4
     cos2_floor: float = 0.1
+    min_intensity: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("jump_abs", "max_diameter", "max_radius", "max_range", "max_fit_rms"):
@@ -112,6 +121,8 @@ class DetectorConfig:
             raise ValueError(f"DetectorConfig.algebraic must be 'taubin' or 'kasa', got {self.algebraic!r}")
         if int(self.iterations) != self.iterations or self.iterations < 1:
             raise ValueError(f"DetectorConfig.iterations must be a positive integer, got {self.iterations}")
+        if self.min_intensity is not None and not float(self.min_intensity) >= 0:
+            raise ValueError(f"DetectorConfig.min_intensity must be non-negative or None, got {self.min_intensity}")
 
 
 def check_prior(prior: tuple[float, float]) -> tuple[float, float]:
@@ -123,3 +134,39 @@ def check_prior(prior: tuple[float, float]) -> tuple[float, float]:
     if not (mean > 0 and std >= 0 and np.isfinite(mean) and np.isfinite(std)):
         raise ValueError(f"radius_prior needs a positive mean and a non-negative std, got {prior!r}")
     return mean, std
+
+
+def config_for_lidar(lidar: LidarConfig, radius_range: tuple[float, float] = (0.1, 0.3), **overrides: object) -> DetectorConfig:
+    """Detector settings for a lidar and a range of post radii (e.g. a :meth:`~sim.sensors.LidarConfig.sick_lms2xx`).
+
+    Parameters
+    ----------
+    lidar : sim.sensors.LidarConfig
+        Its beam spacing sets ``jump_rel`` (three beam gaps' worth of range
+        step per metre, at least the default 0.03); with an intensity channel,
+        ``min_intensity`` is half-way between its reflector and surface
+        intensities.
+    radius_range : (float, float), [m]
+        Smallest and largest post radius: the radius prior is centred on the
+        interval with a quarter of its width as standard deviation, and the
+        accepted radii reach from half the smallest to 0.1 m beyond the largest.
+    **overrides
+        Other fields (as for :func:`dataclasses.replace`).
+
+    Returns
+    -------
+    DetectorConfig
+    """
+    lo, hi = (float(v) for v in radius_range)
+    if not 0 < lo <= hi:
+        raise ValueError(f"radius_range must be (smallest, largest) with 0 < smallest <= largest, got {radius_range!r}")
+    step = lidar.fov / max(lidar.beams - (0 if lidar.fov >= 2.0 * np.pi - 1e-12 else 1), 1)
+    base = dict(
+        jump_rel=max(DetectorConfig.jump_rel, 3.0 * float(np.tan(step))),
+        min_radius=0.5 * lo,
+        max_radius=hi + 0.1,
+        max_diameter=max(DetectorConfig.max_diameter, 2.0 * hi + 0.2),
+        radius_prior=(0.5 * (lo + hi), max(0.25 * (hi - lo), 0.02)),
+        min_intensity=0.5 * (lidar.reflector_intensity + lidar.surface_intensity) if lidar.intensity else None,
+    )
+    return DetectorConfig(**{**base, **overrides})

@@ -10,14 +10,14 @@ rejected it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import gammaincc
 
 from solutions.detection.config import DetectorConfig
-from solutions.detection.fits import CircleFit, circle_measurement, fit_circle
+from solutions.detection.fits import CircleFit, circle_measurement, fit_circle, reflector_centre
 from solutions.detection.rules import REJECTIONS, classify_segment, rejection_codes, screen_segments
 from solutions.detection.segments import gather_segments, is_full_turn, scan_points, segment_scan, segment_scans
 
@@ -173,13 +173,28 @@ def _check_scans(angles: ArrayLike, ranges: ArrayLike, sigma: float) -> tuple[ND
     return a, r
 
 
-def _evaluate(a: NDArray[np.float64], r: NDArray[np.float64], config: DetectorConfig, sigma: float) -> dict[str, NDArray]:
-    """Segment a stack of scans and apply every rule; arrays over all K segments."""
+def _evaluate(a: NDArray[np.float64], r: NDArray[np.float64], config: DetectorConfig, sigma: float,
+              bright: NDArray[np.bool_] | None = None) -> dict[str, NDArray]:
+    """Segment a stack of scans and apply every rule; arrays over all K segments.
+
+    With ``bright`` (S, B), only segments with a bright beam are posts, a
+    post may have a single beam, and nothing is hidden; one whose circle the
+    rules reject, or that has too few beams for one, is measured by
+    :func:`~solutions.detection.fits.reflector_centre` instead.
+    """
+    min_points = config.min_points
+    if bright is not None:
+        config = replace(config, reject_hidden=False)
     pts = scan_points(a, r)
     seg = segment_scans(r, config, circular=is_full_turn(a))
     K = seg.shape[0]
     n = seg[:, 2] - seg[:, 1]
     reason = rejection_codes(screen_segments(a, r, seg, config))
+    if bright is not None:  # one or two reflector returns are a post too; no reflector return, no post
+        ring = np.concatenate([np.zeros((bright.shape[0], 1)), np.cumsum(np.tile(bright, 2), axis=1)], axis=1)
+        dull = ring[seg[:, 0], seg[:, 2]] == ring[seg[:, 0], seg[:, 1]]  # no bright beam in [start, stop)
+        reason[reason == REJECTIONS.index("too_few_points")] = -1
+        reason[dull] = REJECTIONS.index("dull")
     out = {
         "segment": seg,
         "n": n,
@@ -191,14 +206,15 @@ def _evaluate(a: NDArray[np.float64], r: NDArray[np.float64], config: DetectorCo
         "dof": np.zeros(K, dtype=np.int64),
     }
     cand = np.flatnonzero(reason < 0)
-    if cand.size == 0:
-        return out
+    fit_idx = cand if bright is None else cand[n[cand] >= min_points]  # bright runs too short for a circle: below
     # Batches of similar length, so that padding costs little (one batch if small).
-    if cand.size * int(n[cand].max()) <= _BATCH_POINTS:
-        groups = [cand]
+    if fit_idx.size == 0:
+        groups = []
+    elif fit_idx.size * int(n[fit_idx].max()) <= _BATCH_POINTS:
+        groups = [fit_idx]
     else:
-        size = np.maximum(4, 2 ** np.ceil(np.log2(n[cand]))).astype(np.int64)
-        groups = [cand[size == L] for L in np.unique(size)]
+        size = np.maximum(4, 2 ** np.ceil(np.log2(n[fit_idx]))).astype(np.int64)
+        groups = [fit_idx[size == L] for L in np.unique(size)]
     for idx in groups:
         P, mask = gather_segments(pts, seg[idx])
         fit = fit_segment(P, config, sigma, mask)
@@ -208,7 +224,35 @@ def _evaluate(a: NDArray[np.float64], r: NDArray[np.float64], config: DetectorCo
         out["cov"][idx] = fit.cov
         out["rss"][idx] = fit.rss
         out["dof"][idx] = fit.dof
+    if bright is not None and cand.size:
+        _measure_reflectors(a, pts, seg, config, sigma, cand, out, min_points)
     return out
+
+
+def _measure_reflectors(a, pts, seg, config, sigma, cand, out, min_points) -> None:
+    """Measure the bright runs without an accepted circle from their beams (in place, see :func:`_evaluate`)."""
+    n = seg[:, 2] - seg[:, 1]
+    shape_rules = rejection_codes(["straight", "corner", "poor_fit", "radius", "in_front"])
+    redo = cand[(n[cand] < min_points) | np.isin(out["reason"][cand], shape_rules)]
+    if redo.size == 0:
+        return
+    prior = config.radius_prior
+    if prior is None:
+        prior = (0.5 * (config.min_radius + config.max_radius), 0.25 * (config.max_radius - config.min_radius))
+    step = float(abs(a[-1] - a[0]) / max(a.size - 1, 1))
+    P, mask = gather_segments(pts, seg[redo])
+    near = np.nanmin(np.where(mask, np.hypot(P[..., 0], P[..., 1]), np.nan), axis=1)
+    order = np.argsort(near)  # chunks of similar range: the model's cost grows with the beams a post can take
+    for part in np.array_split(order, max(1, order.size // 64)):
+        idx = redo[part]
+        centre, cov, radius = reflector_centre(P[part], mask[part], sigma=sigma, radius_prior=prior, beam_step=step)
+        far = np.hypot(centre[:, 0], centre[:, 1]) > config.max_range
+        out["reason"][idx] = np.where(far, REJECTIONS.index("too_far"), -1)
+        out["centre"][idx] = centre
+        out["radius"][idx] = radius
+        out["cov"][idx] = cov
+        out["rss"][idx] = 0.0
+        out["dof"][idx] = 0
 
 
 def _no_detections() -> Detections:
@@ -224,7 +268,13 @@ def _no_detections() -> Detections:
 
 
 def detect_scans(
-    angles: ArrayLike, ranges: ArrayLike, config: DetectorConfig = DetectorConfig(), *, sigma: float = 0.02, chunk: int = 256
+    angles: ArrayLike,
+    ranges: ArrayLike,
+    config: DetectorConfig = DetectorConfig(),
+    *,
+    sigma: float = 0.02,
+    chunk: int = 256,
+    intensity: ArrayLike | None = None,
 ) -> list[Detections]:
     """Find posts in a stack of scans, vectorised over all their segments.
 
@@ -239,6 +289,16 @@ def detect_scans(
        posts (:func:`~solutions.detection.rules.classify_segment`).
     4. Measure them (:func:`~solutions.detection.fits.circle_measurement`).
 
+    With ``intensity`` and ``config.min_intensity``, posts are reflectors:
+    a segment without a beam at least that bright is rejected as ``"dull"``
+    (before the other rules), one with such a beam may have fewer than
+    ``min_points`` beams, and no segment is hidden (a reflector seen between
+    nearer things is still one). A segment of at least ``min_points`` beams
+    whose circle passes the rules is measured by that circle; the others (one
+    or two beams, or a circle that the shape rules reject) by
+    :func:`~solutions.detection.fits.reflector_centre` with the radius prior
+    (the middle of ``[min_radius, max_radius]`` without one), quality 1.
+
     Parameters
     ----------
     angles : (B,) array_like, [rad]
@@ -251,6 +311,9 @@ def detect_scans(
         the lidar world).
     chunk : int
         Scans processed together (bounds the memory).
+    intensity : (S, B) array_like or None
+        Strength of each return (``LidarScans.intensity``); used only with
+        ``config.min_intensity``.
 
     Returns
     -------
@@ -258,10 +321,15 @@ def detect_scans(
         Each sorted by the segments' first beam.
     """
     a, r = _check_scans(angles, ranges, sigma)
+    bright = None
+    if intensity is not None and config.min_intensity is not None:
+        bright = np.asarray(intensity, dtype=float) >= config.min_intensity
+        if bright.shape != r.shape:
+            raise ValueError(f"intensity must have the shape of ranges {r.shape}, got {bright.shape}")
     result: list[Detections] = []
     for lo in range(0, r.shape[0], max(int(chunk), 1)):
         part = r[lo : lo + chunk]
-        ev = _evaluate(a, part, config, sigma)
+        ev = _evaluate(a, part, config, sigma, None if bright is None else bright[lo : lo + chunk])
         acc = np.flatnonzero(ev["reason"] < 0)
         if acc.size == 0:
             result += [_no_detections() for _ in range(part.shape[0])]

@@ -37,6 +37,7 @@ __all__ = [
     "refine_circle",
     "CircleFit",
     "fit_circle",
+    "reflector_centre",
     "circle_measurement",
 ]
 
@@ -476,6 +477,92 @@ def _range_noise_information(p, w, c, A, sigma, radius_prior, floor):
     if A.shape[-1] == 3 and radius_prior is not None and radius_prior[1] > 0:
         Bm[..., 2, 2] += 1.0 / float(radius_prior[1]) ** 2
     return Bm
+
+
+def reflector_centre(
+    points: ArrayLike,
+    mask: ArrayLike | None = None,
+    *,
+    sigma: float,
+    radius_prior: tuple[float, float],
+    beam_step: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The centre of a post seen by too few beams for its curvature, from how many beams hit it and where.
+
+    One or two beams on a post (a reflector that the lidar's intensity
+    marks) fix its direction and its near surface, not its radius. A beam at
+    lateral offset ``o`` from the post's axis meets the surface ``sqrt(R^2 -
+    o^2)`` in front of it; beams are ``g = d * beam_step`` apart at the post's
+    distance ``d``, at an unknown phase. So the model averages, over the
+    radius prior and the phase (uniform over one gap), the cases in which
+    exactly the observed number ``n`` of beams hits the post (so ``(n - 1) g
+    <= 2 R < (n + 1) g``; every case with a hit if none has exactly ``n``):
+    the centre lies along the beams' mean direction, behind their mean range
+    by the mean depth of the hits; its range variance is that of the depth
+    plus ``sigma^2 / n``, its bearing variance that of the hits' mean lateral
+    offset over ``d^2``.
+
+    Parameters
+    ----------
+    points : (..., n, 2) array_like, [m], sensor frame
+        The beams' end points; a padded batch with ``mask``.
+    mask : (..., n) array_like of bool or None
+    sigma : float, [m], the range noise
+    radius_prior : (float, float), [m]
+        Mean ``R_0`` and standard deviation ``s_R`` of the radius (``s_R = 0``: known).
+    beam_step : float, [rad]
+        Angle between neighbouring beams.
+
+    Returns
+    -------
+    centre : (..., 2) ndarray, [m]
+    cov : (..., 2, 2) ndarray, [m^2], covariance of the centre
+    radius : (...) ndarray, [m], the radius's mean under the model
+    """
+    p = np.asarray(points, dtype=float)
+    w = _weights(p, mask)
+    R0, s_R = check_prior(radius_prior)
+    n = np.maximum(w.sum(axis=-1), 1.0)
+    dist = np.hypot(p[..., 0], p[..., 1])
+    r = np.sum(dist * w, axis=-1) / n
+    direction = np.sum(p / np.maximum(dist, 1e-12)[..., None] * w[..., None], axis=-2)
+    b = np.arctan2(direction[..., 1], direction[..., 0])
+    # The cases: radii R_j x phases o_i of the beams, at the gap g of each post. n beams on a post span
+    # (n - 1) g <= 2 R < (n + 1) g, so the radii are a grid over that interval, weighted by the prior.
+    g = np.maximum((r + R0) * beam_step, 1e-6)
+    t = (np.arange(24) + 0.5) / 24
+    R = (np.maximum(0.5 * (n - 1.0) * g, 1e-4)[..., None] + t * g[..., None])[..., None, None]  # (..., J, 1, 1)
+    if s_R > 0:
+        log_w = -0.5 * ((R[..., 0, 0] - R0) / s_R) ** 2
+        wR = np.exp(log_w - log_w.max(axis=-1, keepdims=True))
+    else:  # a known radius: the one case R_0
+        R = np.full_like(R, R0)
+        wR = np.ones(R.shape[:-2])
+    o = ((np.arange(16) + 0.5) / 16 - 0.5)[:, None]  # (I, 1), in gaps
+    k = int(np.max(n, initial=1)) + 2
+    offset = (o + np.arange(-k, k + 1)) * g[..., None, None, None]  # (..., 1, I, 2k + 1): the beams' offsets from the axis
+    inside = np.abs(offset) <= R  # (..., J, I, 2k + 1)
+    hits = inside.sum(axis=-1)
+    safe = np.maximum(hits, 1)
+    depth = np.sum(np.sqrt(np.maximum(R**2 - offset**2, 0.0)) * inside, axis=-1) / safe
+    lateral = np.sum(offset * inside, axis=-1) / safe
+    weight = wR[..., None] * (hits == n[..., None, None])
+    none = weight.sum(axis=(-2, -1)) == 0
+    weight = np.where(none[..., None, None], wR[..., None] * (hits > 0), weight)
+    weight = weight / np.maximum(weight.sum(axis=(-2, -1), keepdims=True), 1e-300)
+
+    def mean(v):
+        return np.sum(weight * v, axis=(-2, -1))
+
+    m_depth = mean(depth)
+    d = r + m_depth
+    var_r = mean(depth**2) - m_depth**2 + sigma**2 / n
+    var_b = (mean(lateral**2) - mean(lateral) ** 2) / d**2 + (0.01 * beam_step) ** 2
+    c, s_ = np.cos(b), np.sin(b)
+    G = np.stack([np.stack([c, -d * s_], axis=-1), np.stack([s_, d * c], axis=-1)], axis=-2)  # d(x, y) / d(r, b)
+    cov = G @ (np.stack([np.maximum(var_r, 0.0), var_b], axis=-1)[..., None] * np.swapaxes(G, -1, -2))
+    radius = mean(np.broadcast_to(R[..., 0], weight.shape))
+    return np.stack([d * c, d * s_], axis=-1), 0.5 * (cov + np.swapaxes(cov, -1, -2)), radius
 
 
 def circle_measurement(centre: ArrayLike, cov: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -28,6 +28,7 @@ REJECTIONS = (
     "radius",  # radius outside [min_radius, max_radius]
     "in_front",  # centre not behind the points as seen from the sensor
     "too_far",  # centre beyond max_range
+    "dull",  # with intensity: no beam at least min_intensity bright (screened first; last to keep the codes)
 )
 
 
