@@ -79,7 +79,8 @@ from sim.log import Log, load_log
 from sim.metrics import ate, map_error, particle_mean_cov
 from sim.course.notebook import demo, grading
 from sim.log import landmark_slots
-from sim.plotting import new_figure, plot_estimate, plot_landmarks, plot_particles, plot_trajectory, plot_world
+from sim.course.lesson1_plots import plot_ekf_history, plot_initial_ellipses, plot_measurement_weights, plot_motion_cloud
+from sim.plotting import legend_outside, new_figure, plot_estimate, plot_n_eff, plot_trajectory, plot_world
 
 log = load_log("data/loop.npz")
 print(f"{log.source}: {log.n_steps} steps, {log.n_observations} observations of {len(log.landmark_id)} landmarks")
@@ -94,7 +95,7 @@ fig, ax = new_figure()
 plot_world(ax, log)
 plot_trajectory(ax, log.truth, label="truth", color="k")
 plot_trajectory(ax, log.dead_reckoning(), label="dead reckoning", color="#E69F00", linestyle="--")
-ax.legend(loc="best", fontsize="small")
+legend_outside(ax)
 plt.show()
 
 # %% [markdown]
@@ -147,14 +148,13 @@ checks.run(checks1.check_sample_motion, sample_motion)
 with demo("sample_motion", sample_motion):
     rng = np.random.default_rng(0)
     cloud = np.tile(log.initial_pose, (300, 1))
-    fig, ax = new_figure(figsize=(7, 4))
-    plot_trajectory(ax, log.truth[:151], label="truth", color="k")
+    clouds = []
     for k in range(1, 151):
         cloud = sample_motion(cloud, log.u[k], log.alpha, rng)
         if k % 30 == 0:
-            plot_particles(ax, cloud, s=3, label="particles every 3 s" if k == 30 else None)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="upper left", fontsize="small")
+            clouds.append((log.t[k] - log.t[0], cloud))
+    fig, ax = new_figure(figsize=(8, 4))
+    plot_motion_cloud(ax, log.truth[:151], clouds)
     ax.set_title("Motion model only: the uncertainty grows")
     plt.show()
 
@@ -206,7 +206,7 @@ with demo("measurement_jacobians", measurement_jacobians):
     ax.plot(side, linear[:, 1], "--", label="linearised at mu")
     ax.set_xlabel("sideways offset of the landmark [m]")
     ax.set_ylabel("bearing [rad]")
-    ax.legend()
+    legend_outside(ax, "below", ncol=2)
     plt.show()
 
 # %% [markdown]
@@ -238,13 +238,8 @@ with demo("measurement_jacobians", measurement_jacobians):
 with demo("landmark_init", landmark_init):
     z = np.column_stack([[2.0, 4.0, 6.0, 8.0], [0.6, 0.2, -0.2, -0.6]])
     mu_new, Sigma_new = landmark_init(np.zeros(3), z, np.diag([0.1**2, 0.05**2]))
-    fig, ax = new_figure(figsize=(6, 4))
-    plot_landmarks(ax, mu_new, Sigma_new)
-    ax.plot([0], [0], "k^", label="robot")
-    for p in mu_new:
-        ax.plot([0, p[0]], [0, p[1]], color="0.7", lw=0.8)
-    ax.set_aspect("equal")
-    ax.legend(loc="upper left", fontsize="small")
+    fig, ax = new_figure(figsize=(7, 4.5))
+    plot_initial_ellipses(ax, np.zeros(3), mu_new, Sigma_new)
     plt.show()
 
 # %% [markdown]
@@ -303,13 +298,8 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
         zk = range_bearing(p, m_true) + rng.normal(0, [0.15, 0.04])
         mu_k, Sigma_k, _ = ekf_update(mu_k, Sigma_k, p, zk, Q_demo)
         history.append((mu_k, Sigma_k))
-    fig, ax = new_figure(figsize=(6, 4))
-    ax.plot(poses[:, 0], poses[:, 1], "k.-", label="robot (known)")
-    ax.plot(*m_true, "g*", ms=12, label="true landmark")
-    for i in (0, 1, 3, 11):
-        plot_landmarks(ax, history[i][0][None], history[i][1][None], label=f"after {i + 1} measurements" if i in (0, 11) else None)
-    ax.set_aspect("equal")
-    ax.legend(loc="lower right", fontsize="small")
+    fig, axes = new_figure(1, 2, figsize=(11, 4))
+    plot_ekf_history(axes, poses, m_true, history, (0, 1, 3, 11))
     plt.show()
     print("trace(Sigma) after 1, 2, 4, 12 measurements:", [round(float(np.trace(history[i][1])), 4) for i in (0, 1, 3, 11)])
 
@@ -347,26 +337,24 @@ with demo("ekf_update and landmark_init", ekf_update, landmark_init):
 # The measurement update of all particles (provided).
 
 # %% [markdown]
-# **Which particles explain the measurement?** 200 particles spread around the robot have all mapped
-# one landmark at the same place; the robot now sees it again. Each particle's weight (marker size)
-# says how well its pose explains the measurement: a banana of good particles.
+# **Which particles explain the measurement?** 1000 particles spread around the robot have all mapped
+# one landmark at the same place; the robot now sees it again. Each particle's weight (colour and
+# size) says how well its pose explains the measurement. Their headings differ (0.1 rad), more than
+# the bearing noise, so the bearing says little about where a particle is; the range says a lot:
+# the good particles lie along an arc at the measured range from the landmark, a banana.
 
 # %%
 with demo("update_landmarks", update_landmarks):
     rng = np.random.default_rng(4)
-    M_demo = 200
-    P = np.column_stack([rng.normal(0, 0.4, (M_demo, 2)), rng.normal(0, 0.1, M_demo)])
+    M_demo = 1000
+    P = np.column_stack([rng.normal(0, 0.5, (M_demo, 2)), rng.normal(0, 0.1, M_demo)])
     lm = np.array([[4.0, 1.0]])
     mu_d = np.tile(lm, (M_demo, 1, 1))
-    Sigma_d = np.tile(np.eye(2) * 0.01, (M_demo, 1, 1, 1))
+    Sigma_d = np.tile(np.eye(2) * 0.05**2, (M_demo, 1, 1, 1))
     z_d = range_bearing(np.zeros(3), lm)
-    _, _, ll = update_landmarks(P, mu_d, Sigma_d, np.ones((M_demo, 1), bool), z_d, np.diag([0.1**2, 0.03**2]))
-    fig, ax = new_figure(figsize=(6, 4))
-    plot_particles(ax, P, np.exp(ll - ll.max()), s=10)
-    ax.plot(*lm[0], "g*", ms=12, label="landmark")
-    ax.plot([0], [0], "k^", label="true pose")
-    ax.set_aspect("equal")
-    ax.legend(loc="best", fontsize="small")
+    _, _, ll = update_landmarks(P, mu_d, Sigma_d, np.ones((M_demo, 1), bool), z_d, np.diag([0.05**2, 0.03**2]))
+    fig, ax = new_figure(figsize=(7, 5))
+    plot_measurement_weights(ax, P, np.exp(ll - ll.max()), lm[0], np.zeros(3), float(z_d[0, 0]))
     plt.show()
 
 # %% [markdown]
@@ -442,7 +430,8 @@ with demo("low_variance_resample", low_variance_resample):
     ax.bar(np.arange(10), np.bincount(idx, minlength=10), color="#56B4E9", label="times picked")
     ax.plot(np.arange(10), 10 * w, "ko", label="M w")
     ax.set_xlabel("particle")
-    ax.legend()
+    ax.set_ylabel("times picked")
+    legend_outside(ax)
     plt.show()
 
 # %% kind="tests" grade_id="resample_basic" points=1
@@ -517,20 +506,17 @@ if not grading():
         fig, axes = new_figure(1, 2, figsize=(11, 5))
         plot_estimate(axes[0], log, estimate, mu_T[best][exists_T[best]], Sigma_T[best][exists_T[best]],
                       dead_reckoning=log.dead_reckoning(), title="FastSLAM 1.0 (your code)")
-        axes[1].plot(log.t, n_eff, lw=1)
-        axes[1].axhline(25, color="k", ls="--", lw=0.8, label="resampling threshold M/2")
-        axes[1].set_xlabel("t [s]")
-        axes[1].set_ylabel("N_eff")
-        axes[1].legend()
+        plot_n_eff(axes[1], log.t - log.t[0], n_eff, 50, threshold=0.5)
         plt.show()
 
 # %% [markdown]
-# **The animation** of your run: particles (blue), the best particle's map with its ellipses, the
-# truth and the estimate. (Skipped while grading.)
+# **The animation** of your run: the map with the best particle's landmarks, a close-up around the
+# robot (its ellipses), the particle cloud with the true pose, and N_eff over the last seconds with
+# the resampling steps. (Skipped while grading.)
 
 # %%
 if result is not None and not grading():
-    display(HTML(animate_run(log, frames, every=2, dpi=60, title="your FastSLAM 1.0")))
+    display(HTML(animate_run(log, frames, every=2, title="your FastSLAM 1.0", n_eff=n_eff, resampled=n_eff < 0.5 * 50)))
 
 # %% kind="tests" grade_id="step_weights" points=1
 # Graded: fastslam_step's motion and weight update (1 point).

@@ -67,7 +67,7 @@ from sim.log import load_log
 from sim.metrics import ate, particle_mean_cov
 from sim.course.notebook import demo, grading
 from sim.log import landmark_slots
-from sim.plotting import new_figure, plot_trajectory, plot_world
+from sim.plotting import legend_outside, new_figure, plot_trajectory, plot_world
 from sim.course.tree_plots import plot_shared_trees
 from sim.treemaps import NodeStore, balanced_tree
 
@@ -83,7 +83,7 @@ fig, ax = new_figure(figsize=(9, 4.5))
 plot_world(ax, log)
 plot_trajectory(ax, log.truth, label="truth", color="k")
 ax.set_title(f"{len(log.landmark_id)} landmarks, {np.unique(log.obs_id).size} of them seen in this run")
-ax.legend(loc="upper right", fontsize="small")
+legend_outside(ax)
 plt.show()
 
 # %% [markdown]
@@ -480,7 +480,7 @@ if l1 is not None and not grading():
         mapped = store_T.leaf_mu[leaves_best[leaves_best != 0]]
         ax.plot(mapped[:, 0], mapped[:, 1], "+", color="#D55E00", ms=5, label="best particle's map")
         ax.set_ylim(log.truth[:, 1].min() - 12, log.truth[:, 1].max() + 12)  # the part of the park the robot saw
-        ax.legend(loc="upper left", fontsize="small", ncols=3)
+        legend_outside(ax, "below", ncol=4)
         plt.show()
 
 # %% [markdown]

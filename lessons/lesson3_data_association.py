@@ -78,7 +78,7 @@ from sim.linalg import inv2
 from sim.log import Log, load_log
 from sim.metrics import association_metrics, ate, map_error, particle_mean_cov
 from sim.course.notebook import demo, grading
-from sim.plotting import new_figure, plot_estimate, plot_landmarks, plot_trajectory, plot_world
+from sim.plotting import legend_outside, new_figure, plot_estimate, plot_landmarks, plot_trajectory, plot_world
 
 NEW = -1  # the association of an observation that starts a new landmark
 
@@ -103,7 +103,7 @@ plot_world(axes[0], log)
 axes[0].scatter(*xy[~clutter].T, s=2, color="#56B4E9", label="observations of landmarks")
 axes[0].scatter(*xy[clutter].T, s=2, color="#D55E00", label="clutter")
 plot_trajectory(axes[0], log.truth, label="truth", color="k")
-axes[0].legend(loc="upper right", fontsize="small")
+legend_outside(axes[0], "below", ncol=2, markerscale=3)
 k = int(np.argmax(np.diff(log.obs_index)))  # the busiest scan
 z_k, id_k = log.observations(k)
 plot_world(axes[1], log)
@@ -208,7 +208,9 @@ with demo("association_log_likelihoods", association_log_likelihoods):
     plot_landmarks(ax, lm[0], Sig[0], label="landmarks (2 sigma)")
     ax.plot([3.5, 6.5], [0, 0], "k:", lw=0.8, label="Euclidean boundary")
     ax.set_aspect("equal")
-    ax.legend(loc="lower left", fontsize="small")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    legend_outside(ax, "below", ncol=2)
     ax.set_title("blue: the well-known landmark, orange: the uncertain one")
     plt.show()
 
@@ -277,6 +279,8 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
         ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["0.85", "#56B4E9", "#E69F00"])
         ax.plot(*lm[0].T, "k+", ms=10)
         ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
         ax.set_title(f"log p0 = {lp0:g}")
     plt.show()
 
@@ -416,7 +420,7 @@ if not grading():  # the grader runs your filter on other recordings
         plot_estimate(axes[0], log, estimate, mu_T[best][confident], Sigma_T[best][confident],
                       dead_reckoning=log.dead_reckoning(), title="FastSLAM, unknown association (your code)")
         plot_association_map(axes[1], log, assoc[best], clutter=False)
-        axes[1].legend(loc="upper right", fontsize="x-small", markerscale=2)
+        legend_outside(axes[1], markerscale=2)
         axes[1].set_title("the best particle's decisions, where they were made")
         plt.show()
 

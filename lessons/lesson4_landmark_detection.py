@@ -68,7 +68,7 @@ from sim.linalg import inv2
 from sim.log import UNKNOWN_ID, Log, load_log, make_log
 from sim.metrics import ate, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
 from sim.course.notebook import demo, grading
-from sim.plotting import PALETTE, new_figure, plot_estimate, plot_scan, plot_world
+from sim.plotting import PALETTE, legend_outside, new_figure, plot_estimate, plot_scan, plot_world
 
 NEW = -1  # the association of an observation that starts a new landmark
 
@@ -93,14 +93,14 @@ fig, axes = new_figure(1, 2, figsize=(13, 5))
 plot_world(axes[0], log)
 plot_scan(axes[0], pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], s=6)
 axes[0].plot(*pose_k[:2], "k^", ms=8)
-axes[0].legend(loc="upper right", fontsize="small", markerscale=2)
+legend_outside(axes[0], "below", ncol=2, markerscale=2)
 axes[0].set_title(f"scan {k}, coloured by what each beam hit")
 post = scans.hit_id[k] >= 0
 axes[1].plot(np.degrees(scans.angles), scans.ranges[k], ".", color="0.6", ms=3, label="walls, boxes")
 axes[1].plot(np.degrees(scans.angles[post]), scans.ranges[k][post], ".", color=PALETTE.scan_landmark, ms=5, label="posts")
 axes[1].set_xlabel("beam angle [deg]")
 axes[1].set_ylabel("range [m]")
-axes[1].legend(fontsize="small")
+legend_outside(axes[1], "below", ncol=2, markerscale=2)
 plt.show()
 
 # %% [markdown]
@@ -172,6 +172,8 @@ with demo("find_breaks", segment_scan, find_breaks):
     ax.set_aspect("equal")
     ax.set_xlim(-11, 11)
     ax.set_ylim(-11, 11)
+    ax.set_xlabel("x, ahead of the robot [m]")
+    ax.set_ylabel("y, to its left [m]")
     ax.set_title(f"{len(segs)} segments, robot frame (x ahead)")
     plt.show()
 
@@ -275,13 +277,16 @@ with demo("fit_circle_kasa", fit_circle_kasa):
     axes[0].plot(fits[:, 3], fits[:, 4], ".", ms=3, label="geometric, with prior")
     axes[0].plot(*true_c, "k+", ms=14, label="true centre")
     axes[0].set_aspect("equal")
-    axes[0].legend(fontsize="small")
+    axes[0].set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
+    legend_outside(axes[0], "below", ncol=2, markerscale=2)
     axes[0].set_title(f"centres ({on.size} beams)")
     axes[1].hist(fits[:, 2], bins=30, range=(0, 0.5), alpha=0.6, label="Kasa")
     axes[1].hist(fits[:, 5], bins=30, range=(0, 0.5), alpha=0.6, label="geometric")
     axes[1].axvline(true_R, color="k")
     axes[1].set_xlabel("radius [m]")
-    axes[1].legend(fontsize="small")
+    axes[1].set_ylabel("fits")
+    legend_outside(axes[1], "below", ncol=2)
     plt.show()
     print(f"median radius: Kasa {np.median(fits[:, 2]):.3f} m, geometric {np.median(fits[:, 5]):.3f} m (true {true_R} m)")
 
@@ -395,7 +400,7 @@ with demo("detect", detect):
     ax.plot(*pose_k[:2], "k^", ms=8)
     ax.set_xlim(pose_k[0] - 9, pose_k[0] + 9)
     ax.set_ylim(pose_k[1] - 7, pose_k[1] + 7)
-    ax.legend(loc="upper right", fontsize="small", markerscale=1.5)
+    legend_outside(ax, markerscale=1.5)
     plt.show()
 
 # %% [markdown]
@@ -427,10 +432,12 @@ if not grading():  # skipped while grading: your detector is scored on other rec
         axes[0].plot(centres, m.bin_recall, "s-", label="recall")
         axes[0].set_ylim(0, 1.05)
         axes[0].set_xlabel("range [m]")
-        axes[0].legend(fontsize="small")
+        axes[0].set_ylabel("fraction")
+        legend_outside(axes[0], "below", ncol=2)
         axes[0].set_title("precision and recall against range")
         axes[1].hist(100 * m.errors, bins=40, range=(0, 15))
         axes[1].set_xlabel("centre error [cm]")
+        axes[1].set_ylabel("detections")
         axes[1].set_title(f"median {100 * m.median_error:.1f} cm")
         plt.show()
 

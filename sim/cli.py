@@ -366,7 +366,8 @@ def _draw_log(log: "object", step: int | None) -> "object":
     import numpy as np
     from matplotlib.figure import Figure
 
-    from sim.plotting import plot_observations, plot_robot, plot_scan, plot_trajectory, plot_world
+    from sim.geometry import point_from_range_bearing
+    from sim.plotting import legend_outside, plot_observations, plot_robot, plot_scan, plot_scan_fan, plot_trajectory, plot_world
 
     k = log.n_steps // 2 if step is None else step
     if not 0 <= k < log.n_steps:
@@ -387,31 +388,60 @@ def _draw_log(log: "object", step: int | None) -> "object":
     plot_observations(ax, pose_k, z)
     plot_robot(ax, pose_k, size=0.5)
     ax.set_title(f"{log.source}: {log.n_steps} steps; observations at step {k} (t = {log.t[k]:.1f} s)")
-    ax.legend(loc="best", fontsize=8)
+    legend_outside(ax, "below")
     if n_panels == 2:
         j = int(np.argmin(np.abs(scans.step - k)))
         ks = int(scans.step[j])
         pose_s = log.truth[ks] if has_truth and np.isfinite(log.truth[ks]).all() else dr[ks]
         ax2 = axes[1]
         plot_world(ax2, log)
-        plot_scan(ax2, pose_s, scans.angles, scans.ranges[j], scans.hit_id[j])
+        plot_scan_fan(ax2, pose_s, scans.angles, scans.ranges[j], float(scans.max_range))
+        plot_scan(ax2, pose_s, scans.angles, scans.ranges[j], None if scans.hit_id is None else scans.hit_id[j])
         plot_robot(ax2, pose_s, size=0.5)
-        r = float(min(scans.max_range, 25.0))
-        ax2.set_xlim(pose_s[0] - r, pose_s[0] + r)
-        ax2.set_ylim(pose_s[1] - r, pose_s[1] + r)
+        # Limits around what the scan reached (the returns and the sensor), not its nominal maximum range.
+        ok = np.isfinite(scans.ranges[j])
+        ends = point_from_range_bearing(pose_s, np.stack([scans.ranges[j][ok], scans.angles[ok]], axis=-1))
+        pts = np.vstack([ends, pose_s[None, :2]])
+        lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+        ax2.set_xlim(lo[0], hi[0])
+        ax2.set_ylim(lo[1], hi[1])
         ax2.set_title(f"lidar scan at step {ks} ({scans.angles.size} beams)")
-        ax2.legend(loc="upper right", fontsize=8)
+        legend_outside(ax2, "below")
     return fig
+
+
+#: The data sets ``fastslam show --dataset`` names in its help (``sim.datasets.DATASETS``, defaults of ``load_dataset``).
+SHOW_DATASETS = "freiburg, mrclam (data set 6, robot 1), victoria_park, intel_lab"
+
+
+def _dataset_name(text: str) -> str:
+    from sim.datasets import DATASETS
+
+    if text not in DATASETS:
+        raise argparse.ArgumentTypeError(f"unknown data set {text!r}; choose one of {', '.join(DATASETS)}")
+    return text
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
     from sim.log import load_log
 
-    log = load_log(args.log)
-    out = check_output_file(args.out, ".png", args.force)
+    if args.log is None and args.dataset is None:
+        args.show_parser.error("the following arguments are required: LOG (or --dataset NAME)")
+    if args.log is not None and args.dataset is not None:
+        args.show_parser.error("give a log file (LOG) or --dataset NAME, not both")
+    if args.data_root is not None and args.dataset is None:
+        args.show_parser.error("--data-root applies only to --dataset")
+    if args.dataset is not None:
+        from sim.datasets import load_dataset
+
+        out = check_output_file(args.out, ".png", args.force)
+        log, what = load_dataset(args.dataset, args.data_root), f"the {args.dataset} data set"
+    else:
+        log, what = load_log(args.log), args.log
+        out = check_output_file(args.out, ".png", args.force)
     fig = _draw_log(log, args.step)
     write_atomically(out, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), force=args.force)
-    print(f"drew {args.log} -> {out}")
+    print(f"drew {what} -> {out}")
     return EXIT_OK
 
 
@@ -467,14 +497,16 @@ def add_subcommands(subparsers: "argparse._SubParsersAction[argparse.ArgumentPar
     show = subparsers.add_parser(
         "show",
         help="plot a log: world, truth vs dead reckoning, observations, lidar scan",
-        description="Plot a log: the world, ground truth and dead reckoning, the observations at one step, "
-        "and the lidar scan nearest to that step if the log has scans.",
+        description="Plot a log (or a public data set, --dataset): the world, ground truth and dead reckoning, "
+        "the observations at one step, and the lidar scan nearest to that step if the log has scans.",
     )
-    show.add_argument("log", metavar="LOG", help="a log file (.npz)")
+    show.add_argument("log", metavar="LOG", nargs="?", help="a log file (.npz)")
+    show.add_argument("--dataset", metavar="NAME", type=_dataset_name, help=f"plot a public data set instead of a log file: {SHOW_DATASETS}")
+    show.add_argument("--data-root", metavar="DIR", help="folder holding the data sets (default: $FASTSLAM_DATA or ../shared/data); with --dataset")
     show.add_argument("--out", required=True, type=_out_arg, metavar="PNG", help="output picture (.png is appended if missing)")
     show.add_argument("--force", action="store_true", help="replace PNG if it exists (only a PNG picture)")
     show.add_argument("--step", type=_int_in(0, 2**31), metavar="K", help="step whose observations are drawn (default: the middle one)")
-    show.set_defaults(func=_guarded(show.prog, _cmd_show))
+    show.set_defaults(func=_guarded(show.prog, _cmd_show), show_parser=show)
 
     ren = subparsers.add_parser(
         "render",

@@ -23,6 +23,7 @@ from matplotlib import cbook
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
+from matplotlib.colors import to_rgba
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 from numpy.typing import ArrayLike, NDArray
@@ -39,11 +40,14 @@ __all__ = [
     "plot_robot",
     "plot_observations",
     "plot_scan",
+    "plot_scan_fan",
     "plot_landmarks",
     "plot_particles",
     "plot_estimate",
     "plot_nees",
     "plot_errors_over_time",
+    "plot_n_eff",
+    "legend_outside",
     "covariance_ellipse",
     "confidence_to_n_sigma",
     "robot_outline",
@@ -208,6 +212,16 @@ def observation_segments(pose: ArrayLike, z: ArrayLike) -> NDArray[np.float64]:
     return np.stack([start, end], axis=1)
 
 
+def _scan(pose: ArrayLike, angles: ArrayLike, ranges: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """A scan's pose ``(3,)``, beam angles ``(B,)`` and ranges ``(B,)`` as float arrays, checked."""
+    p = _pose("pose", pose)
+    a = np.asarray(angles, dtype=float).reshape(-1)
+    r = np.asarray(ranges, dtype=float).reshape(-1)
+    if a.shape != r.shape:
+        raise ValueError(f"angles and ranges must have the same length, got {a.shape} and {r.shape}")
+    return p, a, r
+
+
 def _landmark_radius(log: Log) -> NDArray[np.float64] | None:
     r = log.world.get("landmark_radius")
     if r is None:
@@ -221,6 +235,22 @@ def _landmark_radius(log: Log) -> NDArray[np.float64] | None:
     if not (np.isfinite(r).all() and np.all(r > 0)):
         raise ValueError("log.world['landmark_radius'] must be positive")
     return r
+
+
+def legend_outside(ax: Axes, side: str = "right", **kwargs: Any) -> Any:
+    """The legend of ``ax`` beside the axes (``side``: ``"right"`` or ``"below"``), never over the data.
+
+    With a constrained layout (:func:`new_figure`) or ``tight_layout`` the
+    axes shrink to make room. ``kwargs`` go to :meth:`Axes.legend`.
+    """
+    if side == "right":
+        kw = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0}
+    elif side == "below":
+        # below the tick labels and the x label: about three lines of text under the axes
+        kw = {"loc": "upper center", "bbox_to_anchor": (0.5, 0.0), "ncol": 3, "borderaxespad": 4.2}
+    else:
+        raise ValueError(f"side must be 'right' or 'below', got {side!r}")
+    return ax.legend(**{"fontsize": "small", **kw, **kwargs})
 
 
 # --------------------------------------------------------------- the world
@@ -268,7 +298,9 @@ def plot_world(ax: Axes, log: Log, *, show_landmarks: bool = True) -> list[Artis
                 alpha=0.35, zorder=2,
             )
             artists.append(ax.add_collection(ec))
-            artists.append(ax.scatter(xy[:, 0], xy[:, 1], s=6, color=PALETTE.true_landmarks, zorder=2, label="landmarks (true)"))
+            # Translucent centre marks with an outline: in a legend they differ from scan points of the same colour.
+            artists.append(ax.scatter(xy[:, 0], xy[:, 1], s=14, facecolors=to_rgba(PALETTE.true_landmarks, 0.35),
+                                      edgecolors=PALETTE.true_landmarks, linewidths=0.8, zorder=2, label="landmarks (true)"))
         else:
             artists.append(
                 ax.scatter(xy[:, 0], xy[:, 1], s=30, marker="o", facecolors="none", edgecolors=PALETTE.true_landmarks,
@@ -402,11 +434,7 @@ def plot_scan(
     -------
     list of Artist
     """
-    p = _pose("pose", pose)
-    a = np.asarray(angles, dtype=float).reshape(-1)
-    r = np.asarray(ranges, dtype=float).reshape(-1)
-    if a.shape != r.shape:
-        raise ValueError(f"angles and ranges must have the same length, got {a.shape} and {r.shape}")
+    p, a, r = _scan(pose, angles, ranges)
     ok = np.isfinite(r)
     pts = point_from_range_bearing(p, np.stack([np.where(ok, r, 0.0), a], axis=-1))
     artists: list[Artist] = []
@@ -428,6 +456,40 @@ def plot_scan(
             kw = {"color": color, "label": label, **style}
             artists.append(ax.scatter(pts[m, 0], pts[m, 1], s=s, linewidths=0, zorder=3, **kw))
     return artists
+
+
+def plot_scan_fan(
+    ax: Axes, pose: ArrayLike, angles: ArrayLike, ranges: ArrayLike, max_range: float, **style: Any
+) -> list[Artist]:
+    """The beam fan of a lidar scan: the area its beams crossed, as one translucent polygon.
+
+    The polygon runs from the sensor through every beam's end point in angle
+    order; a beam without a return (``inf`` / ``nan``) ends at ``max_range``.
+
+    Parameters
+    ----------
+    ax : Axes
+    pose : (3,) array_like, [m, m, rad]
+    angles : (B,) array_like, [rad]
+        Beam angles in the robot frame.
+    ranges : (B,) array_like, [m]
+    max_range : float, [m]
+    **style
+        Passed to :class:`matplotlib.patches.Polygon`.
+
+    Returns
+    -------
+    list of Artist
+    """
+    p, a, r = _scan(pose, angles, ranges)
+    if not max_range > 0:
+        raise ValueError(f"max_range must be positive, got {max_range}")
+    r = np.where(np.isfinite(r), np.minimum(r, max_range), max_range)
+    order = np.argsort(a)
+    ends = point_from_range_bearing(p, np.stack([r[order], a[order]], axis=-1))
+    kw = _style(style, Patch, facecolor=PALETTE.observations, edgecolor="none", alpha=0.18, zorder=0.5,
+                label="area the beams crossed")
+    return [ax.add_patch(Polygon(np.vstack([p[None, :2], ends]), closed=True, **kw))]
 
 
 def plot_landmarks(
@@ -612,7 +674,7 @@ def plot_estimate(
     if title is not None:
         artists.append(ax.set_title(title))
     if legend:
-        artists.append(ax.legend(loc="best", fontsize="small"))
+        artists.append(legend_outside(ax))
     return artists
 
 
@@ -732,4 +794,84 @@ def plot_errors_over_time(
     ax.set_ylabel(ylabel)
     if legend and artists:
         artists.append(ax.legend(loc="best", fontsize="small"))
+    return artists
+
+
+def plot_n_eff(
+    ax: Axes,
+    t: ArrayLike,
+    n_eff: ArrayLike,
+    n_particles: int,
+    *,
+    threshold: float | None = 0.5,
+    resampled: ArrayLike | None = None,
+    window: int | None = None,
+    legend: bool = True,
+) -> list[Artist]:
+    """The effective sample size over time: each step faintly, its running mean, the resampling steps.
+
+    N_eff jumps every step (it falls with each weight update and returns to
+    ``M`` after resampling), so the raw trace is drawn thin and light and
+    its running mean on top; the steps that resampled are ticks along the
+    bottom.
+
+    Parameters
+    ----------
+    ax : Axes
+    t : (T,) array_like, [s]
+    n_eff : (T,) array_like
+        Effective sample size after each step's weight update.
+    n_particles : int
+        ``M`` (the y axis ends just above it).
+    threshold : float or None
+        Resampling threshold as a fraction of ``M`` (dashed line), ``None``: none.
+    resampled : (T,) array_like of bool or None
+        Steps that resampled; default ``n_eff < threshold * M``.
+    window : int or None
+        Steps in the running mean; default about 2 % of the run, at least 5.
+    legend : bool
+        Draw the legend beside the axes.
+
+    Returns
+    -------
+    list of Artist
+    """
+    x = np.asarray(t, dtype=float).reshape(-1)
+    v = np.asarray(n_eff, dtype=float).reshape(-1)
+    if v.shape != x.shape:
+        raise ValueError(f"n_eff must have shape {x.shape} like t, got {v.shape}")
+    M = int(n_particles)
+    if M < 1:
+        raise ValueError(f"n_particles must be positive, got {n_particles}")
+    if resampled is None:
+        res = v < threshold * M if threshold is not None else np.zeros(v.shape, bool)
+    else:
+        res = np.asarray(resampled, dtype=bool).reshape(-1)
+        if res.shape != v.shape:
+            raise ValueError(f"resampled must have shape {v.shape}, got {res.shape}")
+    T = v.shape[0]
+    if window is None:
+        window = max(5, T // 50)
+    artists: list[Artist] = []
+    (raw,) = ax.plot(x, v, color=PALETTE.particles, linewidth=0.5, alpha=0.6, label="N_eff, every step")
+    artists.append(raw)
+    if T:
+        kernel = np.ones(min(window, T)) / min(window, T)
+        smooth = np.convolve(v, kernel, mode="same") / np.convolve(np.ones(T), kernel, mode="same")
+        (line,) = ax.plot(x, smooth, color=PALETTE.estimate, linewidth=1.8, label=f"running mean ({window} steps)")
+        artists.append(line)
+    if threshold is not None:
+        artists.append(ax.axhline(threshold * M, color=PALETTE.truth, linestyle="--", linewidth=0.9,
+                                  label=f"resampling threshold {threshold:g} M"))
+    if res.any():
+        (ticks,) = ax.plot(x[res], np.full(int(res.sum()), 0.03 * M), linestyle="none", marker="|", markersize=6,
+                           color=PALETTE.landmarks, label=f"resampled ({int(res.sum())} of {T} steps)")
+        artists.append(ticks)
+    ax.set_ylim(0.0, 1.12 * M)
+    if T:
+        ax.set_xlim(float(x[0]), float(x[-1]))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("N_eff")
+    if legend:
+        artists.append(legend_outside(ax, "below", ncol=2))
     return artists

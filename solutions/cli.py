@@ -5,6 +5,7 @@ Subcommands:
   record   record a scenario of the PyBullet world to a log file
   show     plot a log: world, truth vs dead reckoning, observations, a lidar scan
   render   render a picture of a scenario's 3D world
+  export-html  a lesson notebook as one HTML page that works offline (math typeset, no network)
 
 Exit status, the same for every subcommand (and for ``fastslam-course``):
 0 success; 1 bad input, a refused overwrite or a failed step, with one line
@@ -78,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-animation", dest="animation", action="store_false", help="skip the animation")
     d.add_argument("--frames", type=_int_in(1, MAX_FRAMES), default=None, help=f"frames of the animation, 1-{MAX_FRAMES} (default: 150)")
     d.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    d.add_argument("--tum", action="store_true",
+                   help="also write the estimated path and the ground truth as TUM trajectories (estimate.tum, truth.tum), e.g. for evo")
     d.set_defaults(demo_parser=d)
     try:
         from sim.cli import add_subcommands
@@ -85,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_subcommands(sub)
+    from sim.course.export import add_subcommand as add_export_html
+
+    add_export_html(sub)
     return parser
 
 
@@ -219,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # while starting up, before the command's own guard
         words = sys.argv[1:] if argv is None else list(argv)
         command = next((w for w in words if not w.startswith("-")), "")
-        prog = f"fastslam {command}" if command in ("demo", "record", "show", "render") else "fastslam"
+        prog = f"fastslam {command}" if command in ("demo", "record", "show", "render", "export-html") else "fastslam"
         print(f"{prog}: interrupted; nothing was written", file=sys.stderr)
         return 130
 

@@ -53,7 +53,7 @@ __all__ = ["DemoError", "DemoOptions", "OutputFolder", "load_source", "run_demo"
 #: The demo's manifest in its output folder: written last, it lists the files of a complete run.
 MARKER = ".fastslam-demo"
 #: Every file the demo writes (the manifest last); ``--force`` replaces only these.
-KIT_FILES = ("log.npz", "metrics.json", "estimate.png", "animation.gif", MARKER)
+KIT_FILES = ("log.npz", "metrics.json", "estimate.png", "animation.gif", "estimate.tum", "truth.tum", MARKER)
 
 
 class DemoError(CommandError):
@@ -64,6 +64,8 @@ class DemoError(CommandError):
 class DemoOptions:
     """What the demo runs and where it writes.
 
+    ``tum`` also writes the estimated path and the ground truth as TUM
+    trajectories (``estimate.tum``, ``truth.tum``; :mod:`sim.trajectory_io`).
     ``gui`` shows the recording and the filter live; ``window`` [px],
     ``speed`` and ``camera`` (see :mod:`sim.live`) set its window and its
     start, and ``hold`` keeps the final view until space is pressed.
@@ -90,6 +92,7 @@ class DemoOptions:
     animation: bool = True
     frames: int = 150
     progress: bool = True
+    tum: bool = False
 
 
 class OutputFolder:
@@ -428,7 +431,7 @@ def run_demo(opts: DemoOptions, say: Callable[[str], None] = print) -> tuple[Log
         if out.committed:  # the signal came while the finished run was moved into place
             raise Interrupted(f"the run had finished; its results are in {out.path}") from None
         raise Interrupted(out.kept()) from None
-    for name in ("estimate.png", "animation.gif", "metrics.json", "log.npz"):
+    for name in ("estimate.png", "animation.gif", "metrics.json", "estimate.tum", "truth.tum", "log.npz"):
         if (out / name).exists() and (name != "log.npz" or opts.log is None):
             say(f"wrote {out / name}")
     return log, result, score, out
@@ -460,6 +463,12 @@ def _run_into(stage: Path, opts: DemoOptions, say: Callable[[str], None]) -> tup
     say(format_score(score, f"FastSLAM {opts.variant} (M={opts.particles})"))
     metrics = {"source": log.source, "config": asdict(config), "score": asdict(score)}
     (stage / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
+    if opts.tum:
+        from sim.trajectory_io import write_tum
+
+        write_tum(stage / "estimate.tum", log.t, result.path, comment=f"FastSLAM {opts.variant} (M={opts.particles}, seed {opts.seed}) on {log.source}")
+        if log.has_truth:
+            write_tum(stage / "truth.tum", log.t, log.truth, comment=f"ground truth of {log.source}")
     _write_figures(log, result, frames, stage)
     return log, result, score
 
@@ -493,7 +502,8 @@ def _write_figures(log: Log, result: FastSLAMResult, frames: list, stage: Path) 
     if frames:
         from sim.animation import animate_run
 
-        animate_run(log, frames, out=stage / "animation.gif", interval_ms=80, title=f"FastSLAM {result.config.variant}")
+        animate_run(log, frames, out=stage / "animation.gif", interval_ms=80, title=f"FastSLAM {result.config.variant}",
+                    n_eff=result.n_eff, resampled=result.resampled)
 
 
 def main_demo(opts: DemoOptions, prog: str = "fastslam demo") -> int:

@@ -30,8 +30,17 @@ def test_demo_writes_its_files_and_beats_dead_reckoning(short_log, tmp_path, cap
         assert gif.n_frames >= 8
     score = json.loads((out / "metrics.json").read_text())["score"]
     assert score["path_rmse"] < score["dr_rmse"]
-    # running again into the demo's own folder is allowed
-    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-animation", "--no-progress", "-M", "10"]) == 0
+    # running again into the demo's own folder is allowed; --tum adds the trajectories for evo
+    assert main(["demo", "--log", str(short_log), "--out", str(out), "--no-animation", "--no-progress", "-M", "10", "--tum"]) == 0
+    from sim.trajectory_io import read_tum
+
+    log = load_log(short_log)
+    t, est = read_tum(out / "estimate.tum")
+    t_true, truth = read_tum(out / "truth.tum")
+    assert len(t) == len(t_true) == log.n_steps and np.allclose(t, log.t)
+    np.testing.assert_allclose(truth, log.truth, atol=1e-6)
+    assert np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))) == pytest.approx(
+        json.loads((out / "metrics.json").read_text())["score"]["path_rmse"], rel=1e-3)
 
 
 def test_demo_records_the_world_when_no_log_is_given(tmp_path, monkeypatch):

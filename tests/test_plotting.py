@@ -251,18 +251,22 @@ def test_animation_writes_a_gif(tmp_path, log):
     with Image.open(out) as im:
         assert im.format == "GIF" and im.n_frames == 10
         assert im.info["duration"] == 50
-        assert im.size == (480, 480)
+        w, h = im.size
+        assert 1.4 * h < w < 2.6 * h  # the map beside the close-ups and the time panel
     out = animate_run(log, frames, every=4, out=tmp_path / "sub.gif", fmt="gif", dpi=40)
     with Image.open(out) as im:
-        assert im.n_frames == 4 and im.size == (240, 240)  # frames 0, 4, 8 and always the last one
+        assert im.n_frames == 4  # frames 0, 4, 8 and always the last one
+        assert abs(im.size[0] - w / 2) <= 1 and abs(im.size[1] - h / 2) <= 1
 
 
 def test_animation_ignores_savefig_rcparams(tmp_path, log):
     frames = frames_for(log, 3, np.random.default_rng(2))
     with matplotlib.rc_context({"savefig.dpi": 150, "savefig.bbox": "tight"}):
-        out = animate_run(log, frames, out=tmp_path / "run.gif", figsize=(4, 3), dpi=50)
+        out = animate_run(log, frames, out=tmp_path / "run.gif", figsize=(8, 4.5), dpi=50)
     with Image.open(out) as im:
-        assert im.n_frames == 3 and im.size == (200, 150)
+        assert im.n_frames == 3 and im.size == (400, 225)
+    with pytest.raises(ValueError, match="too small"):
+        animate_run(log, frames, out=tmp_path / "tiny.gif", figsize=(4, 3))
 
 
 def test_animation_html_and_validation(tmp_path, log):

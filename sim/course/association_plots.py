@@ -113,6 +113,8 @@ def plot_association_map(ax: Axes, log: Log, slot: ArrayLike, *, s: float = 6.0,
                                   label="true landmarks", zorder=4))
     artists += ax.plot(log.truth[:, 0], log.truth[:, 1], color="k", lw=0.6, alpha=0.5)
     ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     return artists
 
 
