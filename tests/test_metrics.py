@@ -311,6 +311,24 @@ def test_particle_mean_cov_equal_weights_and_seam():
     np.testing.assert_allclose(m2[1], mean) and np.testing.assert_allclose(c2[0], cov)
 
 
+def test_logsumexp_is_scipys_to_the_bit():
+    from scipy.special import logsumexp as scipy_logsumexp
+
+    from sim.metrics.consistency import logsumexp
+
+    rng = np.random.default_rng(9)
+    a = rng.normal(0.0, 30.0, size=(40, 7, 25))
+    a[rng.random(a.shape) < 0.2] = -np.inf  # zero weights
+    a[3, 2, :] = 4.0  # every value at the maximum
+    a[5, 1, 10:12] = a[5, 1].max() + 1.0  # a tie at the maximum
+    a[6, 0, :] = -np.inf
+    a[6, 0, 4] = -1e300  # a single finite value
+    got = logsumexp(a)
+    assert got.shape == (40, 7, 1)
+    np.testing.assert_array_equal(got, scipy_logsumexp(a, axis=-1, keepdims=True))
+    np.testing.assert_allclose(logsumexp(np.log([[1.0, 2.0, 3.0]])), [[np.log(6.0)]], rtol=1e-15)
+
+
 def test_particle_mean_cov_validates():
     pose = np.zeros((3, 3))
     with pytest.raises(ValueError, match="shape"):

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import gammaincinv, logsumexp
+from scipy.special import gammaincinv
 
 from sim.geometry import circular_mean, wrap_angle
 
@@ -127,6 +127,25 @@ def chi2_quantile(p: ArrayLike, n_dof: float) -> NDArray[np.float64]:
     return 2.0 * gammaincinv(0.5 * n_dof, np.asarray(p, dtype=float))
 
 
+def logsumexp(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``log(sum(exp(a)))`` over the last axis, kept as a length-1 axis, for finite or ``-inf`` values.
+
+    The algorithm of ``scipy.special.logsumexp`` (Blanchard, Higham and Higham,
+    IMA J. Numer. Anal. 2021): the terms at the maximum are counted apart,
+    ``max + log(m) + log1p(sum of the others / m)``, with the same operations
+    in the same order, so the values are the same to the bit, without the
+    array-API dispatch of scipy's version, which at a filter's sizes costs many
+    times the arithmetic (a filter calls this on every step). At least one
+    value per row must be finite.
+    """
+    a_max = a.max(axis=-1, keepdims=True)
+    at_max = a == a_max
+    m = at_max.sum(axis=-1, keepdims=True, dtype=a.dtype)
+    s = np.exp(np.where(at_max, -np.inf, a) - a_max).sum(axis=-1, keepdims=True)
+    s = np.where(s == 0, s, s / m)
+    return np.log1p(s) + np.log(m) + a_max
+
+
 def particle_mean_cov(pose: ArrayLike, log_w: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Weighted mean and covariance of a particle set's poses.
 
@@ -161,7 +180,7 @@ def particle_mean_cov(pose: ArrayLike, log_w: ArrayLike | None = None) -> tuple[
             raise ValueError("log_w holds nan or +inf values")
         if not np.isfinite(lw).any(axis=-1).all():
             raise ValueError("log_w: all weights of a particle set are zero (-inf)")
-    w = np.exp(lw - logsumexp(lw, axis=-1, keepdims=True))
+    w = np.exp(lw - logsumexp(lw))
     mean = np.empty(x.shape[:-2] + (3,))
     mean[..., :2] = np.einsum("...m,...mi->...i", w, x[..., :2])
     mean[..., 2] = circular_mean(x[..., 2], w, axis=-1)
