@@ -263,13 +263,15 @@ def resample_basic(ns: dict) -> None:
 def resample_follows_weights(ns: dict) -> None:
     f, iso = _get(ns, "low_variance_resample")
     with iso:
+        # 20000 picks among 10 weights: 100 calls with each weight on 20 particles (a call is a round trip to the
+        # student's process when autograding; the picks of a weight are those of its 20 particles).
         rng = np.random.default_rng(71)
-        M, draws = 10, 2000
-        w = rng.dirichlet(np.ones(M) * 0.7)
-        counts = np.zeros(M)
+        K, copies, draws = 10, 20, 100
+        w = rng.dirichlet(np.ones(K) * 0.7)
+        counts = np.zeros(K)
         for _ in range(draws):
-            counts += np.bincount(_indices(f, np.log(w) + 3.0, rng), minlength=M)
-        freq = counts / (M * draws)
+            counts += np.bincount(_indices(f, np.log(np.tile(w, copies)) + 3.0, rng) % K, minlength=K)
+        freq = counts / (K * copies * draws)
         if np.max(np.abs(freq - w)) > 0.01:
             _fail("low_variance_resample does not pick the particles in proportion to their weights "
                   f"(weights {np.round(w, 3).tolist()}, picked {np.round(freq, 3).tolist()})")
