@@ -289,9 +289,6 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
 # %% kind="tests" grade_id="associate_joint" points=1
 # Graded: the joint decision maximises the product of likelihoods, checked against all possibilities (1 point).
 
-# %% kind="tests" grade_id="filter_accuracy" points=2
-# Graded: your associate in this lesson's filter (step 4) on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
-
 # %% [markdown]
 # ## Step 3: Clutter and the existence estimate
 #
@@ -384,6 +381,9 @@ with demo("update_existence", update_existence):
 
 # %% kind="provided" grade_id="provided_step" source="solutions.lesson3.fastslam_step_unknown solutions.lesson3.run_filter"
 # The filter step and its loop (provided).
+
+# %% kind="tests" grade_id="filter_accuracy" points=2
+# Graded (task 2): this filter with your associate on held-out recordings of the ambiguous world: association and trajectory accuracy (2 points).
 
 # %% [markdown]
 # ## Your filter in the ambiguous world

@@ -335,9 +335,6 @@ checks.run(checks4.check_classify_segment, classify_segment, config=config,
 # %% kind="tests" grade_id="accept_posts" points=1
 # Graded: posts of every radius, near and far, also partly occluded, are accepted (1 point).
 
-# %% kind="tests" grade_id="detect_heldout" points=2
-# Graded: the detector (provided, below) with your classify_segment on a held-out recording of the lidar world: precision and recall (2 points).
-
 # %% [markdown]
 # ## Step 4: The measurement and its noise
 #
@@ -413,6 +410,9 @@ with demo("detect", detect):
 
 # %% kind="provided" grade_id="provided_log" source="solutions.detection.logs.detect_log"
 # Your detector over a whole log (provided).
+
+# %% kind="tests" grade_id="detect_heldout" points=2
+# Graded (task 3): `detect_log` with the detector above and your classify_segment on a held-out recording of the lidar world: precision and recall (2 points).
 
 # %%
 detected = None

@@ -37,7 +37,11 @@ def test_every_test_cell_of_a_lesson_has_its_hidden_test_and_back(lesson):
     nb = build_notebook(get_lesson(lesson).source, lesson)
     cells = [c.id for c in nb.cells if c.cell_type == "code" and c.metadata.get("nbgrader", {}).get("grade")]
     assert cells == list(checks.GRADERS)
-    assert [t for ts in checks.TASKS.values() for t in ts] == sorted(checks.GRADERS, key=cells.index)
+    # Every test cell in one task; each task's cells, and the tasks by their first cell, in the notebook's order (a
+    # task's check of the whole filter may come later, after the provided code it runs).
+    assert sorted(t for ts in checks.TASKS.values() for t in ts) == sorted(cells)
+    assert all(ts == sorted(ts, key=cells.index) for ts in checks.TASKS.values())
+    assert list(checks.TASKS) == sorted(checks.TASKS, key=lambda task: cells.index(checks.TASKS[task][0]))
 
 
 def test_a_lesson_whose_test_cells_and_hidden_tests_differ_is_not_built(tmp_path):

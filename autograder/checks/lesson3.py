@@ -8,15 +8,17 @@ swapped for the reference while one is tested
 its own task only. Three tasks: the likelihood and its gate (4 points), the
 decision with mutual exclusion (3 points, and 2 for the decisions in the
 provided filter on held-out logs) and the existence log-odds (3 points). Where a check needs a reference function to call the
-student's (the filter step calling the student's existence update, the
-lesson's loop and step calling the student's ``associate``), the reference
-function's code is bound to the notebook's namespace (:func:`_bound`): it then
-looks its helpers up there.
+student's (the filter step calling the student's existence update), the
+reference function's code is bound to the notebook's namespace
+(:func:`_bound`): it then looks its helpers up there. The held-out filter
+check runs the notebook's own provided loop in the student's process (its test
+cell follows the provided step), one call per log.
 """
 
 from __future__ import annotations
 
 import types
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -25,7 +27,7 @@ from autograder.checks import HiddenTests, bind_to_notebook, course_data, isolat
 from sim.course.checks import lesson3 as public
 from sim.course.checks import CheckFailed, call
 from sim.geometry import range_bearing
-from sim.log import load_log
+from sim.log import UNKNOWN_ID, load_log
 from sim.metrics import association_metrics, ate
 from solutions import association as ref_assoc
 from solutions import lesson3 as ref3
@@ -265,48 +267,6 @@ def associate_joint(ns: dict) -> None:
                           "observation after the other is not enough (an assignment problem)")
 
 
-# ------------------------------------------- the decisions in the filter (2 points)
-def _run(ns: dict, log, item: dict):
-    """The lesson's filter (the provided step and loop: the reference's code) with the notebook's functions.
-
-    Built here rather than taken from the notebook: the test cell comes with its task, before the cell
-    that defines the provided step, and the code is the same.
-    """
-    step = _bound(ref3.fastslam_step_unknown, ns)
-    run = types.FunctionType(ref3.run_filter.__code__, {**ref3.run_filter.__globals__, "fastslam_step_unknown": step},
-                             ref3.run_filter.__name__, ref3.run_filter.__defaults__)
-    da, existence = _configs(ns)
-    return call(run, log, item["n_particles"], np.random.default_rng(item["seeds"][0]), da, existence,
-                seconds=item["seconds"], name="associate (run in the lesson's filter)")
-
-
-@tests.of("associate")
-def filter_accuracy(ns: dict) -> None:
-    """The student's ``associate`` in the lesson's filter on held-out logs (the other tasks' functions: the reference's)."""
-    student_function(ns, "associate")
-    folder, info = course_data("lesson3")
-    with isolated(ns, REFERENCE, {"associate", "fastslam_step_unknown"}):  # the notebook's step (if defined) stays
-        for item in info["logs"]:
-            log = load_log(folder / item["file"])
-            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
-            out = _run(ns, log, item)
-            if not isinstance(out, tuple) or len(out) != 4:
-                _fail("run_filter should return (estimate, n_eff, final, assoc)")
-            est = np.asarray(out[0], dtype=float)
-            assoc = np.asarray(out[3])
-            lw = np.asarray(out[2][1], dtype=float)
-            if est.shape != (log.n_steps, 3) or assoc.shape[1] != log.n_observations or not np.isfinite(est).all():
-                _fail("run_filter with your associate gave estimates of the wrong shape or with nan")
-            am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
-            err = ate(est, log.truth).rmse_xy
-            if not am.correct >= item["min_correct"]:
-                _fail(f"your filter associates too few observations correctly on a held-out log: {am.correct:.0%} "
-                      f"(needs at least {item['min_correct']:.0%}; wrong {am.wrong:.0%}, duplicates {am.false_new:.0%})")
-            if not err <= item["max_ate"]:
-                _fail(f"your filter is not accurate enough on a held-out log: trajectory error {err:.2f} m (needs at "
-                      f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
-
-
 # ------------------------------------------------------ existence (3 points)
 def _existence_case(rng: np.random.Generator, M: int, N: int, spread: float, odds: tuple[float, float] = (-0.25, 6.0),
                     p_observed: float = 0.4):
@@ -413,6 +373,43 @@ def existence_clutter_removed(ns: dict) -> None:
                 _fail(f"update_existence: after {n_scans} scans of a static scene with clutter (none in the last {clean} scans), "
                       f"a particle still has {len(lm) - len(real)} landmarks created by clutter: they were in view "
                       "and never seen again")
+
+
+# ------------------------------------------- the decisions in the filter (2 points)
+@tests.of("associate")
+def filter_accuracy(ns: dict) -> None:
+    """The student's ``associate`` in the notebook's filter (the provided step and loop) on held-out logs.
+
+    The filter runs in the student's process, in one call per log (the log goes there without its truth and
+    without the observations' ids: they are the answer); the estimate and the association are scored here.
+    The notebook's settings are the loop's defaults (``AssociationConfig()``, ``ExistenceConfig()``).
+    """
+    student_function(ns, "associate")
+    run = student_function(ns, "run_filter")
+    folder, info = course_data("lesson3")
+    with isolated(ns, REFERENCE, {"associate", "fastslam_step_unknown", "run_filter"}):
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
+            unlabelled = replace(log, obs_id=np.full_like(log.obs_id, UNKNOWN_ID))
+            out = call(run, unlabelled, item["n_particles"], np.random.default_rng(item["seeds"][0]),
+                       seconds=item["seconds"], name="run_filter with your associate (on a held-out log)")
+            if not isinstance(out, tuple) or len(out) != 4 or not isinstance(out[2], tuple) or len(out[2]) < 2:
+                _fail("run_filter should return (estimate, n_eff, final, assoc)")
+            est = np.asarray(out[0], dtype=float)
+            assoc = np.asarray(out[3])
+            lw = np.asarray(out[2][1], dtype=float)
+            if (est.shape != (log.n_steps, 3) or assoc.ndim != 2 or assoc.shape[1] != log.n_observations
+                    or lw.shape != (assoc.shape[0],) or not np.isfinite(est).all()):
+                _fail("run_filter with your associate gave estimates of the wrong shape or with nan")
+            am = association_metrics(log.obs_id, assoc[int(np.argmax(lw))])
+            err = ate(est, log.truth).rmse_xy
+            if not am.correct >= item["min_correct"]:
+                _fail(f"your filter associates too few observations correctly on a held-out log: {am.correct:.0%} "
+                      f"(needs at least {item['min_correct']:.0%}; wrong {am.wrong:.0%}, duplicates {am.false_new:.0%})")
+            if not err <= item["max_ate"]:
+                _fail(f"your filter is not accurate enough on a held-out log: trajectory error {err:.2f} m (needs at "
+                      f"most {item['max_ate']:.2f} m; dead reckoning: {item['dead_reckoning_ate']:.2f} m)")
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.

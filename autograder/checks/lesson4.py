@@ -13,14 +13,15 @@ lidar world (precision and recall above bounds calibrated with the reference).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from autograder.checks import HiddenTests, bind_to_notebook, course_data, isolated, make_grader, student_function
+from autograder.checks import HiddenTests, course_data, isolated, make_grader, student_function
 from sim.course.checks import lesson4 as public
 from sim.course.checks import CheckFailed, call
-from sim.log import load_log
+from sim.log import Log, load_log
 from sim.metrics import log_detection_metrics
 from solutions import detection as ref
 
@@ -292,28 +293,6 @@ def accept_posts(ns: dict) -> None:
                   "0.3 m, 1.5 to 7.5 m away, some partly hidden)")
 
 
-@tests.of("rejection")
-def detect_heldout(ns: dict) -> None:
-    """The provided detector with the student's classify_segment on held-out recordings: precision and recall."""
-    student_function(ns, "classify_segment")
-    folder, info = course_data("lesson4")
-    with isolated(ns, REFERENCE, {"classify_segment"}):
-        # The provided detect (its cell comes later in the notebook), calling the student's classify_segment.
-        detector = bind_to_notebook(ref.detect, ns)
-        for item in info["logs"]:
-            log = load_log(folder / item["file"])
-            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
-            det = call(ref.detect_log, log, CONFIG, detector=detector, seconds=item["seconds"],
-                       name="detect with your classify_segment (over the scans of a held-out log)")
-            m = log_detection_metrics(det)
-            if not m.precision >= item["min_precision"]:
-                _fail(f"the detector with your classify_segment has precision {m.precision:.2f} on a held-out log "
-                      f"(needs at least {item['min_precision']:.2f}): it takes too many walls and boxes for posts")
-            if not m.recall >= item["min_recall"]:
-                _fail(f"the detector with your classify_segment has recall {m.recall:.2f} on a held-out log (needs "
-                      f"at least {item['min_recall']:.2f}): it rejects posts hit by 3 or more beams within 8 m")
-
-
 # ------------------------------------------------------ the measurement (2 points)
 def _measure(f, c, cov):
     out = call(f, c.copy(), cov.copy(), name="circle_measurement")
@@ -356,6 +335,36 @@ def measurement_cov(ns: dict) -> None:
         _, Q2 = _measure(f, c[:6].reshape(2, 3, 2), cov[:6].reshape(2, 3, 2, 2))
         if Q2.shape != (2, 3, 2, 2):
             _fail("circle_measurement should work on stacks of centres (..., 2) and covariances (..., 2, 2)")
+
+
+# ------------------------------------- the detector on held-out recordings (2 points of rejection)
+@tests.of("rejection")
+def detect_heldout(ns: dict) -> None:
+    """The notebook's detector (the provided ``detect`` and ``detect_log``) with the student's classify_segment on
+    held-out recordings: precision and recall.
+
+    The detector runs in the student's process, in one call over the whole log (the log goes there without its
+    truth); the detections are scored here against the held-out log's truth.
+    """
+    student_function(ns, "classify_segment")
+    detect, run = student_function(ns, "detect"), student_function(ns, "detect_log")
+    folder, info = course_data("lesson4")
+    with isolated(ns, REFERENCE, {"classify_segment", "detect", "detect_log"}):
+        for item in info["logs"]:
+            log = load_log(folder / item["file"])
+            log = log.head(min(int(item.get("steps", log.n_steps)), log.n_steps))
+            det = call(run, log, detector=detect, seconds=item["seconds"],
+                       name="detect_log with your classify_segment (over the scans of a held-out log)")
+            if not isinstance(det, Log) or det.n_steps != log.n_steps:
+                _fail("detect_log (provided) should return the log with its observations replaced by the detections")
+            m = log_detection_metrics(replace(det, truth=log.truth, landmark_id=log.landmark_id,
+                                              landmark_xy=log.landmark_xy, scans=log.scans, world=log.world))
+            if not m.precision >= item["min_precision"]:
+                _fail(f"the detector with your classify_segment has precision {m.precision:.2f} on a held-out log "
+                      f"(needs at least {item['min_precision']:.2f}): it takes too many walls and boxes for posts")
+            if not m.recall >= item["min_recall"]:
+                _fail(f"the detector with your classify_segment has recall {m.recall:.2f} on a held-out log (needs "
+                      f"at least {item['min_recall']:.2f}): it rejects posts hit by 3 or more beams within 8 m")
 
 
 #: Grading check of every test cell (grade id -> check), and each task's test cells.
