@@ -586,7 +586,12 @@ def _exception(h: dict) -> BaseException:
 
 
 def _blind(value: Any) -> Any:
-    """A log without its ground truth: the grader never sends truth to the student's code."""
+    """A log without its ground truth: the grader never sends truth to the student's code.
+
+    Gone are the true path, the landmark positions, which landmark each beam
+    hit, the world's description and the metadata (a recording's metadata holds
+    its scenario file, with every post's position, and its seed).
+    """
     from sim.log import HIT_NOTHING, Log
 
     if isinstance(value, Log):
@@ -594,9 +599,9 @@ def _blind(value: Any) -> Any:
 
         scans = value.scans
         if scans is not None:
-            scans = dataclasses.replace(scans, hit_id=np.full_like(scans.hit_id, HIT_NOTHING))
+            scans = dataclasses.replace(scans, hit_id=None if scans.hit_id is None else np.full_like(scans.hit_id, HIT_NOTHING))
         return dataclasses.replace(value, truth=np.full_like(value.truth, np.nan), landmark_xy=np.zeros_like(value.landmark_xy),
-                                   scans=scans, world={})
+                                   scans=scans, world={}, meta={})
     return value
 
 
