@@ -52,7 +52,7 @@ from traitlets import default
 
 from autograder.engine import MAX_NOTEBOOK_BYTES, SELFCHECK
 from autograder.sanitise import markdown_to_html, release_of, text_to_html
-from sim.course.mathsvg import MAX_TEX, MathError, latex_to_svg
+from sim.course.mathsvg import MAX_TEX, MathError, equation_html, html_page_head
 
 __all__ = ["Grade", "Figure", "Equations", "feedback_page", "math_html", "submitted_figures", "FeedbackExporter"]
 
@@ -136,10 +136,9 @@ class Equations:
         try:
             if self.left < 0:
                 raise MathError("the page has too many equations")
-            svg = latex_to_svg(tex, display=display)
+            return equation_html(tex, display)
         except MathError:
             return f'<code class="tex">{html.escape(tex.strip())}</code>'
-        return f'<span class="eq">{svg}</span>' if display else svg
 
 
 def _closing(text: str, close: str, start: int) -> int:
@@ -613,10 +612,8 @@ def feedback_page(
     verdict = (f'<span class="mark fail">{failed} of {len(tests)} tests failed</span>' if failed
                else f'<span class="mark pass">all {len(tests)} tests passed</span>')
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-        '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        f"<title>Feedback: {html.escape(title)} ({html.escape(student)})</title><style>{_css()}</style></head>"
-        f'<body><div class="page"><header><h1>Feedback: {html.escape(title)}</h1>'
+        html_page_head(f"Feedback: {title} ({student})", _css())
+        + f'<body><div class="page"><header><h1>Feedback: {html.escape(title)}</h1>'
         f'<p class="who">for <strong>{html.escape(student)}</strong></p>'
         f'<p class="total">Score <strong>{_num(total)} / {_num(possible)}</strong>: {", ".join(parts)}. {verdict}.</p>'
         f"{''.join(notes)}</header>"

@@ -38,6 +38,7 @@ SLOW_FIXTURES = frozenset({
     "tests/test_end_to_end.py::runs",
     "tests/test_demo.py::short_log",
     "tests/test_association.py::ambiguous_log",
+    "tests/test_detection.py::sick_logs",
 })
 
 #: Rough cost of a module's (or a test's) slow tests on an idle machine [s], for the order only: a wrong
@@ -57,6 +58,7 @@ COSTS = {
     "tests/test_feedback.py": 30,
     "tests/test_demo.py": 15,
     "tests/test_end_to_end.py": 10,
+    "tests/test_byod.py::test_every_command_of_the_guide_runs_and_prints_what_it_shows": 20,
 }
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.cli import CommandError, check_writable_folder, run_guarded, write_atomically
-from sim.course.mathsvg import MathError, latex_to_svg
+from sim.course.mathsvg import MathError, equation_html, html_page_head
 
 __all__ = ["prerender_math", "notebook_html", "export_html", "add_subcommand", "main"]
 
@@ -70,11 +70,10 @@ def prerender_math(markdown: str) -> tuple[str, list[str]]:
         display = m.group(1) is not None
         tex = (m.group(1) if display else m.group(2)).strip()
         try:
-            svg = latex_to_svg(tex, display=display)
+            return equation_html(tex, display)
         except MathError:
             failed.append(tex)
             return f'<code class="tex">{html.escape(tex)}</code>'
-        return f'<span class="eq">{svg}</span>' if display else svg
 
     out, last = [], 0
     for code in _CODE.finditer(markdown):
@@ -122,9 +121,7 @@ def notebook_html(nb: Any, title: str) -> tuple[str, list[str]]:
             failed += bad
     body, _ = HTMLExporter(template_name="basic").from_notebook_node(nb)
     css = _CSS + HtmlFormatter().get_style_defs(".highlight")
-    page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f"<title>{html.escape(title)}</title><style>{css}</style></head>\n<body>\n{body}\n</body></html>\n")
+    page = f"{html_page_head(title, css)}\n<body>\n{body}\n</body></html>\n"
     return page, failed
 
 

@@ -40,7 +40,7 @@ from matplotlib.font_manager import FontProperties
 from matplotlib.path import Path
 from matplotlib.textpath import TextPath
 
-__all__ = ["latex_to_svg", "MathError", "MAX_TEX"]
+__all__ = ["latex_to_svg", "equation_html", "html_page_head", "MathError", "MAX_TEX"]
 
 #: Font size of the layout, in SVG user units; one em of the page is SIZE units.
 SIZE = 20.0
@@ -478,3 +478,21 @@ def latex_to_svg(tex: str, display: bool = False) -> str:
         f'<svg class="{cls}" viewBox="0 0 {w:.1f} {h:.1f}" style="{style}" '
         f'role="img" aria-label="{label}"><title>{label}</title><path fill="currentColor" d="{d}"/></svg>'
     )
+
+
+def equation_html(tex: str, display: bool = False) -> str:
+    """One equation as HTML: its inline SVG, a display equation in a ``<span class="eq">`` block.
+
+    Raises :class:`MathError` where :func:`latex_to_svg` does (the caller shows the TeX instead).
+    """
+    svg = latex_to_svg(tex, display=display)
+    return f'<span class="eq">{svg}</span>' if display else svg
+
+
+def html_page_head(title: str, css: str) -> str:
+    """The start of an offline page with typeset math (feedback pages, exported notebooks): up to ``<body>``."""
+    import html
+
+    return ('<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            '<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{html.escape(title)}</title><style>{css}</style></head>")
