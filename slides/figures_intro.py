@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Arc, FancyArrowPatch, Wedge
 
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing
-from sim.metrics import ate
+from sim.metrics import ate, distinct_ancestors, nees, nees_summary
 from sim.plotting import (
     PALETTE,
     plot_errors_over_time,
@@ -23,6 +23,7 @@ from sim.plotting import (
     plot_trajectory,
     plot_world,
 )
+from sim.synthetic import SyntheticWorld, simulate
 from solutions.fastslam import FastSLAM, FastSLAMConfig, run_fastslam
 from solutions.models import ekf_update, landmark_init, low_variance_resample, normalize_log_weights, sample_motion
 
@@ -448,4 +449,95 @@ def fig_run_over_time(ctx: FigureContext) -> Figure:
         loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=11, frameon=False,
     )
     bx.set_xlabel("step (the whole run)")
+    return fig
+
+
+# ------------------------------------------------ deck 01: consistency (Bailey, Nieto, Nebot 2006)
+#: Lags at which the consistency figure counts the particles' distinct ancestors [s]; ``inf``: the start.
+ANCESTOR_LAGS = (10.0, 30.0, np.inf)
+#: The M sweep of :func:`fig_nees_vs_particles`: a short synthetic run per seed, both proposals.
+SWEEP_WORLD = SyntheticWorld(n_steps=100)
+SWEEP_M = (10, 30, 100)
+SWEEP_SEEDS = 3
+
+
+def _pose_nees(log: Any, res: Any) -> np.ndarray:
+    """3-dof NEES per step of the weighted particle mean with the particles' covariance.
+
+    ``nan`` at step 0: the start pose is given, every particle sits on it and the
+    covariance is zero (regularised here so that it can be inverted).
+    """
+    v = nees(res.mean, res.cov + 1e-12 * np.eye(3), log.truth)
+    v[0] = np.nan
+    return v
+
+
+@figure("nees_over_time")
+def fig_nees_over_time(ctx: FigureContext) -> Figure:
+    """The result run's pose NEES against the per-step 99 % chi-square interval, and its distinct ancestors."""
+    log, res = ctx.log(), ctx.run()
+    M = res.config.n_particles
+    v = _pose_nees(log, res)
+    s = nees_summary(v, 3, 0.99)
+    lo, hi = s.bounds
+    anc = distinct_ancestors(res.parents, log.t, ANCESTOR_LAGS)
+    t = log.t - log.t[0]
+    fig, (ax, bx) = _fig(*FULL, 2, 1, sharex=True)
+    ax.axhspan(lo, hi, color=PALETTE.true_landmarks, alpha=0.15, lw=0, label=f"99 % interval of $\\chi^2_3$ [{lo:.2g}, {hi:.3g}]")
+    ax.semilogy(t, v, color=PALETTE.estimate, lw=1.0, label="pose NEES $e^T P^{-1} e$")
+    ax.axhline(3.0, color=PALETTE.true_landmarks, lw=1.2, ls="--", label="3: its mean if consistent")
+    ax.set_ylabel("NEES")
+    ax.set_title(
+        f"FastSLAM {res.config.variant}, $M$ = {M}: {s.inside:.0%} of the steps inside, "
+        f"{s.above:.0%} above (median NEES {s.median:.3g})", fontsize=13,
+    )
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=11, frameon=False)
+    # Longest lag first and widest, so that the shorter lags stay visible where they coincide.
+    colours = [PALETTE.truth, PALETTE.landmarks, PALETTE.particles]
+    for row, lag, col, lw in zip(anc[::-1], ANCESTOR_LAGS[::-1], colours, [3.2, 2.2, 1.4]):
+        bx.semilogy(t, row, color=col, lw=lw, label="at the start" if np.isinf(lag) else f"{lag:g} s back")
+    bx.set_ylim(0.8, 1.25 * M)
+    bx.set_ylabel("distinct ancestors")
+    bx.set_xlabel(f"time [s]   ({ctx.source_label()}, seed {ctx.seed})")
+    bx.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=11, frameon=False,
+              title=f"of the $M$ = {M} particles,", title_fontsize=11)
+    return fig
+
+
+@figure("nees_vs_particles")
+def fig_nees_vs_particles(ctx: FigureContext) -> Figure:
+    """The fraction of steps inside the 99 % NEES interval against M, both proposals, both halves of a short run."""
+    w = SWEEP_WORLD
+    half = w.n_steps // 2
+    parts = {f"steps 1-{half - 1}": slice(1, half), f"steps {half}-{w.n_steps - 1}": slice(half, None)}
+    inside = {var: np.empty((len(parts), len(SWEEP_M), SWEEP_SEEDS)) for var in ("1.0", "2.0")}
+    for j in range(SWEEP_SEEDS):
+        log = simulate(w, ctx.rng(f"nees_vs_particles world {j}"))
+        for variant, frac in inside.items():
+            for i, M in enumerate(SWEEP_M):
+                cfg = FastSLAMConfig(n_particles=M, variant=variant, keep_history=False)
+                v = _pose_nees(log, run_fastslam(log, cfg, ctx.rng(f"nees_vs_particles filter {j}")))
+                for p, steps in enumerate(parts.values()):
+                    frac[p, i, j] = nees_summary(v[steps], 3, 0.99).inside
+    fig, ax = _fig(*HALF)
+    colours = {"1.0": PALETTE.dead_reckoning, "2.0": PALETTE.estimate}
+    shift = {"1.0": 0.96, "2.0": 1.04}  # side by side, so that the error bars do not hide each other
+    for variant, frac in inside.items():
+        for p, (part, ls, marker) in enumerate(zip(parts, ["-", "--"], ["o", "s"])):
+            se = frac[p].std(axis=1, ddof=1) / np.sqrt(SWEEP_SEEDS)
+            ax.errorbar(np.multiply(SWEEP_M, shift[variant]), frac[p].mean(axis=1), yerr=se, color=colours[variant],
+                        lw=2, ls=ls, marker=marker, capsize=4, label=f"FastSLAM {variant}, {part}")
+    ax.axhline(0.99, color=PALETTE.true_landmarks, ls=":", lw=2)
+    ax.text(SWEEP_M[0], 1.0, "0.99: a consistent filter", color=PALETTE.true_landmarks, fontsize=11, va="bottom")
+    ax.set_xscale("log")
+    ax.set_xticks(SWEEP_M, [str(M) for M in SWEEP_M])
+    ax.minorticks_off()
+    ax.set_ylim(-0.02, 1.08)
+    ax.set_xlabel("particles $M$")
+    ax.set_ylabel("fraction of steps inside the 99 % interval")
+    fig.legend(loc="outside lower center", ncols=2, fontsize=10, frameon=False)
+    ax.set_title(
+        f"synthetic world: {w.n_steps} steps ({w.n_steps * w.speed:.0f} m), {w.n_landmarks} landmarks,\n"
+        f"{SWEEP_SEEDS} seeds: mean $\\pm$ standard error", fontsize=12,
+    )
     return fig
