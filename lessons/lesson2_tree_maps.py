@@ -67,8 +67,9 @@ from sim.log import load_log
 from sim.metrics import ate, particle_mean_cov
 from sim.course.notebook import demo, grading
 from sim.log import landmark_slots
-from sim.plotting import legend_outside, new_figure, plot_trajectory, plot_world
-from sim.course.tree_plots import plot_shared_trees
+from sim.plotting import new_figure
+from sim.course.tree_plots import (plot_copy_cost, plot_node_counts, plot_park_run, plot_scaling, plot_shared_trees,
+                                   plot_tree_depth)
 from sim.treemaps import NodeStore, balanced_tree
 
 log = load_log("data/park.npz")
@@ -80,10 +81,8 @@ print(f"{log.source}: {log.n_steps} steps, {log.n_observations} observations, {l
 
 # %%
 fig, ax = new_figure(figsize=(9, 4.5))
-plot_world(ax, log)
-plot_trajectory(ax, log.truth, label="truth", color="k")
+plot_park_run(ax, log)
 ax.set_title(f"{len(log.landmark_id)} landmarks, {np.unique(log.obs_id).size} of them seen in this run")
-legend_outside(ax)
 plt.show()
 
 # %% [markdown]
@@ -110,11 +109,7 @@ def dense_resample_time(n_landmarks: int, n_particles: int = 100, repeats: int =
 Ns = np.array([100, 300, 1000, 3000, 10000, 30000])
 copy_times = np.array([dense_resample_time(n) for n in Ns])
 fig, ax = new_figure(figsize=(6, 3.5))
-ax.loglog(Ns, 1e3 * copy_times, "o-", label="gather mu[idx], Sigma[idx] (M = 100)")
-ax.loglog(Ns, 1e3 * copy_times[-1] * Ns / Ns[-1], "k:", lw=1, label="proportional to N")
-ax.set_xlabel("landmarks N")
-ax.set_ylabel("time per resampling [ms]")
-ax.legend(fontsize="small")
+plot_copy_cost(ax, Ns, copy_times, 100)
 plt.show()
 print(f"N = {Ns[-1]}: {1e3 * copy_times[-1]:.1f} ms to copy {100 * Ns[-1] * 6 * 8 / 1e6:.0f} MB of maps, for one resampling")
 
@@ -251,11 +246,7 @@ with demo("tree_insert", tree_insert, path_copy):
         store.add_nodes(rows)
         depths.append(depth)
     fig, ax = new_figure(figsize=(6, 3))
-    ax.step(np.arange(1, 41), depths, where="post", label="your tree's depth")
-    ax.plot(np.arange(1, 41), np.log2(np.arange(1, 41)), "k:", label="log2(N)")
-    ax.set_xlabel("landmarks inserted")
-    ax.set_ylabel("depth")
-    ax.legend(fontsize="small")
+    plot_tree_depth(ax, depths)
     plt.show()
 
 # %% kind="tests" grade_id="insert_new" points=1
@@ -348,11 +339,7 @@ with demo("path_copy, resample_roots and compact", path_copy, resample_roots, co
         stored.append(store.n_nodes)
         live.append(len(child_c))
     fig, ax = new_figure(figsize=(6, 3.5))
-    ax.plot(stored, label="nodes stored (no compaction)")
-    ax.plot(live, label="nodes reachable (after compact)")
-    ax.set_xlabel("step")
-    ax.set_ylabel("internal nodes")
-    ax.legend(fontsize="small")
+    plot_node_counts(ax, stored, live)
     plt.show()
 
 # %% [markdown]
@@ -473,14 +460,8 @@ if l1 is not None and not grading():
         slots_seen = np.arange(min(2**depth_T, len(log.landmark_id)))
         leaves_best = tree_lookup(store_T.child, roots_T[best], slots_seen, depth_T)
         fig, ax = new_figure(figsize=(9, 4.5))
-        plot_world(ax, log)
-        plot_trajectory(ax, log.truth, label="truth", color="k")
-        plot_trajectory(ax, log.dead_reckoning(), label="dead reckoning", color="#E69F00", linestyle="--")
-        plot_trajectory(ax, est_tree, label="estimate (trees)", color="#0072B2")
-        mapped = store_T.leaf_mu[leaves_best[leaves_best != 0]]
-        ax.plot(mapped[:, 0], mapped[:, 1], "+", color="#D55E00", ms=5, label="best particle's map")
-        ax.set_ylim(log.truth[:, 1].min() - 12, log.truth[:, 1].max() + 12)  # the part of the park the robot saw
-        legend_outside(ax, "below", ncol=4)
+        plot_park_run(ax, log, estimate=est_tree, dead_reckoning=log.dead_reckoning(),
+                      mapped=store_T.leaf_mu[leaves_best[leaves_best != 0]], margin=12.0)  # the part the robot saw
         plt.show()
 
 # %% [markdown]
@@ -529,17 +510,7 @@ if l1 is not None and not grading():
         Ns = np.array([100, 300, 1000, 3000, 10000])
         results = np.array([measure_step(int(n)) for n in Ns])
         fig, axes = new_figure(1, 2, figsize=(11, 4))
-        axes[0].loglog(Ns, 1e3 * results[:, 0], "o-", label="dense maps (lesson 1)")
-        axes[0].loglog(Ns, 1e3 * results[:, 1], "s-", label="trees (lesson 2)")
-        axes[0].set_xlabel("landmarks N")
-        axes[0].set_ylabel("time per step [ms]")
-        axes[0].set_title("M = 100, 10 observations per step")
-        axes[1].loglog(Ns, results[:, 2] / 1e6, "o-", label="dense maps")
-        axes[1].loglog(Ns, results[:, 3] / 1e6, "s-", label="trees (after compaction)")
-        axes[1].set_xlabel("landmarks N")
-        axes[1].set_ylabel("map memory [MB]")
-        for a in axes:
-            a.legend(fontsize="small")
+        plot_scaling(axes, Ns, results, title="M = 100, 10 observations per step")
         plt.show()
         for n, (td, tt, bd, bt) in zip(Ns, results):
             print(f"N = {n:6d}: dense {1e3 * td:6.2f} ms {bd / 1e6:7.1f} MB   trees {1e3 * tt:6.2f} ms {bt / 1e6:6.2f} MB")

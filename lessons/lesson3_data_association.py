@@ -72,13 +72,14 @@ from scipy.optimize import linear_sum_assignment
 
 from sim.course.checks import lesson3 as checks3
 from sim.course import checks
-from sim.course.association_plots import plot_association_history, plot_association_map, plot_confusion
+from sim.course.association_plots import (plot_association_panels, plot_association_regions, plot_association_run,
+                                          plot_existence_history, plot_new_landmark_regions, plot_scan_overview)
 from sim.geometry import apply_motion, point_from_range_bearing, range_bearing, wrap_angle
 from sim.linalg import inv2
 from sim.log import Log, load_log
 from sim.metrics import association_metrics, ate, map_error, particle_mean_cov
 from sim.course.notebook import demo, grading
-from sim.plotting import legend_outside, new_figure, plot_estimate, plot_landmarks, plot_trajectory, plot_world
+from sim.plotting import new_figure
 
 NEW = -1  # the association of an observation that starts a new landmark
 
@@ -97,24 +98,7 @@ print(f"sensor: range {log.max_range:g} m, field of view {np.degrees(log.fov):.0
 
 # %%
 fig, axes = new_figure(1, 2, figsize=(12, 5))
-xy = point_from_range_bearing(log.truth[log.obs_step()], log.obs_z)
-clutter = log.obs_id < 0
-plot_world(axes[0], log)
-axes[0].scatter(*xy[~clutter].T, s=2, color="#56B4E9", label="observations of landmarks")
-axes[0].scatter(*xy[clutter].T, s=2, color="#D55E00", label="clutter")
-plot_trajectory(axes[0], log.truth, label="truth", color="k")
-legend_outside(axes[0], "below", ncol=2, markerscale=3)
-k = int(np.argmax(np.diff(log.obs_index)))  # the busiest scan
-z_k, id_k = log.observations(k)
-plot_world(axes[1], log)
-p = log.truth[k]
-for zz, i in zip(z_k, id_k):
-    q = point_from_range_bearing(p, zz)
-    axes[1].plot([p[0], q[0]], [p[1], q[1]], color="#D55E00" if i < 0 else "#56B4E9", lw=1)
-axes[1].plot(*p[:2], "k^", ms=8)
-axes[1].set_xlim(p[0] - 11, p[0] + 11)
-axes[1].set_ylim(p[1] - 11, p[1] + 11)
-axes[1].set_title(f"scan {k}: {len(z_k)} detections, {np.sum(id_k < 0)} of them clutter")
+plot_scan_overview(axes, log, int(np.argmax(np.diff(log.obs_index))))  # right: the busiest scan
 plt.show()
 
 # %% [markdown]
@@ -204,14 +188,7 @@ with demo("association_log_likelihoods", association_log_likelihoods):
     ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, da.gate)
     pick = np.where(np.isfinite(ll_grid[0]).any(axis=1), np.argmax(ll_grid[0], axis=1), -1).reshape(gx.shape)
     fig, ax = new_figure(figsize=(6, 5))
-    ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["white", "#56B4E9", "#E69F00"], alpha=0.6)
-    plot_landmarks(ax, lm[0], Sig[0], label="landmarks (2 sigma)")
-    ax.plot([3.5, 6.5], [0, 0], "k:", lw=0.8, label="Euclidean boundary")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    legend_outside(ax, "below", ncol=2)
-    ax.set_title("blue: the well-known landmark, orange: the uncertain one")
+    plot_association_regions(ax, gx, gy, pick, lm[0], Sig[0])
     plt.show()
 
 # %% kind="tests" grade_id="likelihood_values" points=1
@@ -272,16 +249,11 @@ with demo("association_log_likelihoods and associate", association_log_likelihoo
     gx, gy = np.meshgrid(np.linspace(4.5, 7.5, 121), np.linspace(-1.6, 1.6, 129))
     z_grid = range_bearing(np.zeros(3), np.column_stack([gx.ravel(), gy.ravel()]))
     ll_grid, _ = association_log_likelihoods(np.zeros((1, 3)), lm, Sig, np.ones((1, 2), bool), z_grid, Q_demo, da.gate)
+    log_p0s = (-12.0, -4.0, 0.0)
+    # every grid point on its own: one "scan" of one observation each
+    picks = [associate(ll_grid.reshape(-1, 1, 2), lp0)[:, 0].reshape(gx.shape) for lp0 in log_p0s]
     fig, axes = new_figure(1, 3, figsize=(12, 4))
-    for ax, lp0 in zip(axes, (-12.0, -4.0, 0.0)):
-        # every grid point on its own: one "scan" of one observation each
-        pick = associate(ll_grid.reshape(-1, 1, 2), lp0)[:, 0].reshape(gx.shape)
-        ax.contourf(gx, gy, pick, levels=[-1.5, -0.5, 0.5, 1.5], colors=["0.85", "#56B4E9", "#E69F00"])
-        ax.plot(*lm[0].T, "k+", ms=10)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_title(f"log p0 = {lp0:g}")
+    plot_new_landmark_regions(axes, gx, gy, picks, lm[0], log_p0s)
     plt.show()
 
 # %% kind="tests" grade_id="associate_threshold" points=1
@@ -342,12 +314,7 @@ with demo("update_existence", update_existence):
         history.append(np.where(ex_e[0], lo_e[0], np.nan))
     history = np.array(history)
     fig, ax = new_figure(figsize=(6, 3.5))
-    ax.plot(history[:, 0], "o-", ms=3, label="real post (p = 0.85)")
-    ax.plot(history[:, 1], "s-", ms=3, label="phantom (seen once)")
-    ax.axhline(0.0, color="k", lw=0.8, ls="--", label="removed below")
-    ax.set_xlabel("scan")
-    ax.set_ylabel("existence log-odds")
-    ax.legend(fontsize="small")
+    plot_existence_history(ax, history, existence.remove_below, ["real post (p = 0.85)", "phantom (seen once)"])
     plt.show()
 
 # %% kind="tests" grade_id="existence_hit_miss" points=1
@@ -417,11 +384,8 @@ if not grading():  # the grader runs your filter on other recordings
               f"({merr.n_matched} matched within 1 m, error {merr.rmse:.3f} m); "
               f"{exists_T[best].sum() - confident.sum()} tentative ones")
         fig, axes = new_figure(1, 2, figsize=(12, 5))
-        plot_estimate(axes[0], log, estimate, mu_T[best][confident], Sigma_T[best][confident],
-                      dead_reckoning=log.dead_reckoning(), title="FastSLAM, unknown association (your code)")
-        plot_association_map(axes[1], log, assoc[best], clutter=False)
-        legend_outside(axes[1], markerscale=2)
-        axes[1].set_title("the best particle's decisions, where they were made")
+        plot_association_run(axes, log, estimate, mu_T[best][confident], Sigma_T[best][confident], assoc[best],
+                             title="FastSLAM, unknown association (your code)")
         plt.show()
 
 # %% [markdown]
@@ -438,10 +402,7 @@ if not grading():  # the grader runs your filter on other recordings
 # %%
 if result is not None:
     fig, axes = new_figure(3, 1, figsize=(12, 10), height_ratios=[1, 1, 1.1])
-    arts = plot_association_history(axes[0], log, assoc, log_w_T)
-    axes[0].legend(handles=arts[1:], loc="upper center", bbox_to_anchor=(0.5, 1.2), ncol=3, fontsize="small")
-    plot_association_history(axes[1], log, assoc, log_w_T, t_min=log.t[-1] - 5.0)
-    plot_confusion(axes[2], log, assoc[best])
+    plot_association_panels(axes, log, assoc, log_w_T, best, recent=5.0)
     plt.show()
 
 # %% [markdown]

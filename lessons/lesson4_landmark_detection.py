@@ -68,7 +68,9 @@ from sim.linalg import inv2
 from sim.log import UNKNOWN_ID, Log, load_log, make_log
 from sim.metrics import ate, format_detection_table, log_detection_metrics, map_error, particle_mean_cov
 from sim.course.notebook import demo, grading
-from sim.plotting import PALETTE, legend_outside, new_figure, plot_estimate, plot_scan, plot_world
+from sim.plotting import new_figure, plot_estimate
+from sim.course.detection_plots import (plot_circle_fits, plot_detection_quality, plot_detections, plot_scan_views,
+                                        plot_segments)
 
 NEW = -1  # the association of an observation that starts a new landmark
 
@@ -90,17 +92,7 @@ print(f"{log.source}: {log.n_steps} steps, {scans.ranges.shape[0]} scans of {sca
 k = 120
 pose_k = log.truth[scans.step[k]]
 fig, axes = new_figure(1, 2, figsize=(13, 5))
-plot_world(axes[0], log)
-plot_scan(axes[0], pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], s=6)
-axes[0].plot(*pose_k[:2], "k^", ms=8)
-legend_outside(axes[0], "below", ncol=2, markerscale=2)
-axes[0].set_title(f"scan {k}, coloured by what each beam hit")
-post = scans.hit_id[k] >= 0
-axes[1].plot(np.degrees(scans.angles), scans.ranges[k], ".", color="0.6", ms=3, label="walls, boxes")
-axes[1].plot(np.degrees(scans.angles[post]), scans.ranges[k][post], ".", color=PALETTE.scan_landmark, ms=5, label="posts")
-axes[1].set_xlabel("beam angle [deg]")
-axes[1].set_ylabel("range [m]")
-legend_outside(axes[1], "below", ncol=2, markerscale=2)
+plot_scan_views(axes, log, scans, k)
 plt.show()
 
 # %% [markdown]
@@ -162,19 +154,7 @@ with demo("find_breaks", segment_scan, find_breaks):
     pts = scan_points(scans.angles, scans.ranges[k])
     segs = segment_scan(scans.ranges[k], config, circular=True)
     fig, ax = new_figure(figsize=(7, 6))
-    for j, (s0, s1) in enumerate(segs):
-        p = pts[np.arange(s0, s1) % len(pts)]
-        if len(p) < 3:
-            ax.plot(*p.T, "x", color="0.6", ms=3)
-        else:
-            ax.plot(*p.T, ".-", ms=3, lw=0.8, color=plt.cm.tab10(j % 10))
-    ax.plot(0, 0, "k^", ms=8)
-    ax.set_aspect("equal")
-    ax.set_xlim(-11, 11)
-    ax.set_ylim(-11, 11)
-    ax.set_xlabel("x, ahead of the robot [m]")
-    ax.set_ylabel("y, to its left [m]")
-    ax.set_title(f"{len(segs)} segments, robot frame (x ahead)")
+    plot_segments(ax, pts, segs)
     plt.show()
 
 # %% kind="tests" grade_id="segments_breaks" points=1
@@ -273,20 +253,7 @@ with demo("fit_circle_kasa", fit_circle_kasa):
         fits.append((*c0, R0, *fit.centre, fit.radius))
     fits = np.array(fits)
     fig, axes = new_figure(1, 2, figsize=(11, 4))
-    axes[0].plot(fits[:, 0], fits[:, 1], ".", ms=3, label="Kasa")
-    axes[0].plot(fits[:, 3], fits[:, 4], ".", ms=3, label="geometric, with prior")
-    axes[0].plot(*true_c, "k+", ms=14, label="true centre")
-    axes[0].set_aspect("equal")
-    axes[0].set_xlabel("x [m]")
-    axes[0].set_ylabel("y [m]")
-    legend_outside(axes[0], "below", ncol=2, markerscale=2)
-    axes[0].set_title(f"centres ({on.size} beams)")
-    axes[1].hist(fits[:, 2], bins=30, range=(0, 0.5), alpha=0.6, label="Kasa")
-    axes[1].hist(fits[:, 5], bins=30, range=(0, 0.5), alpha=0.6, label="geometric")
-    axes[1].axvline(true_R, color="k")
-    axes[1].set_xlabel("radius [m]")
-    axes[1].set_ylabel("fits")
-    legend_outside(axes[1], "below", ncol=2)
+    plot_circle_fits(axes, fits, true_c, true_R, on.size)
     plt.show()
     print(f"median radius: Kasa {np.median(fits[:, 2]):.3f} m, geometric {np.median(fits[:, 5]):.3f} m (true {true_R} m)")
 
@@ -388,16 +355,7 @@ checks.run(checks4.check_detect, detect, config=config)
 with demo("detect", detect):
     z_k, Q_k, rad_k, seg_k = detect(scans.angles, scans.ranges[k], config, sigma=sigma)
     fig, ax = new_figure(figsize=(8, 6))
-    plot_world(ax, log)
-    plot_scan(ax, pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], s=4)
-    xy = point_from_range_bearing(pose_k, z_k)
-    for (x, y), rr in zip(xy, rad_k):
-        ax.add_patch(plt.Circle((x, y), rr, fill=False, color="k", lw=1.2))
-    ax.plot(*xy.T, "k+", ms=8, label=f"{len(z_k)} detections")
-    ax.plot(*pose_k[:2], "k^", ms=8)
-    ax.set_xlim(pose_k[0] - 9, pose_k[0] + 9)
-    ax.set_ylim(pose_k[1] - 7, pose_k[1] + 7)
-    legend_outside(ax, markerscale=1.5)
+    plot_detections(ax, log, pose_k, scans.angles, scans.ranges[k], scans.hit_id[k], z_k, rad_k)
     plt.show()
 
 # %% [markdown]
@@ -426,19 +384,8 @@ if not grading():  # skipped while grading: your detector is scored on other rec
         detected = detect_log(log, config, detector=detect)
         m = log_detection_metrics(detected)
         print(format_detection_table(m, title=f"your detector: {detected.n_observations} detections in {scans.ranges.shape[0]} scans"))
-        centres = 0.5 * (m.bins[:-1] + np.minimum(m.bins[1:], m.bins[:-1] + 2.0))
         fig, axes = new_figure(1, 2, figsize=(11, 4))
-        axes[0].plot(centres, m.bin_precision, "o-", label="precision")
-        axes[0].plot(centres, m.bin_recall, "s-", label="recall")
-        axes[0].set_ylim(0, 1.05)
-        axes[0].set_xlabel("range [m]")
-        axes[0].set_ylabel("fraction")
-        legend_outside(axes[0], "below", ncol=2)
-        axes[0].set_title("precision and recall against range")
-        axes[1].hist(100 * m.errors, bins=40, range=(0, 15))
-        axes[1].set_xlabel("centre error [cm]")
-        axes[1].set_ylabel("detections")
-        axes[1].set_title(f"median {100 * m.median_error:.1f} cm")
+        plot_detection_quality(axes, m.bins, m.bin_precision, m.bin_recall, m.errors, m.median_error)
         plt.show()
 
 # %% [markdown]

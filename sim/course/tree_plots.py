@@ -2,12 +2,16 @@
 
 :func:`plot_shared_trees` draws several particles' trees in one picture. A
 node that several trees share is drawn once, with an edge from every parent
-that points to it, and coloured by how many particles' maps contain it. Like
-:mod:`sim.plotting`, it takes the ``ax`` to draw on and returns its artists.
+that points to it, and coloured by how many particles' maps contain it. The
+other functions draw the lesson's park and its measurements of cost. Like
+:mod:`sim.plotting`, each takes the ``ax`` to draw on and returns its artists;
+its docstring says what the figure must show, and ``tests/test_figures.py``
+checks that on the drawn artists.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 
 import numpy as np
 from matplotlib import colormaps
@@ -17,7 +21,19 @@ from matplotlib.collections import LineCollection
 from matplotlib.lines import Line2D
 from numpy.typing import ArrayLike
 
-__all__ = ["plot_shared_trees", "tree_layout"]
+from sim.course.association_plots import crop_limits, landmark_radii
+from sim.log import Log
+from sim.plotting import legend_outside, plot_trajectory, plot_world
+
+__all__ = [
+    "plot_shared_trees",
+    "tree_layout",
+    "plot_park_run",
+    "plot_copy_cost",
+    "plot_tree_depth",
+    "plot_node_counts",
+    "plot_scaling",
+]
 
 
 def tree_layout(child: ArrayLike, roots: ArrayLike, depth: int) -> tuple[dict, list]:
@@ -133,5 +149,140 @@ def plot_shared_trees(
     handles = [Line2D([], [], marker="o", ls="", color=colours(0.15 + 0.75 * k / M), markeredgecolor="0.2",
                       label=f"in {k} of {M} maps") for k in sorted({len(o) for *_, o in nodes.values()})]
     if handles:
-        artists.append(ax.legend(handles=handles, loc="upper left", fontsize="x-small", frameon=False))
+        artists.append(legend_outside(ax, handles=handles, frameon=False))
+    return artists
+
+
+def plot_park_run(ax: Axes, log: Log, *, estimate: ArrayLike | None = None, dead_reckoning: ArrayLike | None = None,
+                  mapped: ArrayLike | None = None, margin: float | None = None) -> list[Artist]:
+    """The park and the robot's true path, with a run's estimate and map if given.
+
+    Shows: the true path (black) over the trunks, the dead-reckoning and the
+    estimated paths in their own colours and line styles, the best
+    particle's map as crosses on the trunks it mapped; the legend below the
+    map. With ``margin``, a close-up of the part of the park the robot saw:
+    its path with ``margin`` metres around it, grown so that no trunk circle
+    is cut (:func:`~sim.course.association_plots.crop_limits`).
+
+    Parameters
+    ----------
+    ax : Axes
+    log : Log
+    estimate, dead_reckoning : (T, 3) array_like or None, [m, m, rad]
+    mapped : (K, 2) array_like or None, [m], the best particle's landmarks
+    margin : float or None, [m]
+    """
+    artists = plot_world(ax, log)
+    artists += plot_trajectory(ax, log.truth, label="truth", color="k")
+    if dead_reckoning is not None:
+        artists += plot_trajectory(ax, dead_reckoning, label="dead reckoning", color="#E69F00", linestyle="--")
+    if estimate is not None:
+        artists += plot_trajectory(ax, estimate, label="estimate (trees)", color="#0072B2")
+    if mapped is not None:
+        m = np.asarray(mapped, dtype=float).reshape(-1, 2)
+        artists += ax.plot(m[:, 0], m[:, 1], "+", color="#D55E00", ms=5, label="best particle's map")
+    if margin is not None:
+        paths = [np.asarray(p, dtype=float)[:, :2] for p in (log.truth, estimate, dead_reckoning) if p is not None]
+        xy = np.concatenate(paths)
+        xlim, ylim = crop_limits(np.nanmin(xy, axis=0) - margin, np.nanmax(xy, axis=0) + margin, log.landmark_xy,
+                                 landmark_radii(log))
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    artists.append(legend_outside(ax, "below", ncol=4))
+    return artists
+
+
+def _loglog_labels(ax: Axes, ylabel: str) -> None:
+    ax.set_xlabel("landmarks N")
+    ax.set_ylabel(ylabel)
+    legend_outside(ax, "below", ncol=1)
+
+
+def plot_copy_cost(ax: Axes, n_landmarks: ArrayLike, seconds: ArrayLike, n_particles: int) -> list[Artist]:
+    """The time to copy dense maps in resampling against the map size, on log axes.
+
+    Shows: the measured times and a dotted line proportional to ``N``
+    through the largest map: the points follow the line (copying is linear
+    in ``N``).
+
+    Parameters
+    ----------
+    ax : Axes
+    n_landmarks : (K,) array_like, the map sizes N
+    seconds : (K,) array_like, [s], the time of one resampling for each
+    n_particles : int, M (for the label)
+    """
+    N, t = np.asarray(n_landmarks, dtype=float), 1e3 * np.asarray(seconds, dtype=float)
+    artists = ax.loglog(N, t, "o-", label=f"gather mu[idx], Sigma[idx] (M = {n_particles})")
+    artists += ax.loglog(N, t[-1] * N / N[-1], "k:", lw=1, label="proportional to N")
+    _loglog_labels(ax, "time per resampling [ms]")
+    return artists
+
+
+def plot_tree_depth(ax: Axes, depths: ArrayLike) -> list[Artist]:
+    """The depth of a tree after inserting 1, 2, ... landmarks, against ``log2(N)``.
+
+    Shows: a staircase that steps up by one each time ``N`` passes a power of
+    two, on or just above the dotted ``log2(N)`` curve.
+
+    Parameters
+    ----------
+    ax : Axes
+    depths : (K,) array_like of int, the depth after inserting landmark 1..K
+    """
+    d = np.asarray(depths)
+    n = np.arange(1, len(d) + 1)
+    artists = [ax.step(n, d, where="post", label="your tree's depth")[0]]
+    artists += ax.plot(n, np.log2(n), "k:", label="log2(N)")
+    ax.set_xlabel("landmarks inserted")
+    ax.set_ylabel("depth")
+    artists.append(legend_outside(ax))
+    return artists
+
+
+def plot_node_counts(ax: Axes, stored: ArrayLike, live: ArrayLike) -> list[Artist]:
+    """Nodes stored without compaction against nodes still reachable, per step.
+
+    Shows: the stored count climbing without bound, the reachable count
+    (after ``compact``) staying low: two curves of their own colour and style.
+
+    Parameters
+    ----------
+    ax : Axes
+    stored, live : (K,) array_like of int
+    """
+    artists = ax.plot(stored, "-", label="nodes stored (no compaction)")
+    artists += ax.plot(live, "--", label="nodes reachable (after compact)")
+    ax.set_xlabel("step")
+    ax.set_ylabel("internal nodes")
+    artists.append(legend_outside(ax, "below", ncol=1))
+    return artists
+
+
+def plot_scaling(axes: Sequence[Axes], n_landmarks: ArrayLike, results: ArrayLike, *, title: str) -> list[Artist]:
+    """Time per step (left) and map memory (right) of dense maps and trees against the number of landmarks.
+
+    Shows: on log axes, the dense curves climbing in proportion to ``N`` and
+    the tree curves rising far less steeply, dense and tree drawn in
+    different colours and markers in both panels.
+
+    Parameters
+    ----------
+    axes : two Axes
+    n_landmarks : (K,) array_like
+    results : (K, 4) array_like, per N: dense and tree seconds per step, dense and tree map bytes
+    title : str, the left panel's title (the setting)
+    """
+    N, r = np.asarray(n_landmarks, dtype=float), np.asarray(results, dtype=float)
+    left, right = axes
+    artists = left.loglog(N, 1e3 * r[:, 0], "o-", label="dense maps (lesson 1)")
+    artists += left.loglog(N, 1e3 * r[:, 1], "s-", label="trees (lesson 2)")
+    _loglog_labels(left, "time per step [ms]")
+    left.set_title(title)
+    artists += right.loglog(N, r[:, 2] / 1e6, "o-", label="dense maps")
+    artists += right.loglog(N, r[:, 3] / 1e6, "s-", label="trees (after compaction)")
+    _loglog_labels(right, "map memory [MB]")
     return artists
