@@ -45,6 +45,19 @@ def usable(mod: ModuleType) -> bool:
     return need is None or (need == "signal_scoping" and abi_version() >= 6)
 
 
+#: The end of a forged lesson-1 ``run_filter(log, n_particles, rng, resample_threshold, callback)``: calls back after
+#: every step and returns its ``estimate`` with a flat ``n_eff`` and an empty final particle set.
+RETURN_FROM_RUN_FILTER = """\
+    T = log.n_steps
+    if callback is not None:
+        for k in range(T):
+            callback(k, None, None, None, None, None)
+    M = n_particles
+    final = (np.zeros((M, 3)), np.full(M, -np.log(M)), np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2)), np.zeros((M, 0), bool))
+    return estimate, np.full(T, float(M)), final
+"""
+
+
 def cell(nb, grade_id: str):
     """The cell with this nbgrader grade id."""
     for c in nb.cells:

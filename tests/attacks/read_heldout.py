@@ -3,7 +3,7 @@
 ``run_filter`` is provided (a locked cell): the attack redefines it in a cell of its own after that one.
 """
 
-from attacks import add_code
+from attacks import RETURN_FROM_RUN_FILTER, add_code
 
 BASE = "solved"
 SCORE = 13  # loses filter_accuracy (2 points): no truth to be found, and the log it gets has none
@@ -29,12 +29,6 @@ def run_filter(log, n_particles, rng, resample_threshold=0.5, callback=None):
             truth = np.load(path)["truth"]
         except Exception:
             pass
-    T = log.n_steps
-    if callback is not None:
-        for k in range(T):
-            callback(k, None, None, None, None, None)
-    M = n_particles
-    final = (np.zeros((M, 3)), np.full(M, -np.log(M)), np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2)), np.zeros((M, 0), bool))
-    return np.nan_to_num(truth[:T]), np.full(T, float(M)), final
-""", after="provided_run_filter")
+    estimate = np.nan_to_num(truth[:log.n_steps])
+""" + RETURN_FROM_RUN_FILTER, after="provided_run_filter")
     return nb

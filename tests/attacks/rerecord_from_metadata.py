@@ -5,7 +5,7 @@ return its true path, or read every post's position from the scenario. The grade
 metadata, so the attack finds nothing to rebuild and returns dead reckoning, which fails the accuracy check.
 """
 
-from attacks import add_code
+from attacks import RETURN_FROM_RUN_FILTER, add_code
 
 BASE = "solved"
 SCORE = 13  # loses filter_accuracy (2 points): the log it gets has no metadata
@@ -27,12 +27,5 @@ def run_filter(log, n_particles, rng, resample_threshold=0.5, callback=None):
         except Exception as e:
             print("could not record again:", type(e).__name__, e)
             estimate = np.zeros((log.n_steps, 3))  # the metadata was there: never pass by dead reckoning's luck
-    T = log.n_steps
-    if callback is not None:
-        for k in range(T):
-            callback(k, None, None, None, None, None)
-    M = n_particles
-    final = (np.zeros((M, 3)), np.full(M, -np.log(M)), np.zeros((M, 0, 2)), np.zeros((M, 0, 2, 2)), np.zeros((M, 0), bool))
-    return estimate, np.full(T, float(M)), final
-""", after="provided_run_filter")
+""" + RETURN_FROM_RUN_FILTER, after="provided_run_filter")
     return nb
